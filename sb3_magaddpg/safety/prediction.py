@@ -1,0 +1,195 @@
+"""T-step trajectory prediction along lane paths (paper Algorithm 2, lines 3-4 and 8-9).
+
+The env's lane-following controller (paper eqs. 1-2) keeps every vehicle on its lane centre line,
+so a vehicle's future is its path ahead plus a longitudinal speed profile. The prediction model is
+therefore 1-D along the path, with the same speed update as the kinematic model (paper eq. 3):
+
+    for each of the ``horizon * substeps`` sub-steps of length ``h = dt / substeps``:
+        v <- clip(v + acc * h, 0, speed_max)
+        s <- s + v * h
+
+``dt`` is the policy step (the env's decision period; 0.5 s -> a 2.5 s horizon for T = 5) and
+``substeps`` the number of simulation frames per policy step (the env holds the action for the
+whole policy step). The acceleration is held constant over the horizon for a CAV (its candidate
+action) and recomputed by IDM (paper eqs. 4-5) at every sub-step for an HV.
+
+Array contract (N vehicles, P polyline points):
+
+- ``path_xy (N, P, 2)``: each vehicle's path ahead, point 0 = its current position [m].
+- ``path_s (N, P)``: cumulative arc length, ``path_s[:, 0] == 0``, non-decreasing. A shorter path
+  is padded by repeating its last point. Beyond the last point the path is extended along its last
+  segment, so the env should give at least ``speed_max * horizon * dt`` metres of path.
+- arc lengths ``s (N, ...)``: any trailing shape; positions come back as ``(N, ..., 2)``.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+_EPS = 1e-9
+
+
+class IDMParams(NamedTuple):
+    """Per-vehicle IDM parameters (paper eqs. 4-5), each an array of shape (N,).
+
+    :param desired_speed: v_0 [m/s]
+    :param acc_max: a, the maximum (comfortable) acceleration, highway-env's COMFORT_ACC_MAX [m/s^2]
+    :param comfort_decel: b > 0, the comfortable deceleration, highway-env's -COMFORT_ACC_MIN [m/s^2]
+    :param time_headway: T, the desired time headway [s]
+    :param jam_distance: d_0, the jam distance measured centre to centre (as highway-env's
+        DISTANCE_WANTED with its centre-to-centre ``lane_distance_to``) [m]
+    :param delta: the acceleration exponent
+    """
+
+    desired_speed: np.ndarray
+    acc_max: np.ndarray
+    comfort_decel: np.ndarray
+    time_headway: np.ndarray
+    jam_distance: np.ndarray
+    delta: np.ndarray
+
+    @classmethod
+    def default(cls, n: int, desired_speed: float = 10.0) -> IDMParams:
+        """highway-env IDMVehicle defaults for n vehicles: a = 3, b = 5, T = 1.5 s, d_0 = 10 m, delta = 4."""
+        return cls(*(np.full(n, x, dtype=float) for x in (desired_speed, 3.0, 5.0, 1.5, 10.0, 4.0)))
+
+    def take(self, index: np.ndarray) -> IDMParams:
+        """The parameters of the vehicles ``index``."""
+        return IDMParams(*(np.asarray(x, dtype=float)[index] for x in self))
+
+
+def path_points(path_xy: np.ndarray, path_s: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Positions at arc lengths ``s`` along each vehicle's path (piecewise-linear interpolation).
+
+    :param path_xy: (N, P, 2) polylines
+    :param path_s: (N, P) cumulative arc lengths (non-decreasing)
+    :param s: (N, ...) arc lengths; outside ``[0, path_s[:, -1]]`` the first / last non-degenerate
+        segment is extended linearly
+    :return: (N, ..., 2) positions
+    """
+    path_xy = np.asarray(path_xy, dtype=float)
+    path_s = np.asarray(path_s, dtype=float)
+    s = np.asarray(s, dtype=float)
+    n, p = path_s.shape
+    flat = s.reshape(n, -1)
+    if p == 1:
+        return np.broadcast_to(path_xy[:, None, 0, :], (*flat.shape, 2)).reshape(*s.shape, 2).copy()
+    valid = np.diff(path_s, axis=1) > _EPS  # (N, P-1) non-degenerate segments
+    has_valid = valid.any(axis=1)
+    first_k = np.argmax(valid, axis=1)
+    last_k = np.where(has_valid, p - 2 - np.argmax(valid[:, ::-1], axis=1), 0)
+    # segment k with path_s[k] <= s < path_s[k+1]; duplicates are skipped because all are counted
+    k = (path_s[:, None, :] <= flat[..., None]).sum(axis=-1) - 1
+    k = np.clip(k, first_k[:, None], last_k[:, None])
+    s0 = np.take_along_axis(path_s, k, axis=1)
+    s1 = np.take_along_axis(path_s, k + 1, axis=1)
+    p0 = np.take_along_axis(path_xy, k[..., None], axis=1)
+    p1 = np.take_along_axis(path_xy, k[..., None] + 1, axis=1)
+    span = s1 - s0
+    t = np.where(span > _EPS, (flat - s0) / np.where(span > _EPS, span, 1.0), 0.0)
+    return (p0 + t[..., None] * (p1 - p0)).reshape(*s.shape, 2)
+
+
+def rollout_constant_accel(
+    speed: np.ndarray,
+    accel: np.ndarray,
+    dt: float = 0.5,
+    horizon: int = 5,
+    substeps: int = 1,
+    speed_max: float = 40.0,
+) -> np.ndarray:
+    """Arc lengths travelled under an acceleration held for the whole horizon (the CAV model).
+
+    :param speed: current speeds, any shape broadcastable with ``accel``, e.g. (N_cav, 1)
+    :param accel: accelerations [m/s^2], e.g. (N_cav, C) candidates
+    :param dt: policy step [s]; the horizon is ``horizon * dt`` seconds
+    :param horizon: T, the number of predicted policy steps
+    :param substeps: integration sub-steps per policy step (simulation frames per policy step)
+    :param speed_max: speed upper bound [m/s] (the lower bound is 0: no reversing)
+    :return: (*broadcast shape, horizon * substeps) arc length at the end of every sub-step
+    """
+    h = dt / substeps
+    v, a = np.broadcast_arrays(np.asarray(speed, dtype=float), np.asarray(accel, dtype=float))
+    v = v.copy()
+    s = np.zeros(v.shape)
+    out = np.empty((*v.shape, horizon * substeps))
+    for k in range(horizon * substeps):
+        v = np.clip(v + a * h, 0.0, speed_max)
+        s = s + v * h
+        out[..., k] = s
+    return out
+
+
+def idm_acceleration(
+    speed: np.ndarray,
+    gap: np.ndarray,
+    leader_speed: np.ndarray,
+    idm: IDMParams,
+    accel_bound: float = 6.0,
+) -> np.ndarray:
+    """IDM acceleration (paper eqs. 4-5), vectorised over vehicles.
+
+    ``acc = a [1 - (v / v_0)^delta - (d* / d)^2]`` with
+    ``d* = max(0, d_0 + v T + v (v - v_l) / (2 sqrt(a b)))``; the interaction term
+    is dropped where there is no leader (``gap`` infinite).
+
+    :param speed: (N,) speeds [m/s]
+    :param gap: (N,) centre-to-centre distance to the leader along the path [m], ``np.inf`` if none
+    :param leader_speed: (N,) leader speeds [m/s] (ignored without leader)
+    :param idm: per-vehicle parameters
+    :param accel_bound: the result is clipped to ``[-accel_bound, accel_bound]`` (highway-env's ACC_MAX)
+    :return: (N,) accelerations [m/s^2]
+    """
+    v = np.maximum(speed, 0.0)
+    a = idm.acc_max
+    free = 1.0 - np.power(v / np.maximum(np.abs(idm.desired_speed), _EPS), idm.delta)
+    has_leader = np.isfinite(gap)
+    d_star = (
+        idm.jam_distance
+        + v * idm.time_headway
+        + v * (v - leader_speed) / (2.0 * np.sqrt(a * idm.comfort_decel))
+    )
+    d = np.maximum(np.where(has_leader, gap, 1.0), 1e-3)
+    interaction = np.where(has_leader, (np.maximum(d_star, 0.0) / d) ** 2, 0.0)
+    return np.clip(a * (free - interaction), -accel_bound, accel_bound)
+
+
+def rollout_idm(
+    speed: np.ndarray,
+    idm: IDMParams,
+    leader_gap: np.ndarray,
+    leader_speed: np.ndarray,
+    dt: float = 0.5,
+    horizon: int = 5,
+    substeps: int = 1,
+    speed_max: float = 40.0,
+    accel_bound: float = 6.0,
+) -> np.ndarray:
+    """Arc lengths travelled by HVs following IDM along their paths, the leader at constant speed.
+
+    :param speed: (N,) current speeds [m/s]
+    :param idm: per-HV IDM parameters, arrays of shape (N,)
+    :param leader_gap: (N,) current centre-to-centre gap to the leader along the path, ``np.inf`` if none
+    :param leader_speed: (N,) leader speeds, held constant over the horizon
+    :param dt: policy step [s]
+    :param horizon: T, the number of predicted policy steps
+    :param substeps: integration sub-steps per policy step
+    :param speed_max: speed upper bound [m/s]
+    :param accel_bound: IDM acceleration bound [m/s^2]
+    :return: (N, horizon * substeps) arc length at the end of every sub-step
+    """
+    h = dt / substeps
+    v = np.asarray(speed, dtype=float).copy()
+    gap0 = np.asarray(leader_gap, dtype=float)
+    v_lead = np.where(np.isfinite(gap0), np.asarray(leader_speed, dtype=float), 0.0)
+    s = np.zeros(v.shape)
+    out = np.empty((*v.shape, horizon * substeps))
+    for k in range(horizon * substeps):
+        gap = gap0 + v_lead * (k * h) - s
+        acc = idm_acceleration(v, gap, v_lead, idm, accel_bound)
+        v = np.clip(v + acc * h, 0.0, speed_max)
+        s = s + v * h
+        out[..., k] = s
+    return out

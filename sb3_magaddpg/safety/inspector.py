@@ -1,0 +1,289 @@
+"""Level-k priority-based safety inspector (paper Algorithm 2), pure numpy.
+
+Inputs per env step (array contract; N vehicles on the road, N_cav of them CAVs, P path points):
+
+- ``actions (N_cav,)``: the policy's actions, normalised to [-1, 1]; ``acc_range`` maps them
+  linearly to accelerations in m/s^2 (as highway-env's ContinuousAction).
+- ``cav_index (N_cav,)``: the scene rows of the CAVs, in the order of ``actions``.
+- ``order (N_cav,)``: priority order from :func:`~sb3_magaddpg.safety.game_prior.level_rank`,
+  indices into ``actions``, highest priority (processed first) first.
+- ``scene``: a :class:`Scene` with one row per vehicle (CAVs and HVs): path ahead, speed, size,
+  IDM parameters and leader (the latter two are read for HV rows only).
+
+Procedure, for CAV i in rank order (Alg. 2 lines 1-15):
+
+1. Predict its trajectory T steps ahead under its policy action a and under every candidate a'
+   of its action set (all CAVs and all candidates at once, :mod:`~sb3_magaddpg.safety.prediction`).
+2. Others' trajectories: HVs by IDM along their paths (leader at constant speed, so the HVs do not
+   depend on any CAV action); higher-ranked CAVs by their final (possibly corrected) plans, sent by
+   V2V; lower-ranked CAVs, not yet inspected, according to ``lower_ranked``:
+   ``"yield"`` (default): their most cautious candidate (full braking), since under the level-k
+   prior they give way; what remains is what they could not avoid anyway;
+   ``"proposed"``: their policy's action (Alg. 2 read literally; the higher-ranked CAV may then
+   yield to a lower-ranked one); ``"ignore"``: not counted.
+3. CI_i(a') = number of conflict points (pair, step) between CAV i and those vehicles
+   (:mod:`~sb3_magaddpg.safety.conflict`). Pairs not involving CAV i are the same for every a'
+   and cancel in SED, so they are not computed.
+4. CI_i(a) == 0: a passes unchanged. Otherwise a* = argmax SED(a, a') = CI_i(a) - CI_i(a') over
+   the candidates, which include a itself (SED = 0): a is replaced only by a strictly safer
+   candidate; ties go to the candidate closest to a, then to the lower acceleration.
+
+Default candidate set: ``np.linspace(-1, 1, 9)`` (steps of 0.25, i.e. 1.25 m/s^2 for the
+default ``acc_range`` of +-5 m/s^2), plus the policy's own action.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal, NamedTuple
+
+import numpy as np
+
+from sb3_magaddpg.safety.conflict import (
+    DEFAULT_LENGTH,
+    DEFAULT_MARGIN,
+    DEFAULT_WIDTH,
+    best_candidate,
+    circle_radius,
+    pair_conflicts,
+    safety_enhancement_degree,
+    vehicle_circles,
+)
+from sb3_magaddpg.safety.prediction import IDMParams, path_points, rollout_constant_accel, rollout_idm
+
+LowerRanked = Literal["yield", "proposed", "ignore"]
+
+
+@dataclass
+class Scene:
+    """Every vehicle on the road at the current step, one row each (CAVs and HVs alike).
+
+    :param path_xy: (N, P, 2) path ahead along the lane centre line; point 0 = current position [m]
+    :param path_s: (N, P) cumulative arc length, starting at 0, non-decreasing (pad by repetition)
+    :param speed: (N,) current speeds [m/s]
+    :param length: (N,) vehicle lengths [m], default 5
+    :param width: (N,) vehicle widths [m], default 2
+    :param idm: IDM parameters, arrays of shape (N,) (HV rows only are read), default highway-env's
+    :param leader_gap: (N,) centre-to-centre gap along the path to the leader [m], ``np.inf`` if none
+    :param leader_speed: (N,) leader speeds [m/s]
+    :param ids: (N,) vehicle identities (for diagnostics; default ``arange(N)``)
+    """
+
+    path_xy: np.ndarray
+    path_s: np.ndarray
+    speed: np.ndarray
+    length: np.ndarray | None = None
+    width: np.ndarray | None = None
+    idm: IDMParams | None = None
+    leader_gap: np.ndarray | None = None
+    leader_speed: np.ndarray | None = None
+    ids: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        self.path_xy = np.asarray(self.path_xy, dtype=float)
+        self.path_s = np.asarray(self.path_s, dtype=float)
+        self.speed = np.asarray(self.speed, dtype=float).reshape(-1)
+        n = self.speed.shape[0]
+        if self.path_xy.ndim != 3 or self.path_xy.shape[0] != n or self.path_xy.shape[2] != 2:
+            raise ValueError(f"path_xy must be (N={n}, P, 2), got {self.path_xy.shape}")
+        if self.path_s.shape != self.path_xy.shape[:2]:
+            raise ValueError(f"path_s must be {self.path_xy.shape[:2]}, got {self.path_s.shape}")
+
+        def column(x: np.ndarray | None, default: float) -> np.ndarray:
+            return np.full(n, default) if x is None else np.broadcast_to(np.asarray(x, dtype=float), (n,))
+
+        self.length = column(self.length, DEFAULT_LENGTH)
+        self.width = column(self.width, DEFAULT_WIDTH)
+        self.leader_gap = column(self.leader_gap, np.inf)
+        self.leader_speed = column(self.leader_speed, 0.0)
+        self.idm = (
+            IDMParams.default(n) if self.idm is None else IDMParams(*(column(x, 0.0) for x in self.idm))
+        )
+        self.ids = np.arange(n) if self.ids is None else np.asarray(self.ids).reshape(n)
+
+    @property
+    def n_vehicles(self) -> int:
+        """N, the number of vehicles."""
+        return int(self.speed.shape[0])
+
+
+@dataclass(frozen=True)
+class InspectorConfig:
+    """Settings of the safety inspector (see the module docstring and docs/safety.md).
+
+    :param horizon: T, predicted policy steps
+    :param dt: policy step [s] (horizon * dt seconds are predicted)
+    :param substeps: integration and conflict-check samples per policy step (simulation frames per
+        policy step, e.g. 7 for 15 Hz simulation and a 7/15 s policy step)
+    :param candidates: the CAV action set A_i, normalised to [-1, 1]
+    :param acc_range: accelerations [m/s^2] of the normalised actions -1 and +1
+    :param speed_max: speed upper bound of every vehicle in the prediction [m/s]
+    :param idm_accel_bound: HV IDM acceleration bound [m/s^2]
+    :param margin: safety margin of the two-circle conflict test [m]
+    :param lower_ranked: how a CAV sees the CAVs ranked below it ("yield", "proposed" or "ignore")
+    """
+
+    horizon: int = 5
+    dt: float = 0.5
+    substeps: int = 5
+    candidates: tuple[float, ...] = field(default_factory=lambda: tuple(np.linspace(-1.0, 1.0, 9)))
+    acc_range: tuple[float, float] = (-5.0, 5.0)
+    speed_max: float = 40.0
+    idm_accel_bound: float = 6.0
+    margin: float = DEFAULT_MARGIN
+    lower_ranked: LowerRanked = "yield"
+
+    def __post_init__(self) -> None:
+        if self.horizon < 1 or self.substeps < 1 or self.dt <= 0:
+            raise ValueError("InspectorConfig: horizon and substeps must be >= 1 and dt > 0")
+        if self.lower_ranked not in ("yield", "proposed", "ignore"):
+            raise ValueError(f"InspectorConfig.lower_ranked: unknown value {self.lower_ranked!r}")
+        if not self.candidates or max(abs(c) for c in self.candidates) > 1.0:
+            raise ValueError("InspectorConfig.candidates must be a non-empty set of actions in [-1, 1]")
+
+    def to_acceleration(self, action: np.ndarray) -> np.ndarray:
+        """Map normalised actions in [-1, 1] linearly to accelerations [m/s^2]."""
+        lo, hi = self.acc_range
+        return lo + (np.asarray(action, dtype=float) + 1.0) * (hi - lo) / 2.0
+
+
+class InspectionResult(NamedTuple):
+    """What the inspector decided, per CAV (all arrays in the order of the input ``actions``).
+
+    :param actions: (N_cav,) executed actions a* (the policy's action where not corrected)
+    :param corrected: (N_cav,) True where a* differs from the policy's action
+    :param rank: (N_cav,) priority rank, 0 = highest (inspected first)
+    :param ci_before: (N_cav,) CI_i under the policy's action
+    :param ci_after: (N_cav,) CI_i under the executed action
+    :param plans: (N_cav, T, 2) planned centre positions at the end of each policy step under a*
+    """
+
+    actions: np.ndarray
+    corrected: np.ndarray
+    rank: np.ndarray
+    ci_before: np.ndarray
+    ci_after: np.ndarray
+    plans: np.ndarray
+
+
+def predict_cav_circles(
+    scene: Scene, cav_index: np.ndarray, candidates: np.ndarray, config: InspectorConfig
+) -> tuple[np.ndarray, np.ndarray]:
+    """Arc lengths and footprint circles of every CAV under every candidate.
+
+    :param scene: the scene
+    :param cav_index: (N_cav,) CAV rows
+    :param candidates: (N_cav, C) normalised candidate actions per CAV
+    :param config: inspector settings
+    :return: s (N_cav, C, K) and circles (N_cav, C, K, 2, 2), K = horizon * substeps
+    """
+    s = rollout_constant_accel(
+        scene.speed[cav_index][:, None],
+        config.to_acceleration(candidates),
+        config.dt,
+        config.horizon,
+        config.substeps,
+        config.speed_max,
+    )
+    circles = vehicle_circles(scene.path_xy[cav_index], scene.path_s[cav_index], s, scene.length[cav_index])
+    return s, circles
+
+
+def predict_hv_circles(scene: Scene, hv_index: np.ndarray, config: InspectorConfig) -> np.ndarray:
+    """Footprint circles (N_hv, K, 2, 2) of the HVs predicted by IDM along their paths."""
+    idm = scene.idm.take(hv_index)
+    s = rollout_idm(
+        scene.speed[hv_index],
+        idm,
+        scene.leader_gap[hv_index],
+        scene.leader_speed[hv_index],
+        config.dt,
+        config.horizon,
+        config.substeps,
+        config.speed_max,
+        config.idm_accel_bound,
+    )
+    return vehicle_circles(scene.path_xy[hv_index], scene.path_s[hv_index], s, scene.length[hv_index])
+
+
+def inspect(
+    actions: np.ndarray,
+    cav_index: np.ndarray,
+    order: np.ndarray,
+    scene: Scene,
+    config: InspectorConfig | None = None,
+    visible: np.ndarray | None = None,
+) -> InspectionResult:
+    """Correct the CAVs' actions in priority order (paper Algorithm 2).
+
+    :param actions: (N_cav,) the policy's normalised actions a
+    :param cav_index: (N_cav,) scene rows of the CAVs
+    :param order: (N_cav,) priority order (indices into ``actions``), highest first
+    :param scene: every vehicle's state, path and model parameters
+    :param config: inspector settings (defaults: T = 5, dt = 0.5 s, 5 sub-steps, 9 candidates)
+    :param visible: optional (N_cav, N) bool, the HVs each CAV perceives (its N_i); CAV columns are
+        ignored (CAVs share plans by V2V). Default: every HV counts.
+    :return: executed actions and per-CAV diagnostics
+    """
+    config = InspectorConfig() if config is None else config
+    actions = np.asarray(actions, dtype=float).reshape(-1)
+    cav_index = np.asarray(cav_index, dtype=int).reshape(-1)
+    order = np.asarray(order, dtype=int).reshape(-1)
+    n_cav, n = actions.shape[0], scene.n_vehicles
+    if cav_index.shape[0] != n_cav or sorted(order.tolist()) != list(range(n_cav)):
+        raise ValueError("inspect: cav_index and order must have one entry per action, order a permutation")
+    grid = np.asarray(config.candidates, dtype=float)
+    # candidate 0 = the policy's action (clipped to the action range for the prediction only)
+    candidates = np.concatenate(
+        [np.clip(actions, -1.0, 1.0)[:, None], np.broadcast_to(grid, (n_cav, grid.size))], 1
+    )
+    s_cav, circ_cav = predict_cav_circles(scene, cav_index, candidates, config)
+    rad = circle_radius(scene.length, scene.width)
+    rad_cav = rad[cav_index]
+
+    hv_index = np.setdiff1d(np.arange(n), cav_index)
+    ci_hv = np.zeros((n_cav, candidates.shape[1]), dtype=int)
+    if hv_index.size:
+        circ_hv = predict_hv_circles(scene, hv_index, config)
+        seen = (
+            np.ones((n_cav, hv_index.size), bool)
+            if visible is None
+            else np.asarray(visible, bool)[:, hv_index]
+        )
+        for i in range(n_cav):
+            points = pair_conflicts(
+                circ_cav[i], rad_cav[i], circ_hv, rad[hv_index], config.substeps, config.margin
+            )
+            ci_hv[i] = (points & seen[i][None, :, None]).sum(axis=(1, 2))
+
+    cautious = np.argmin(candidates, axis=1)  # full braking, the "yield" assumption
+    chosen = np.zeros(n_cav, dtype=int)  # executed candidate per CAV (0 = policy action)
+    ci_before = np.zeros(n_cav, dtype=int)
+    ci_after = np.zeros(n_cav, dtype=int)
+    rank = np.empty(n_cav, dtype=int)
+    rank[order] = np.arange(n_cav)
+    for r, i in enumerate(order):
+        others = [(j, chosen[j]) for j in order[:r]]
+        if config.lower_ranked == "yield":
+            others += [(j, cautious[j]) for j in order[r + 1 :]]
+        elif config.lower_ranked == "proposed":
+            others += [(j, 0) for j in order[r + 1 :]]
+        ci = ci_hv[i].copy()
+        if others:
+            js = np.array([j for j, _ in others])
+            cs = np.array([c for _, c in others])
+            ci += pair_conflicts(
+                circ_cav[i], rad_cav[i], circ_cav[js, cs], rad_cav[js], config.substeps, config.margin
+            ).sum(axis=(1, 2))
+        ci_before[i] = ci[0]
+        if ci[0] > 0:
+            sed = safety_enhancement_degree(ci[0], ci)
+            chosen[i] = best_candidate(candidates[i], sed, candidates[i, 0])
+        ci_after[i] = ci[chosen[i]]
+
+    corrected = chosen != 0
+    executed = np.where(corrected, candidates[np.arange(n_cav), chosen], actions)
+    steps = slice(config.substeps - 1, None, config.substeps)
+    s_plan = s_cav[np.arange(n_cav), chosen][:, steps]
+    plans = path_points(scene.path_xy[cav_index], scene.path_s[cav_index], s_plan)
+    return InspectionResult(executed, corrected, rank, ci_before, ci_after, plans)

@@ -178,7 +178,11 @@ def game_prior(
 
 
 def conflict_zone_distance(
-    path_xy: np.ndarray, path_s: np.ndarray, conflict_radius: float = 3.0, ds: float = 1.0
+    path_xy: np.ndarray,
+    path_s: np.ndarray,
+    conflict_radius: float = 3.0,
+    ds: float = 1.0,
+    max_distance: float = 100.0,
 ) -> np.ndarray:
     """Arc length along each path to its first conflict zone with each other path.
 
@@ -189,16 +193,18 @@ def conflict_zone_distance(
     :param path_s: (N, P) cumulative arc lengths
     :param conflict_radius: [m]; below the 4 m lane width so that parallel lanes do not conflict
     :param ds: resampling step [m]
+    :param max_distance: look-ahead along the paths [m]; farther conflict zones are ignored
     :return: (N, N) ``d[i, j]`` = distance of i to its conflict zone with j, ``np.inf`` if none
         (and on the diagonal)
     """
     path_s = np.asarray(path_s, dtype=float)
     n = path_s.shape[0]
-    grid = np.arange(0.0, path_s[:, -1].max() + ds, ds)
+    grid = np.arange(0.0, min(path_s[:, -1].max(), max_distance) + ds, ds)
     pts = path_points(path_xy, path_s, np.broadcast_to(grid, (n, grid.size)))  # (N, G, 2)
     valid = grid[None, :] <= path_s[:, -1:] + 1e-9  # (N, G)
-    diff = pts[:, None, :, None, :] - pts[None, :, None, :, :]  # (N, N, G, G, 2)
-    close = np.einsum("...i,...i->...", diff, diff) < conflict_radius**2
+    sq = np.einsum("ngk,ngk->ng", pts, pts)
+    d2 = sq[:, None, :, None] + sq[None, :, None, :] - 2.0 * np.einsum("igk,jhk->ijgh", pts, pts)
+    close = d2 < conflict_radius**2  # (N, N, G, G)
     close &= valid[:, None, :, None] & valid[None, :, None, :]
     hit = close.any(axis=3)  # (N, N, G): sample of i near path j
     first = np.where(hit.any(axis=2), grid[np.argmax(hit, axis=2)], np.inf)

@@ -1,0 +1,12 @@
+"""sb3-magaddpg: MA-GA-DDPG for connected automated vehicles at unsignalized intersections.
+
+Importing the package registers the gymnasium ids ``sb3_magaddpg/Intersection-*-v0``.
+"""
+
+from sb3_magaddpg.envs import register_envs
+
+__version__ = "0.1.0"
+
+register_envs()
+
+__all__ = ["__version__"]

@@ -1,0 +1,178 @@
+"""The intersection scenario's configuration: defaults, the paper's driver styles, validation.
+
+Every value the paper leaves open is chosen here and documented in ``docs/environment.md``.
+Overrides are merged recursively into the defaults and validated once; an unknown key or a bad
+value raises a ``ValueError`` that names it.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from typing import Any
+
+TRAFFIC_MODES = ("cav_only", "homogeneous", "heterogeneous")
+
+# Paper Table I (Zhang et al. 2021). The jam distance d0 is a bumper-to-bumper gap; highway-env's
+# IDM measures the gap centre to centre, so DISTANCE_WANTED = d0 + vehicle length.
+DRIVER_STYLES: dict[str, dict[str, float]] = {
+    "aggressive": {"jam_distance": 3.38, "time_headway": 0.86, "max_acceleration": 1.35, "max_deceleration": 2.07},
+    "normal": {"jam_distance": 3.67, "time_headway": 1.14, "max_acceleration": 1.34, "max_deceleration": 2.06},
+    "timid": {"jam_distance": 3.69, "time_headway": 1.27, "max_acceleration": 1.36, "max_deceleration": 1.99},
+}
+
+OBSERVATION_FEATURES = ("presence", "x", "y", "vx", "vy", "cos_h", "sin_h")
+
+
+def default_config() -> dict[str, Any]:
+    """The scenario defaults (highway-env keys where highway-env has one)."""
+    return {
+        # highway-env keys
+        "simulation_frequency": 10,  # [Hz] (highway-env: 15; 10 keeps whole frames per 0.5 s decision)
+        "policy_frequency": 2,  # [Hz] one decision every 0.5 s
+        "duration": 30.0,  # [s] time limit (truncation)
+        "controlled_vehicles": 4,  # one CAV per approach S, W, N, E
+        "screen_width": 600,
+        "screen_height": 600,
+        "centering_position": [0.5, 0.5],
+        "scaling": 4.0,
+        "show_trajectories": False,
+        "render_agent": True,
+        "offscreen_rendering": True,
+        "manual_control": False,
+        "real_time_rendering": False,
+        "neighbour_vehicles_connected_lanes": False,
+        # scenario
+        "lanes": 1,  # lanes per direction on every arm: 1, 2 or 3
+        "traffic": "heterogeneous",  # cav_only | homogeneous | heterogeneous
+        "homogeneous_style": "normal",  # the single HV style of homogeneous traffic
+        "style_probabilities": [1 / 3, 1 / 3, 1 / 3],  # aggressive, normal, timid (heterogeneous)
+        "initial_hv_count": 6,  # HVs placed on the approaches at reset (not in cav_only)
+        "hv_arrival_rate": 0.25,  # [veh/s] Poisson arrivals of new HVs over the whole junction
+        "hv_route_probabilities": [0.5, 0.25, 0.25],  # straight, left, right
+        "hv_speed": [6.0, 9.0],  # [m/s] initial speed range of HVs
+        "hv_desired_speed": 9.0,  # [m/s] IDM desired speed v0
+        "yield_horizon": 3.0,  # [s] T_h: HVs predict others at constant speed this far ahead
+        "max_vehicles": 40,  # no new HV arrives while this many vehicles are on the road
+        # CAVs
+        "cav_spawn_distance": [25.0, 50.0],  # [m] distance before the junction box at reset
+        "cav_speed": [4.0, 8.0],  # [m/s] initial speed range
+        "cav_max_acceleration": 3.0,  # [m/s^2] a_max: action +-1 maps to +-a_max
+        "cav_max_speed": 12.0,  # [m/s]
+        "arrival_distance": 25.0,  # [m] along the exit lane: the CAV has arrived
+        # observation
+        "perception_range": 60.0,  # [m] L: HVs farther than this from the ego are not observed
+        "vehicles_count": 15,  # observation rows: ego, the 3 other CAVs, up to 11 HVs
+        "observation_frame": "approach",  # approach: every CAV sees the junction as if coming from S
+        "features_range": {"x": [-100.0, 100.0], "y": [-100.0, 100.0], "vx": [-20.0, 20.0], "vy": [-20.0, 20.0]},
+        # reward (paper section III-B, Table II)
+        "collision_reward": -10.0,  # r_c
+        "arrived_reward": 5.0,  # r_a
+        "efficiency_reward": 0.5,  # C_e: r_e = C_e * clip((v - v_min) / (v_max - v_min), 0, 1)
+        "reward_speed_range": [3.0, 9.0],  # [v_min, v_max]
+        "reward_weights": {"collision": 1.0, "efficiency": 1.0, "arrival": 1.0},  # w_c, w_e, w_a
+    }
+
+
+_NUMBER = (int, float)
+
+
+def _check_range(name: str, value: Any, low: float | None = None, high: float | None = None) -> None:
+    if isinstance(value, bool) or not isinstance(value, _NUMBER) or not math.isfinite(value):
+        raise ValueError(f"config[{name!r}] must be a finite number, got {value!r}")
+    if low is not None and value < low:
+        raise ValueError(f"config[{name!r}] must be >= {low}, got {value!r}")
+    if high is not None and value > high:
+        raise ValueError(f"config[{name!r}] must be <= {high}, got {value!r}")
+
+
+def _check_interval(name: str, value: Any, low: float = 0.0) -> None:
+    if not isinstance(value, list | tuple) or len(value) != 2:
+        raise ValueError(f"config[{name!r}] must be a pair [low, high], got {value!r}")
+    for bound in value:
+        _check_range(name, bound, low)
+    if value[0] > value[1]:
+        raise ValueError(f"config[{name!r}] must have low <= high, got {value!r}")
+
+
+def _check_probabilities(name: str, value: Any, size: int) -> None:
+    if not isinstance(value, list | tuple) or len(value) != size:
+        raise ValueError(f"config[{name!r}] must be a list of {size} probabilities, got {value!r}")
+    for p in value:
+        _check_range(name, p, 0.0)
+    if abs(sum(value) - 1.0) > 1e-6:
+        raise ValueError(f"config[{name!r}] must sum to 1, got {value!r}")
+
+
+def merge_config(base: dict[str, Any], overrides: dict[str, Any] | None, path: str = "") -> dict[str, Any]:
+    """Recursively merge ``overrides`` into a copy of ``base``; unknown keys raise ``ValueError``."""
+    merged = copy.deepcopy(base)
+    for key, value in (overrides or {}).items():
+        name = f"{path}{key}"
+        if key not in merged:
+            known = ", ".join(sorted(merged))
+            raise ValueError(f"unknown config key {name!r}; known keys: {known}")
+        if isinstance(merged[key], dict) and key != "features_range":
+            if not isinstance(value, dict):
+                raise ValueError(f"config[{name!r}] must be a dict, got {value!r}")
+            merged[key] = merge_config(merged[key], value, path=f"{name}.")
+        else:
+            merged[key] = copy.deepcopy(value)
+    return merged
+
+
+def validate_config(config: dict[str, Any]) -> dict[str, Any]:
+    """Check every value; return the config unchanged or raise ``ValueError`` naming the bad key."""
+    if config["lanes"] not in (1, 2, 3) or isinstance(config["lanes"], bool):
+        raise ValueError(f"config['lanes'] must be 1, 2 or 3, got {config['lanes']!r}")
+    if config["traffic"] not in TRAFFIC_MODES:
+        raise ValueError(f"config['traffic'] must be one of {TRAFFIC_MODES}, got {config['traffic']!r}")
+    if config["homogeneous_style"] not in DRIVER_STYLES:
+        raise ValueError(
+            f"config['homogeneous_style'] must be one of {tuple(DRIVER_STYLES)}, got {config['homogeneous_style']!r}"
+        )
+    if config["controlled_vehicles"] != 4:
+        raise ValueError(
+            f"config['controlled_vehicles'] must be 4 (one CAV per approach), got {config['controlled_vehicles']!r}")
+    for key in ("simulation_frequency", "policy_frequency"):
+        if not isinstance(config[key], int) or isinstance(config[key], bool) or config[key] < 1:
+            raise ValueError(f"config[{key!r}] must be a positive integer, got {config[key]!r}")
+    if config["simulation_frequency"] % config["policy_frequency"]:
+        raise ValueError("config['simulation_frequency'] must be a multiple of config['policy_frequency']")
+    for key in ("duration", "cav_max_acceleration", "cav_max_speed", "perception_range", "hv_desired_speed"):
+        _check_range(key, config[key], 1e-6)
+    for key in ("hv_arrival_rate", "yield_horizon", "arrival_distance", "efficiency_reward", "arrived_reward"):
+        _check_range(key, config[key], 0.0)
+    _check_range("collision_reward", config["collision_reward"])
+    for key in ("initial_hv_count", "max_vehicles", "vehicles_count"):
+        if not isinstance(config[key], int) or isinstance(config[key], bool) or config[key] < 0:
+            raise ValueError(f"config[{key!r}] must be a non-negative integer, got {config[key]!r}")
+    if config["vehicles_count"] < config["controlled_vehicles"]:
+        raise ValueError("config['vehicles_count'] must be at least the number of CAVs (4)")
+    if config["arrival_distance"] > 95.0:
+        raise ValueError(
+            f"config['arrival_distance'] must be <= 95 m (exit lanes are 100 m), got {config['arrival_distance']!r}")
+    for key in ("hv_speed", "cav_speed", "reward_speed_range"):
+        _check_interval(key, config[key])
+    _check_interval("cav_spawn_distance", config["cav_spawn_distance"])
+    if config["cav_spawn_distance"][1] > 95.0:
+        raise ValueError("config['cav_spawn_distance'] must lie within the 100 m approach lanes (<= 95)")
+    if config["reward_speed_range"][0] >= config["reward_speed_range"][1]:
+        raise ValueError("config['reward_speed_range'] must have v_min < v_max")
+    _check_probabilities("style_probabilities", config["style_probabilities"], 3)
+    _check_probabilities("hv_route_probabilities", config["hv_route_probabilities"], 3)
+    if config["observation_frame"] not in ("approach", "world"):
+        raise ValueError(
+            f"config['observation_frame'] must be 'approach' or 'world', got {config['observation_frame']!r}")
+    for key in ("collision", "efficiency", "arrival"):
+        _check_range(f"reward_weights.{key}", config["reward_weights"][key])
+    for key in ("x", "y", "vx", "vy"):
+        if key not in config["features_range"]:
+            raise ValueError(f"config['features_range'] needs the key {key!r}")
+        _check_interval(f"features_range.{key}", config["features_range"][key], low=-math.inf)
+    return config
+
+
+def make_config(overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Defaults merged with ``overrides`` and validated."""
+    return validate_config(merge_config(default_config(), overrides))

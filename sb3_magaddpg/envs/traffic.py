@@ -1,0 +1,211 @@
+"""The junction's road: highway-env's ``Road`` with array code on the hot paths.
+
+- ``neighbour_vehicles`` (IDM leader/follower search) projects all vehicles onto a lane at once;
+- collisions are pre-checked with one distance matrix, the exact polygon test runs on close pairs only;
+- yielding (highway-env's ``RegulatedRoad`` rule) predicts every vehicle along its route at constant
+  speed for ``yield_horizon`` seconds with array geometry instead of deep copies of the road.
+
+The yielding rule keeps its meaning: twice a second, for every pair of vehicles whose constant-speed
+predictions come within a vehicle length and whose (1.5 L x 0.9 W) rectangles overlap at the same
+time, the vehicle of lower lane priority (or, at equal priority, the one behind) yields: an HV's
+target speed becomes 0 until the next check. CAVs never yield: their agent decides.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from highway_env.road.road import LaneIndex, Road, RoadNetwork
+from highway_env.vehicle.kinematics import Vehicle
+
+from sb3_magaddpg.envs.geometry import (
+    lane_headings,
+    lane_local_coordinates,
+    lane_positions,
+    on_lane_mask,
+    polygons,
+    rectangles_intersect,
+)
+
+
+def route_ahead(vehicle: Vehicle) -> list[LaneIndex]:
+    """The lanes a vehicle will drive, starting with its current lane, with every lane id resolved."""
+    graph = vehicle.road.network.graph
+    current = vehicle.lane_index
+    path = [current]
+    route = list(getattr(vehicle, "route", None) or [])
+    start = next((k + 1 for k, index in enumerate(route) if index[:2] == current[:2]), 0)
+    lane_id = current[2]
+    for _from, _to, _id in route[start:]:
+        if _from != path[-1][1]:
+            break
+        n = len(graph[_from][_to])
+        if _id is None:
+            _id = lane_id if lane_id < n else 0
+        path.append((_from, _to, _id))
+        lane_id = _id
+    return path
+
+
+def positions_along_route(vehicle: Vehicle, distances: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """World positions (K, 2) and headings (K,) at ``distances`` (K,) metres ahead along the route.
+
+    Past the end of the route the last lane is extended, as highway-env's
+    ``position_heading_along_route`` does.
+    """
+    network = vehicle.road.network
+    lanes = [network.get_lane(index) for index in route_ahead(vehicle)]
+    s = lane_local_coordinates(lanes[0], vehicle.position)[0][0] + np.asarray(distances, dtype=float)
+    positions = np.empty((s.size, 2))
+    headings = np.empty(s.size)
+    remaining = np.ones(s.size, dtype=bool)
+    for k, lane in enumerate(lanes):
+        here = remaining & (s <= lane.length) if k < len(lanes) - 1 else remaining
+        if here.any():
+            positions[here] = lane_positions(lane, s[here])
+            headings[here] = lane_headings(lane, s[here])
+        remaining &= ~here
+        s = s - lane.length
+        if not remaining.any():
+            break
+    return positions, headings
+
+
+class IntersectionRoad(Road):
+    """A road whose per-frame work (neighbour search, collisions, yielding) is done with arrays.
+
+    :param network: the road network
+    :param np_random: the env's random generator
+    :param record_history: keep past states for rendering trajectories
+    :param yield_horizon: T_h, how far ahead [s] HVs predict the others at constant speed
+    :param regulation_frequency: how often [Hz] the yielding rule runs (highway-env: 2 Hz)
+    """
+
+    PREDICTION_STEP = 0.25  # [s] as highway-env's RegulatedRoad.is_conflict_possible
+
+    def __init__(self, network: RoadNetwork, np_random: np.random.Generator, record_history: bool = False,
+                 yield_horizon: float = 3.0, regulation_frequency: int = 2) -> None:
+        super().__init__(network=network, vehicles=[], np_random=np_random, record_history=record_history)
+        self.yield_horizon = yield_horizon
+        self.regulation_frequency = regulation_frequency
+        self.steps = 0
+        self._positions: np.ndarray | None = None
+        self._projections: dict[LaneIndex, tuple[np.ndarray, np.ndarray]] = {}
+        self._index: dict[int, int] = {}
+
+    # -- per-frame cache of positions ------------------------------------------------------------
+    def _invalidate(self) -> None:
+        self._positions = None
+        self._projections = {}
+
+    def _ensure_positions(self) -> np.ndarray:
+        if self._positions is None or len(self._positions) != len(self.vehicles):
+            self._positions = np.array([v.position for v in self.vehicles], dtype=float).reshape(-1, 2)
+            self._index = {id(v): k for k, v in enumerate(self.vehicles)}
+            self._projections = {}
+        return self._positions
+
+    def _projection(self, lane_index: LaneIndex) -> tuple[np.ndarray, np.ndarray]:
+        if lane_index not in self._projections:
+            lane = self.network.get_lane(lane_index)
+            s, lat = lane_local_coordinates(lane, self._ensure_positions())
+            self._projections[lane_index] = (s, on_lane_mask(lane, s, lat, margin=1.0))
+        return self._projections[lane_index]
+
+    def act(self) -> None:
+        self._invalidate()
+        for vehicle in self.vehicles:
+            vehicle.act()
+
+    def neighbour_vehicles(
+        self, vehicle: Vehicle, lane_index: LaneIndex = None
+    ) -> tuple[Vehicle | None, Vehicle | None]:
+        """The vehicles just ahead of and just behind ``vehicle``, projected on ``lane_index`` (its lane by default)."""
+        lane_index = lane_index or vehicle.lane_index
+        if not lane_index or vehicle is None:
+            return None, None
+        s_all, mask = self._projection(lane_index)
+        k = self._index.get(id(vehicle))
+        if k is None or self.vehicles[k] is not vehicle:
+            s = self.network.get_lane(lane_index).local_coordinates(vehicle.position)[0]
+        else:
+            s = s_all[k]
+            mask = mask.copy()
+            mask[k] = False
+        front = mask & (s_all >= s)
+        rear = mask & (s_all < s)
+        v_front = self.vehicles[int(np.flatnonzero(front)[np.argmin(s_all[front])])] if front.any() else None
+        v_rear = self.vehicles[int(np.flatnonzero(rear)[np.argmax(s_all[rear])])] if rear.any() else None
+        return v_front, v_rear
+
+    def step(self, dt: float) -> None:
+        self.steps += 1
+        if self.regulation_frequency and self.steps % max(1, int(1 / dt / self.regulation_frequency)) == 0:
+            self.enforce_road_rules()
+        for vehicle in self.vehicles:
+            vehicle.step(dt)
+        self._invalidate()
+        self._handle_collisions(dt)
+
+    def _handle_collisions(self, dt: float) -> None:
+        n = len(self.vehicles)
+        if n < 2:
+            return
+        positions = self._ensure_positions()
+        diagonals = np.array([v.diagonal for v in self.vehicles])
+        speeds = np.array([v.speed for v in self.vehicles])
+        distance = np.linalg.norm(positions[:, None, :] - positions[None, :, :], axis=-1)
+        reach = (diagonals[:, None] + diagonals[None, :]) / 2 + speeds[:, None] * dt
+        close_i, close_j = np.nonzero(np.triu(distance <= reach, k=1))
+        for i, j in zip(close_i.tolist(), close_j.tolist(), strict=True):
+            self.vehicles[i].handle_collisions(self.vehicles[j], dt)
+
+    # -- yielding ---------------------------------------------------------------------------------
+    def predict_constant_speed(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Every vehicle's positions (N, K, 2) and headings (N, K) at ``times`` along its route, at constant speed."""
+        n, k = len(self.vehicles), len(times)
+        positions, headings = np.empty((n, k, 2)), np.empty((n, k))
+        for i, vehicle in enumerate(self.vehicles):
+            positions[i], headings[i] = positions_along_route(vehicle, vehicle.speed * times)
+        return positions, headings
+
+    def conflicting_pairs(self) -> list[tuple[int, int]]:
+        """Pairs (i < j) of vehicles whose constant-speed predictions overlap within the yield horizon."""
+        n = len(self.vehicles)
+        if n < 2:
+            return []
+        times = np.arange(self.PREDICTION_STEP, self.yield_horizon, self.PREDICTION_STEP)
+        if times.size == 0:
+            return []
+        positions, headings = self.predict_constant_speed(times)
+        length = Vehicle.LENGTH
+        gaps = np.linalg.norm(positions[:, None] - positions[None, :], axis=-1)  # (N, N, K)
+        upper = np.triu(np.ones((n, n), dtype=bool), k=1)[..., None]
+        cand_i, cand_j, cand_t = np.nonzero((gaps <= length) & upper)
+        if cand_i.size == 0:
+            return []
+        rect_i = polygons(positions[cand_i, cand_t], headings[cand_i, cand_t], 1.5 * length, 0.9 * Vehicle.WIDTH)
+        rect_j = polygons(positions[cand_j, cand_t], headings[cand_j, cand_t], 1.5 * length, 0.9 * Vehicle.WIDTH)
+        hit = rectangles_intersect(rect_i, rect_j)
+        return sorted({(int(i), int(j)) for i, j in zip(cand_i[hit], cand_j[hit], strict=True)})
+
+    @staticmethod
+    def yielding_vehicle(v1: Vehicle, v2: Vehicle) -> Vehicle:
+        """Who yields: the lower lane priority, or at equal priority the vehicle behind (highway-env's rule)."""
+        if v1.lane.priority > v2.lane.priority:
+            return v2
+        if v1.lane.priority < v2.lane.priority:
+            return v1
+        return v1 if v1.front_distance_to(v2) > v2.front_distance_to(v1) else v2
+
+    def enforce_road_rules(self) -> None:
+        """Release the HVs that yielded at the last check, then make the HVs in new conflicts yield."""
+        for vehicle in self.vehicles:
+            if getattr(vehicle, "is_yielding", False):
+                vehicle.target_speed = vehicle.desired_speed
+                vehicle.is_yielding = False
+        for i, j in self.conflicting_pairs():
+            yielding = self.yielding_vehicle(self.vehicles[i], self.vehicles[j])
+            if getattr(yielding, "YIELDS", False) and not yielding.crashed:
+                yielding.target_speed = 0.0
+                yielding.is_yielding = True
+                yielding.yield_timer = 0

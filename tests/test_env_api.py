@@ -1,0 +1,166 @@
+"""The intersection env's interfaces: PettingZoo API, gymnasium ids, VecEnv factory, errors."""
+
+import gymnasium
+import numpy as np
+import pytest
+from pettingzoo.test import parallel_api_test
+
+import sb3_magaddpg  # noqa: F401  (registers the ids)
+from sb3_magaddpg.envs import SCENARIOS, make_parallel_env, make_vec_env
+
+
+@pytest.mark.parametrize(("traffic", "lanes"), [("cav_only", 1), ("homogeneous", 1), ("heterogeneous", 1),
+                                                ("heterogeneous", 2), ("heterogeneous", 3), ("homogeneous", 3)])
+def test_parallel_api(traffic, lanes):
+    parallel_api_test(make_parallel_env(traffic=traffic, lanes=lanes, seed=0), num_cycles=60)
+
+
+def test_agents_and_spaces():
+    env = make_parallel_env(seed=0)
+    assert env.possible_agents == ["cav_0", "cav_1", "cav_2", "cav_3"]
+    assert env.action_space("cav_0").shape == (1,)
+    assert env.observation_space("cav_0").shape == (15, 7)
+    unwrapped = env.unwrapped
+    assert unwrapped.config["policy_frequency"] == 2
+    assert len(unwrapped.controlled_vehicles) == 4
+    assert all(cav in unwrapped.road.vehicles for cav in unwrapped.controlled_vehicles)
+
+
+@pytest.mark.parametrize("env_id", list(SCENARIOS))
+def test_gymnasium_ids(env_id):
+    env = gymnasium.make(env_id)
+    obs, info = env.reset(seed=0)
+    assert obs.shape == (4, 15, 7)
+    obs, reward, terminated, truncated, info = env.step(np.zeros((4, 1), dtype=np.float32))
+    assert env.observation_space.contains(obs)
+    assert len(info["agents"]) == 4
+    assert env.unwrapped.config["lanes"] == SCENARIOS[env_id]["lanes"]
+    assert env.unwrapped.config["traffic"] == SCENARIOS[env_id]["traffic"]
+
+
+def test_row_ids_identify_vehicles():
+    env = make_parallel_env(seed=3, initial_hv_count=10)
+    road_ids = {v.vehicle_id for v in env.unwrapped.road.vehicles}
+    cav_ids = env.unwrapped.cav_ids
+    for k, agent in enumerate(env.agents):
+        ids = env.row_ids(agent)
+        assert ids[0] == cav_ids[k]
+        assert list(ids[1:4]) == [cav_ids[(k + j) % 4] for j in (1, 2, 3)]
+        present = ids[ids >= 0]
+        assert set(present.tolist()) <= road_ids
+        obs = env.unwrapped.observe().matrices[k]
+        np.testing.assert_array_equal(obs[:, 0] == 1.0, ids >= 0)
+
+
+def _run(seed, steps=30):
+    env = make_parallel_env(seed=seed)
+    rng = np.random.default_rng(0)
+    trace = []
+    for _ in range(steps):
+        if not env.agents:
+            env.reset()
+        actions = {a: rng.uniform(-1, 1, 1).astype(np.float32) for a in env.agents}
+        obs, rewards, *_ = env.step(actions)
+        trace.append((sorted(rewards.items()), [o.copy() for _, o in sorted(obs.items())]))
+    return trace
+
+
+def test_same_seed_same_episode():
+    a, b, c = _run(7), _run(7), _run(8)
+    for (ra, oa), (rb, ob) in zip(a, b, strict=True):
+        assert ra == rb
+        for x, y in zip(oa, ob, strict=True):
+            np.testing.assert_array_equal(x, y)
+    assert any(ra != rc for (ra, _), (rc, _) in zip(a, c, strict=True))
+
+
+@pytest.mark.parametrize(("overrides", "word"), [
+    ({"lanes": 4}, "lanes"),
+    ({"traffic": "rush_hour"}, "traffic"),
+    ({"hv_arrival_rate": -0.1}, "hv_arrival_rate"),
+    ({"initial_hv_count": -2}, "initial_hv_count"),
+    ({"no_such_key": 1}, "no_such_key"),
+    ({"reward_weights": {"comfort": 1.0}}, "reward_weights.comfort"),
+    ({"homogeneous_style": "sleepy"}, "homogeneous_style"),
+    ({"duration": float("nan")}, "duration"),
+])
+def test_bad_config_names_the_key(overrides, word):
+    kwargs = {"traffic": overrides.pop("traffic", "heterogeneous"), "lanes": overrides.pop("lanes", 1)}
+    with pytest.raises(ValueError, match=word):
+        make_parallel_env(**kwargs, **overrides)
+
+
+def test_bad_actions():
+    env = gymnasium.make("sb3_magaddpg/Intersection-CAVOnly-v0")
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="NaN"):
+        env.step(np.array([[np.nan], [0.0], [0.0], [0.0]]))
+    with pytest.raises(ValueError, match="shape"):
+        env.step(np.zeros((3, 1)))
+    penv = make_parallel_env(seed=0)
+    with pytest.raises(ValueError, match="shape"):
+        penv.step({a: np.zeros(2, dtype=np.float32) for a in penv.agents})
+    with pytest.raises(ValueError, match="unknown agents"):
+        penv.step({"cav_9": np.zeros(1, dtype=np.float32)})
+
+
+def test_out_of_range_actions_are_clipped():
+    env = make_parallel_env(traffic="cav_only", seed=0)
+    speeds = [cav.speed for cav in env.unwrapped.controlled_vehicles]
+    _, _, _, _, infos = env.step({a: np.array([5.0], dtype=np.float32) for a in env.agents})
+    for k, agent in enumerate(env.possible_agents):
+        assert infos[agent]["executed_action"][0] == 1.0
+        # full throttle for 0.5 s at a_max = 3 m/s^2 (capped by the max speed)
+        assert infos[agent]["speed"] == pytest.approx(min(speeds[k] + 1.5, 12.0), abs=1e-6)
+
+
+def test_no_reversing():
+    env = make_parallel_env(traffic="cav_only", seed=0)
+    for _ in range(8):
+        _, _, _, _, infos = env.step({a: np.array([-1.0], dtype=np.float32) for a in env.agents})
+    assert all(info["speed"] == pytest.approx(0.0, abs=1e-9) for info in infos.values())
+
+
+def test_vec_env_slots_seeding_and_episode_ends():
+    def rollout(seed):
+        venv = make_vec_env("sb3_magaddpg/Intersection-Heterogeneous-v0", n_envs=2, seed=seed)
+        assert venv.num_envs == 8
+        obs = venv.reset()
+        rng = np.random.default_rng(1)
+        first = obs.copy()
+        ends = np.zeros(8, dtype=int)
+        done_this_episode = np.zeros(8, dtype=bool)
+        episodes = 0
+        for _ in range(150):
+            obs, _, dones, infos = venv.step(rng.uniform(-0.2, 1, (8, 1)).astype(np.float32))
+            ends += dones
+            for i, (done, info) in enumerate(zip(dones, infos, strict=True)):
+                if done:
+                    assert info["active"] and "episode" in info
+                    assert info["crashed"] or info["arrived"] or info["TimeLimit.truncated"]
+                    assert not done_this_episode[i], "an agent reported two episode ends in one episode"
+                    done_this_episode[i] = True
+                elif not info["active"] and "success" not in info:
+                    assert done_this_episode[i] and not obs[i].any()  # padding after the agent finished
+            for copy_ in range(2):
+                block = slice(4 * copy_, 4 * copy_ + 4)
+                if "success" in infos[4 * copy_]:
+                    assert all("success" in info for info in infos[block])
+                    assert done_this_episode[block].all()
+                    done_this_episode[block] = False
+                    episodes += 1
+        assert episodes >= 4
+        return first, ends
+
+    first, ends = rollout(11)
+    first_again, ends_again = rollout(11)
+    np.testing.assert_array_equal(first, first_again)
+    np.testing.assert_array_equal(ends, ends_again)
+    assert not np.array_equal(first[:4], first[4:])  # copies are seeded apart
+
+
+def test_render_rgb_array_headless():
+    env = make_parallel_env(seed=0, render_mode="rgb_array")
+    frame = env.render()
+    assert frame.shape == (600, 600, 3)
+    assert frame.std() > 5  # not a blank frame

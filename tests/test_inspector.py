@@ -144,6 +144,25 @@ def test_proposed_mode_makes_the_higher_ranked_cav_react_to_the_lower_ranked_pla
     assert not result.corrected[1]  # CAV 0's corrected plan already removed the conflict
 
 
+def test_yield_mode_the_higher_ranked_cav_reacts_when_the_lower_ranked_cannot_stop():
+    # CAV 1 (lower ranked) is 6 m before the crossing at 9 m/s: even full braking does not keep it out
+    scene = scene_of([straight((-12, 0), (1, 0)), straight((0, -6), (0, 1))], [8.0, 9.0])
+    result = inspect(np.array([0.0, 0.0]), np.array([0, 1]), np.array([0, 1]), scene)
+    assert result.corrected[0] and result.actions[0] < 0 and result.ci_after[0] == 0
+    assert not result.corrected[1]
+
+
+def test_degenerate_inputs():
+    empty = inspect(np.zeros(0), np.zeros(0, int), np.zeros(0, int), crossing_scene())
+    assert empty.actions.shape == (0,) and empty.plans.shape == (0, 5, 2)
+    alone = inspect(np.array([0.2]), np.array([0]), np.array([0]), Scene(np.zeros((1, 1, 2)), np.zeros((1, 1)), [3.0]))
+    assert alone.actions.tolist() == [0.2]
+    with pytest.raises(ValueError, match="permutation"):
+        inspect(np.zeros(2), np.array([0, 1]), np.array([0, 0]), crossing_scene())
+    with pytest.raises(ValueError, match="path_s"):
+        Scene(np.zeros((2, 3, 2)), np.zeros((2, 4)), [1.0, 2.0])
+
+
 def test_no_conflict_no_change():
     # side by side in adjacent lanes (centres 4 m apart) and a CAV far away: nothing to correct
     scene = scene_of([straight((0, 0), (1, 0)), straight((0, 4), (1, 0)), straight((0, 100), (-1, 0))], [9, 9, 9])

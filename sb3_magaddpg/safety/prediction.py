@@ -73,7 +73,7 @@ def path_points(path_xy: np.ndarray, path_s: np.ndarray, s: np.ndarray) -> np.nd
     path_s = np.asarray(path_s, dtype=float)
     s = np.asarray(s, dtype=float)
     n, p = path_s.shape
-    flat = s.reshape(n, -1)
+    flat = s.reshape(n, int(np.prod(s.shape[1:], dtype=int)))
     if p == 1:
         return np.broadcast_to(path_xy[:, None, 0, :], (*flat.shape, 2)).reshape(*s.shape, 2).copy()
     valid = np.diff(path_s, axis=1) > _EPS  # (N, P-1) non-degenerate segments

@@ -58,8 +58,8 @@ def test_rollout_equals_a_scalar_loop():
     for n in range(6):
         v, s, h = v0[n], 0.0, (7 / 15) / 7
         for k in range(35):
-            v = min(max(v + acc[n] * h, 0.0), 9.0)
             s += v * h
+            v = min(max(v + acc[n] * h, 0.0), 9.0)
             assert got[n, k] == pytest.approx(s)
 
 
@@ -82,8 +82,8 @@ def _scalar_idm_rollout(v, p, gap0, vl, dt, horizon, substeps, vmax=40.0, bound=
         if np.isfinite(gap0):
             d_star = max(0.0, p[4] + v * p[3] + v * (v - vl) / (2 * np.sqrt(p[1] * p[2])))
             acc -= p[1] * (d_star / max(gap0 + vl * k * h - s, 1e-3)) ** 2
-        v = min(max(v + min(max(acc, -bound), bound) * h, 0.0), vmax)
         s += v * h
+        v = min(max(v + min(max(acc, -bound), bound) * h, 0.0), vmax)
         out.append(s)
     return np.array(out)
 

@@ -5,8 +5,11 @@ so a vehicle's future is its path ahead plus a longitudinal speed profile. The p
 therefore 1-D along the path, with the same speed update as the kinematic model (paper eq. 3):
 
     for each of the ``horizon * substeps`` sub-steps of length ``h = dt / substeps``:
-        v <- clip(v + acc * h, 0, speed_max)
         s <- s + v * h
+        v <- clip(v + acc * h, 0, speed_max)
+
+(explicit Euler, position first, as highway-env's ``Vehicle.step``; the env's CAV cuts its command
+so that the speed stays in [0, max_speed], which is the clip above).
 
 ``dt`` is the policy step (the env's decision period; 0.5 s -> a 2.5 s horizon for T = 5) and
 ``substeps`` the number of simulation frames per policy step (the env holds the action for the
@@ -116,8 +119,8 @@ def rollout_constant_accel(
     s = np.zeros(v.shape)
     out = np.empty((*v.shape, horizon * substeps))
     for k in range(horizon * substeps):
-        v = np.clip(v + a * h, 0.0, speed_max)
         s = s + v * h
+        v = np.clip(v + a * h, 0.0, speed_max)
         out[..., k] = s
     return out
 
@@ -189,7 +192,7 @@ def rollout_idm(
     for k in range(horizon * substeps):
         gap = gap0 + v_lead * (k * h) - s
         acc = idm_acceleration(v, gap, v_lead, idm, accel_bound)
-        v = np.clip(v + acc * h, 0.0, speed_max)
         s = s + v * h
+        v = np.clip(v + acc * h, 0.0, speed_max)
         out[..., k] = s
     return out

@@ -1,0 +1,118 @@
+"""Attention-MADDPG (section V-B baseline) and MA-GA-DDPG (Alg. 3): MADDPG with an ego-attention actor."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, ClassVar, Protocol, TypeVar
+
+import numpy as np
+import torch as th
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import MaybeCallback
+
+from sb3_magaddpg.common.attention import EgoAttentionExtractor
+from sb3_magaddpg.maddpg.maddpg import MADDPG
+from sb3_magaddpg.maddpg.policies import AttentionMADDPGPolicy
+
+SelfAttentionMADDPG = TypeVar("SelfAttentionMADDPG", bound="AttentionMADDPG")
+AttentionFn = Callable[[np.ndarray], np.ndarray]
+
+
+class AttentionMADDPG(MADDPG):
+    """MADDPG whose shared actor (and the critic's per-agent features) is the ego-attention network.
+
+    Same algorithm and defaults as :class:`MADDPG`; the default policy is
+    :class:`~sb3_magaddpg.maddpg.policies.AttentionMADDPGPolicy` (encoder 64x64, 2 heads, feature size
+    128, decoder 64x64). Observations must be ``(n_vehicles, n_features)`` matrices, ego row first,
+    presence in column 0. :meth:`attention_weights` gives the live actor's attention for observations.
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
+        "MlpPolicy": AttentionMADDPGPolicy,
+        "AttentionPolicy": AttentionMADDPGPolicy,
+    }
+
+    @property
+    def attention_extractor(self) -> EgoAttentionExtractor:
+        """The live actor's ego-attention features extractor."""
+        extractor = self.actor.features_extractor
+        if not isinstance(extractor, EgoAttentionExtractor):
+            raise TypeError(f"the actor's features extractor is a {type(extractor).__name__}, not attention")
+        return extractor
+
+    def attention_weights(self, observations: np.ndarray) -> np.ndarray:
+        """The actor's attention of each agent over its observed vehicles (heads averaged, rows sum to 1).
+
+        :param observations: ``(n_vehicles, n_features)`` or a batch ``(n, n_vehicles, n_features)``
+        :return: ``(n_vehicles,)`` or ``(n, n_vehicles)``
+        """
+        single = np.ndim(observations) == 2
+        batch = np.asarray(observations, dtype=np.float32)
+        batch = batch[None] if single else batch
+        extractor = self.attention_extractor
+        with th.no_grad():
+            extractor(th.as_tensor(batch, device=self.device))
+        assert extractor.attention is not None
+        weights = extractor.attention.cpu().numpy()
+        return weights[0] if single else weights
+
+    def learn(
+        self: SelfAttentionMADDPG,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 4,
+        tb_log_name: str = "AttentionMADDPG",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfAttentionMADDPG:
+        return super().learn(
+            total_timesteps, callback, log_interval, tb_log_name, reset_num_timesteps, progress_bar
+        )
+
+
+class AttentionConsumer(Protocol):
+    """What :class:`MAGADDPG` attaches itself to: e.g. the safety inspector wrapper (game prior, Alg. 1-2)."""
+
+    def set_attention_source(self, attention_fn: AttentionFn) -> None:
+        """Receive the function giving the live actor's attention weights for observations."""
+
+
+class MAGADDPG(AttentionMADDPG):
+    """MA-GA-DDPG (Algorithm 3): Attention-MADDPG whose attention feeds the game prior and safety inspector.
+
+    The inspector lives in the environment (a wrapper that corrects the actions and reports them in
+    ``info["executed_action"]``, which the buffer stores, Alg. 3 line 11). It needs the live actor's
+    attention weights ``At_i`` (Alg. 1): pass it as ``safety_wrapper`` (anything with
+    ``set_attention_source(fn)``, see :class:`AttentionConsumer`) and the model hands it
+    :meth:`attention_weights` when built. Without it, MAGADDPG trains exactly as :class:`AttentionMADDPG`.
+
+    :param safety_wrapper: the attention consumer to attach, or ``None``
+    The other parameters are :class:`MADDPG`'s.
+    """
+
+    def __init__(self, *args: Any, safety_wrapper: AttentionConsumer | None = None, **kwargs: Any) -> None:
+        self.safety_wrapper = safety_wrapper
+        super().__init__(*args, **kwargs)
+        self.attach_safety_wrapper(safety_wrapper)
+
+    def attach_safety_wrapper(self, safety_wrapper: AttentionConsumer | None) -> None:
+        """Attach (or replace) the attention consumer; ``None`` detaches nothing and attaches nothing."""
+        self.safety_wrapper = safety_wrapper
+        if safety_wrapper is not None:
+            safety_wrapper.set_attention_source(self.attention_weights)
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "safety_wrapper"]
+
+    def learn(
+        self: SelfAttentionMADDPG,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 4,
+        tb_log_name: str = "MAGADDPG",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfAttentionMADDPG:
+        return super().learn(
+            total_timesteps, callback, log_interval, tb_log_name, reset_num_timesteps, progress_bar
+        )

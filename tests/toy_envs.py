@@ -162,3 +162,63 @@ class SpeakerListenerEnv(ParallelEnv):
 
     def close(self) -> None:
         return None
+
+
+class VehicleMatrixEnv(ParallelEnv):
+    """Agents observe random ``(n_vehicles, 7)`` matrices shaped like the intersection's (presence first).
+
+    Ego row first, a random number of present vehicles, empty rows zero. Reward ``-action^2``; the episode
+    is truncated after ``max_steps``. For attention-policy plumbing tests (save/load, hooks), not learning.
+
+    :param n_agents: number of agents
+    :param n_vehicles: observation rows
+    :param max_steps: time limit
+    """
+
+    metadata = {"name": "vehicle_matrix_v0"}
+    render_mode = None
+
+    def __init__(self, n_agents: int = 2, n_vehicles: int = 6, max_steps: int = 4) -> None:
+        self.possible_agents = [f"cav_{k}" for k in range(n_agents)]
+        self.agents: list[str] = []
+        self.n_vehicles = n_vehicles
+        self.max_steps = max_steps
+        self._rng = np.random.default_rng()
+        self._t = 0
+
+    def observation_space(self, agent: str) -> gymnasium.Space:
+        return spaces.Box(-1.0, 1.0, shape=(self.n_vehicles, 7), dtype=np.float32)
+
+    def action_space(self, agent: str) -> gymnasium.Space:
+        return spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+
+    def _matrix(self) -> np.ndarray:
+        obs = self._rng.uniform(-1, 1, size=(self.n_vehicles, 7)).astype(np.float32)
+        present = int(self._rng.integers(1, self.n_vehicles + 1))
+        obs[:, 0] = np.arange(self.n_vehicles) < present
+        obs[present:] = 0.0
+        return obs
+
+    def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        self.agents = list(self.possible_agents)
+        self._t = 0
+        return {a: self._matrix() for a in self.agents}, {a: {} for a in self.agents}
+
+    def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
+        self._t += 1
+        over = self._t >= self.max_steps
+        agents = list(self.agents)
+        rewards = {a: -float(np.square(actions[a]).sum()) for a in agents}
+        infos: dict[str, dict] = {a: {} for a in agents}
+        if over:
+            self.agents = []
+        return ({a: self._matrix() for a in agents}, rewards, dict.fromkeys(agents, False),
+                dict.fromkeys(agents, over), infos)
+
+    def render(self) -> None:
+        return None
+
+    def close(self) -> None:
+        return None

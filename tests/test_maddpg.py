@@ -1,0 +1,132 @@
+"""MADDPG family: centralized critic shapes, training steps, save/load with the buffer, resume, hook."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch as th
+
+from sb3_magaddpg import MADDPG, MAGADDPG, AttentionMADDPG
+from sb3_magaddpg.envs.vec_env import parallel_env_to_vec_env
+from sb3_magaddpg.maddpg import CentralizedCritic
+from tests.toy_envs import StampEnv, VehicleMatrixEnv
+
+ALGOS = [MADDPG, AttentionMADDPG, MAGADDPG]
+
+
+def vehicle_env(n_envs: int = 2):
+    return parallel_env_to_vec_env(lambda: VehicleMatrixEnv(n_agents=2, n_vehicles=6), n_envs=n_envs, seed=0)
+
+
+def small(algo: type[MADDPG], **kwargs) -> MADDPG:
+    settings = dict(learning_starts=16, train_freq=8, batch_size=16, buffer_size=400, seed=0)
+    return algo("MlpPolicy", vehicle_env(), **{**settings, **kwargs})
+
+
+def test_table_ii_defaults() -> None:
+    model = MADDPG("MlpPolicy", vehicle_env())
+    assert (model.buffer_size, model.learning_rate, model.batch_size) == (10_000, 0.01, 128)
+    assert (model.gamma, model.tau, model.train_freq.frequency) == (0.95, 0.01, 100)
+    assert model.gradient_steps == 4  # one gradient step per slot (2 copies x 2 agents) per update
+
+
+def test_centralized_critic_input_shapes() -> None:
+    model = small(MADDPG)
+    critic = model.critic
+    assert isinstance(critic, CentralizedCritic) and critic.n_agents == 2
+    first = critic.qf0[0]
+    assert first.in_features == 2 * (6 * 7) + 2 * 1  # joint observation (flattened) + joint action
+    obs, actions = th.zeros(5, 2, 6, 7), th.zeros(5, 2, 1)
+    assert critic(obs, actions)[0].shape == (5, 1)
+    assert critic.q1_forward(obs, actions).shape == (5, 1)
+    assert model.actor(obs[:, 0]).shape == (5, 1)  # the shared actor reads one agent's observation
+    attention = small(AttentionMADDPG).critic
+    assert attention.qf0[0].in_features == 2 * 64 + 2  # per-agent attention features + actions
+
+
+def test_critic_depends_on_the_other_agents_action() -> None:
+    critic = small(MADDPG).critic
+    obs = th.randn(4, 2, 6, 7)
+    a = th.zeros(4, 2, 1)
+    b = a.clone()
+    b[:, 1] = 1.0
+    with th.no_grad():
+        assert not th.allclose(critic(obs, a)[0], critic(obs, b)[0])
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_training_updates_every_network(algo: type[MADDPG]) -> None:
+    model = small(algo)
+    before = [p.detach().clone() for p in model.policy.parameters()]
+    model.learn(160)
+    assert model._n_updates > 0
+    changed = [not th.equal(b, p) for b, p in zip(before, model.policy.parameters(), strict=True)]
+    assert all(changed)
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_save_load_round_trip_with_buffer_and_resume(algo: type[MADDPG], tmp_path: Path) -> None:
+    model = small(algo)
+    model.learn(160)
+    model.save(tmp_path / "model.zip")
+    model.save_replay_buffer(tmp_path / "buffer.pkl")
+    obs = vehicle_env(1).reset()
+
+    loaded = algo.load(tmp_path / "model.zip", env=vehicle_env())
+    loaded.load_replay_buffer(tmp_path / "buffer.pkl")
+    assert loaded.n_agents == 2 and loaded.gradient_steps == model.gradient_steps
+    assert np.allclose(model.predict(obs, deterministic=True)[0], loaded.predict(obs, deterministic=True)[0])
+    for name in ("observations", "actions", "active", "dones"):
+        assert np.array_equal(getattr(model.replay_buffer, name), getattr(loaded.replay_buffer, name))
+    assert loaded.replay_buffer.n_agents == 2
+
+    steps, updates = loaded.num_timesteps, loaded._n_updates
+    loaded.learn(80, reset_num_timesteps=False)
+    assert loaded.num_timesteps >= steps + 80 and loaded._n_updates > updates
+
+
+def test_n_agents_must_be_known() -> None:
+    from stable_baselines3.common.env_util import make_vec_env
+
+    with pytest.raises(ValueError, match="n_agents"):
+        MADDPG("MlpPolicy", make_vec_env("Pendulum-v1", n_envs=2))
+    model = MADDPG("MlpPolicy", make_vec_env("Pendulum-v1", n_envs=2), n_agents=2, learning_starts=0)
+    assert model.critic.n_agents == 2
+
+
+class RecordingInspector:
+    """Stands in for the safety wrapper: keeps the attention function it is given."""
+
+    def __init__(self) -> None:
+        self.attention_fn = None
+
+    def set_attention_source(self, attention_fn) -> None:
+        self.attention_fn = attention_fn
+
+
+def test_magaddpg_hands_the_live_attention_to_the_safety_wrapper(tmp_path: Path) -> None:
+    inspector = RecordingInspector()
+    model = small(MAGADDPG, safety_wrapper=inspector)
+    obs = vehicle_env(1).reset()
+    assert inspector.attention_fn is not None
+    assert np.allclose(inspector.attention_fn(obs), model.attention_weights(obs))
+    before = inspector.attention_fn(obs)
+    model.learn(160)
+    assert not np.allclose(inspector.attention_fn(obs), before)  # follows the live actor
+    model.save(tmp_path / "m.zip")  # the wrapper is not pickled with the model
+    assert MAGADDPG.load(tmp_path / "m.zip").safety_wrapper is None
+
+
+def test_time_outs_bootstrap_and_terminations_do_not() -> None:
+    venv = parallel_env_to_vec_env(lambda: StampEnv(n_agents=2, finish_steps=[2, 99], max_steps=3), seed=0)
+    model = MADDPG("MlpPolicy", venv, learning_starts=10**9, seed=0)
+    model.learn(40)
+    buffer = model.replay_buffer
+    stored = slice(0, buffer.pos)
+    assert buffer.timeouts[stored][:, 1].any() and not buffer.timeouts[stored][:, 0].any()
+    data = buffer.sample(256)
+    t, ego = data.observations[:, 0, 1], data.observations[:, 0, 0]
+    assert th.all(data.dones[(ego == 1) & (t == 2)] == 0)  # agent 1 truncated at its 3rd step
+    assert th.all(data.dones[(ego == 0) & (t == 1)] == 1)  # agent 0 terminated at its 2nd step

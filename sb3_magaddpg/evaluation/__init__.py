@@ -1,0 +1,25 @@
+"""Evaluation protocol: fixed unseen scenario seeds, success / collision / PET / speed metrics, output files."""
+
+from sb3_magaddpg.evaluation.metrics import episode_pets, summarize, write_outputs
+from sb3_magaddpg.evaluation.pet import post_encroachment_time
+from sb3_magaddpg.evaluation.rollout import (
+    EVALUATION_SEED,
+    EpisodeRecord,
+    model_policy,
+    random_policy,
+    run_episode,
+    run_evaluation,
+)
+
+__all__ = [
+    "EVALUATION_SEED",
+    "EpisodeRecord",
+    "episode_pets",
+    "model_policy",
+    "post_encroachment_time",
+    "random_policy",
+    "run_episode",
+    "run_evaluation",
+    "summarize",
+    "write_outputs",
+]

@@ -1,0 +1,159 @@
+"""Simulator speed: vehicle-seconds simulated per wall-clock second, our env against stock highway-env.
+
+Measure: the sum over policy steps of (vehicles on the road at the start of the step x seconds per
+step), divided by the wall-clock time spent in ``env.step`` (resets are not timed: stock's reset
+also simulates 3 s of warm-up traffic that would not be counted). Random actions, no rendering,
+heterogeneous traffic at our default density, both envs at 10 Hz simulation / 2 Hz policy.
+Stock is ``MultiAgentIntersectionEnv`` with 4 controlled vehicles on left-turn routes
+(``benchmarks/stock_intersection.py``). The two envs run alternately in one process, several
+rounds of a fixed wall-clock budget each; the medians are reported.
+
+Usage::
+
+    python benchmarks/env_speed.py            # 5 rounds x 6 s per env, growth table
+    python benchmarks/env_speed.py --quick    # 3 rounds x 2 s, short growth table
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+from stock_intersection import make_stock_env
+
+from sb3_magaddpg.envs import make_parallel_env
+
+# Stock density tuned so that its mean vehicle count is at least ours (both printed).
+STOCK_DENSITY = {"initial_vehicle_count": 10, "spawn_probability": 0.6}
+
+
+class Runner:
+    """Steps one env with random actions, resetting when an episode ends, and accumulates the measure."""
+
+    def __init__(self, name: str, env: Any, sample: Callable[[np.random.Generator], Any],
+                 done: Callable[[Any, Any, Any], bool], seed: int) -> None:
+        self.name, self.env, self.sample, self.done = name, env, sample, done
+        self.rng = np.random.default_rng(seed)
+        self.seed = seed
+        self.dt = 1.0 / env.config["policy_frequency"]
+        self.env.reset(seed=self.seed)
+
+    def run(self, budget: float, max_steps: int | None = None) -> tuple[float, float, int]:
+        """Step for ``budget`` seconds of step time (or ``max_steps``); (vehicle-seconds, step time, steps)."""
+        vehicle_seconds, elapsed, steps = 0.0, 0.0, 0
+        while elapsed < budget and (max_steps is None or steps < max_steps):
+            action = self.sample(self.rng)
+            n = len(self.env.road.vehicles)
+            start = time.perf_counter()
+            _, _, terminated, truncated, _ = self.env.step(action)
+            elapsed += time.perf_counter() - start
+            vehicle_seconds += n * self.dt
+            steps += 1
+            if self.done(self.env, terminated, truncated):
+                self.seed += 1
+                self.env.reset(seed=self.seed)
+        return vehicle_seconds, elapsed, steps
+
+
+def ours(seed: int, **config: Any) -> Runner:
+    """Our env (the joint highway-env env under the PettingZoo view)."""
+    env = make_parallel_env("heterogeneous", lanes=1, **config).unwrapped
+    return Runner("ours", env, lambda rng: rng.uniform(-1.0, 1.0, size=(4, 1)),
+                  lambda env, term, trunc: bool(term or trunc), seed)
+
+
+def stock(seed: int, **config: Any) -> Runner:
+    """Stock highway-env with the left-turn fix, at our frequencies."""
+    env = make_stock_env(**{**STOCK_DENSITY, **config})
+
+    def done(env: Any, term: Any, trunc: Any) -> bool:
+        return bool(term or trunc)
+
+    return Runner("stock", env, lambda rng: tuple(rng.uniform(-1.0, 1.0, size=1) for _ in range(4)), done, seed)
+
+
+def alternate(runners: list[Runner], rounds: int, budget: float, max_steps: int | None = None) -> dict[str, dict]:
+    """Run the runners in turn, ``rounds`` times; per runner the median rate and the mean vehicle count."""
+    rates: dict[str, list[float]] = {r.name: [] for r in runners}
+    totals = {r.name: [0.0, 0] for r in runners}
+    for _ in range(rounds):
+        for runner in runners:
+            vehicle_seconds, elapsed, steps = runner.run(budget, max_steps)
+            rates[runner.name].append(vehicle_seconds / elapsed)
+            totals[runner.name][0] += vehicle_seconds / runner.dt
+            totals[runner.name][1] += steps
+    return {name: {"rate": statistics.median(values), "rates": values,
+                   "mean_vehicles": totals[name][0] / max(1, totals[name][1]), "steps": totals[name][1]}
+            for name, values in rates.items()}
+
+
+def growth_config(target: int) -> dict[str, Any]:
+    """Our config holding about ``target`` vehicles (4 CAVs + HVs): full at reset, fast arrivals, capped."""
+    return {"initial_hv_count": max(0, target - 4), "hv_arrival_rate": 4.0, "max_vehicles": target}
+
+
+def stock_growth_config(target: int) -> dict[str, Any]:
+    """Stock config holding about ``target`` vehicles: spawn every step up to the cap."""
+    return {"initial_vehicle_count": target, "spawn_probability": 1.0, "max_vehicles": target}
+
+
+def commit() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                              check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="short run (3 rounds x 2 s, growth 5/10/20/40 short)")
+    parser.add_argument("--rounds", type=int, default=None)
+    parser.add_argument("--budget", type=float, default=None, help="seconds of step time per env and round")
+    parser.add_argument("--no-growth", action="store_true")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    rounds = args.rounds or (3 if args.quick else 5)
+    budget = args.budget or (2.0 if args.quick else 6.0)
+    print(f"commit {commit()}  python {platform.python_version()}  rounds {rounds} x {budget:.1f} s per env")
+
+    result = alternate([ours(args.seed), stock(args.seed)], rounds, budget)
+    for name in ("ours", "stock"):
+        r = result[name]
+        print(f"{name:5s}: {r['rate']:8.1f} vehicle-s/s (median; rounds {', '.join(f'{x:.1f}' for x in r['rates'])}),"
+              f" mean vehicles {r['mean_vehicles']:.1f}, {r['steps']} steps")
+    print(f"ratio ours/stock: {result['ours']['rate'] / result['stock']['rate']:.1f}x")
+
+    if args.no_growth:
+        return
+    print("\ncost vs vehicles (vehicle-s/s; ms per policy step of 5 frames)")
+    print(f"{'target':>6} | {'ours n':>6} {'veh-s/s':>8} {'ms/step':>8} | {'stock n':>7} {'veh-s/s':>8} {'ms/step':>8}")
+    stock_budget = {5: 1.0, 10: 1.5, 20: 3.0, 40: 6.0} if args.quick else {5: 3.0, 10: 4.0, 20: 8.0, 40: 15.0}
+    for target in (5, 10, 20, 40):
+        runners = [ours(args.seed, **growth_config(target)), stock(args.seed, **stock_growth_config(target))]
+        # a few warm-up steps fill the road to the cap before measuring
+        for runner in runners:
+            runner.run(budget=0.0 + 1e9, max_steps=4)
+        mine = alternate(runners[:1], 1, budget)["ours"]
+        theirs = alternate(runners[1:], 1, stock_budget[target])["stock"]
+        cells = []
+        for r in (mine, theirs):
+            ms = 1000 * 0.5 * r["mean_vehicles"] / r["rate"]
+            cells.append((r["mean_vehicles"], r["rate"], ms))
+        print(f"{target:>6} | {cells[0][0]:6.1f} {cells[0][1]:8.1f} {cells[0][2]:8.2f} |"
+              f" {cells[1][0]:7.1f} {cells[1][1]:8.1f} {cells[1][2]:8.1f}")
+
+
+if __name__ == "__main__":
+    main()

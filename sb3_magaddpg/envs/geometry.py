@@ -6,6 +6,8 @@ coordinates or of world positions and give the same numbers as the lane's own me
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from highway_env.road.lane import AbstractLane, CircularLane, StraightLane
 
@@ -74,3 +76,61 @@ def rectangles_intersect(a: np.ndarray, b: np.ndarray) -> np.ndarray:
         separated = (proj_a.max(-1) < proj_b.min(-1)) | (proj_b.max(-1) < proj_a.min(-1))
         hit &= ~separated.any(-1)
     return hit
+
+
+# -- scalar fast paths: one point, plain floats (numpy's per-call overhead dominates for 2-vectors) -------
+_STRAIGHT, _CIRCULAR, _OTHER = 0, 1, 2
+
+
+def lane_frame(lane: AbstractLane) -> tuple:
+    """The lane's geometry as plain floats, cached on the lane (lanes are immutable once built)."""
+    frame = lane.__dict__.get("_scalar_frame")
+    if frame is None:
+        if isinstance(lane, StraightLane):
+            frame = (_STRAIGHT, float(lane.start[0]), float(lane.start[1]), float(lane.direction[0]),
+                     float(lane.direction[1]), float(lane.heading), float(lane.length))
+        elif isinstance(lane, CircularLane):
+            frame = (_CIRCULAR, float(lane.center[0]), float(lane.center[1]), float(lane.radius),
+                     float(lane.direction), float(lane.start_phase), float(lane.length))
+        else:
+            frame = (_OTHER,)
+        lane.__dict__["_scalar_frame"] = frame
+    return frame
+
+
+def wrap_to_pi(angle: float) -> float:
+    """``highway_env.utils.wrap_to_pi`` on a float."""
+    return ((angle + math.pi) % (2 * math.pi)) - math.pi
+
+
+def local_xy(lane: AbstractLane, x: float, y: float) -> tuple[float, float]:
+    """``lane.local_coordinates((x, y))`` as two floats."""
+    f = lane_frame(lane)
+    if f[0] == _STRAIGHT:
+        dx, dy = x - f[1], y - f[2]
+        return dx * f[3] + dy * f[4], dx * -f[4] + dy * f[3]
+    if f[0] == _CIRCULAR:
+        dx, dy = x - f[1], y - f[2]
+        phi = math.atan2(dy, dx)
+        phi = f[5] + wrap_to_pi(phi - f[5])
+        r = math.sqrt(dx * dx + dy * dy)
+        return f[4] * (phi - f[5]) * f[3], f[4] * (f[3] - r)
+    s, r = lane.local_coordinates(np.array([x, y]))
+    return float(s), float(r)
+
+
+def heading_at(lane: AbstractLane, s: float) -> float:
+    """``lane.heading_at(s)`` as a float."""
+    f = lane_frame(lane)
+    if f[0] == _STRAIGHT:
+        return f[5]
+    if f[0] == _CIRCULAR:
+        return f[4] * s / f[3] + f[5] + math.pi / 2 * f[4]
+    return float(lane.heading_at(s))
+
+
+def distance_with_heading(lane: AbstractLane, x: float, y: float, heading: float) -> float:
+    """``lane.distance_with_heading((x, y), heading)`` (heading weight 1) as a float."""
+    s, r = local_xy(lane, x, y)
+    length = lane_frame(lane)[6] if lane_frame(lane)[0] != _OTHER else float(lane.length)
+    return abs(r) + max(s - length, 0.0) + max(-s, 0.0) + abs(wrap_to_pi(heading - heading_at(lane, s)))

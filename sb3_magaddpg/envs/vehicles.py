@@ -9,6 +9,7 @@ road and the next one) instead of searched over the whole network at every frame
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -18,36 +19,128 @@ from highway_env.vehicle.controller import ControlledVehicle
 from highway_env.vehicle.kinematics import Vehicle
 
 from sb3_magaddpg.envs.config import DRIVER_STYLES
+from sb3_magaddpg.envs.geometry import distance_with_heading, heading_at, local_xy, wrap_to_pi
 
 
 class RouteTrackingMixin:
-    """Track the current lane among the lanes of the current road and of the next road on the route."""
+    """Track the current lane along the route; highway-env's per-frame vehicle updates on plain floats.
+
+    ``step`` (bicycle model), ``clip_actions``, ``steering_control`` and ``follow_road`` compute exactly
+    highway-env's formulas (``Vehicle.step``, ``ControlledVehicle.steering_control``...) with ``math``
+    on floats instead of numpy on 2-vectors. The current lane is chosen among the lanes of the current
+    road and of the next road on the route (highway-env's ``get_closest_lane_index`` criterion,
+    ``distance_with_heading``) instead of among all lanes of the network.
+    """
 
     vehicle_id: int = -1
+    _candidates_key: tuple | None = None
+    _candidates: list = []
+
+    def _lane_candidates(self) -> list:
+        key = (self.lane_index, self.target_lane_index, len(self.route or ()))
+        if key != self._candidates_key:
+            graph = self.road.network.graph
+            candidates: list[LaneIndex] = []
+            _from, _to, _ = self.lane_index
+            candidates += [(_from, _to, i) for i in range(len(graph[_from][_to]))]
+            for index in self.route or ():
+                if index[0] == _to and index[1] in graph.get(_to, {}):
+                    candidates += [(_to, index[1], i) for i in range(len(graph[_to][index[1]]))]
+                    break
+            if self.target_lane_index[:2] != (_from, _to) and self.target_lane_index not in candidates:
+                candidates.append(self.target_lane_index)
+            self._candidates = [(index, graph[index[0]][index[1]][index[2]]) for index in candidates]
+            self._candidates_key = key
+        return self._candidates
 
     def on_state_update(self) -> None:
         road = self.road
         if not road:
             return
-        graph = road.network.graph
-        candidates: list[LaneIndex] = []
-        _from, _to, _ = self.lane_index
-        candidates += [(_from, _to, i) for i in range(len(graph[_from][_to]))]
-        for index in self.route or ():
-            if index[0] == _to and index[1] in graph.get(_to, {}):
-                candidates += [(_to, index[1], i) for i in range(len(graph[_to][index[1]]))]
-                break
-        if self.target_lane_index[:2] != (_from, _to) and self.target_lane_index not in candidates:
-            candidates.append(self.target_lane_index)
-        best, best_distance = self.lane_index, np.inf
-        for index in candidates:
-            distance = graph[index[0]][index[1]][index[2]].distance_with_heading(self.position, self.heading)
+        x, y, heading = float(self.position[0]), float(self.position[1]), self.heading
+        best, best_lane, best_distance = self.lane_index, self.lane, math.inf
+        for index, lane in self._lane_candidates():
+            distance = distance_with_heading(lane, x, y, heading)
             if distance < best_distance:
-                best, best_distance = index, distance
-        self.lane_index = best
-        self.lane = graph[best[0]][best[1]][best[2]]
+                best, best_lane, best_distance = index, lane, distance
+        self.lane_index, self.lane = best, best_lane
         if road.record_history:
             self.history.appendleft(self.create_from(self))
+
+    def _integrate(self, dt: float) -> None:
+        """``Vehicle.step``: the kinematic bicycle model (paper eq. 3) for one time step."""
+        self.clip_actions()
+        beta = math.atan(0.5 * math.tan(self.action["steering"]))
+        speed, heading = self.speed, self.heading
+        position = self.position
+        position[0] += speed * math.cos(heading + beta) * dt
+        position[1] += speed * math.sin(heading + beta) * dt
+        if self.impact is not None:
+            self.position += self.impact
+            self.crashed = True
+            self.impact = None
+        self.heading = heading + speed * math.sin(beta) / (self.LENGTH / 2) * dt
+        self.speed = speed + self.action["acceleration"] * dt
+        self.on_state_update()
+
+    def clip_actions(self) -> None:
+        action = self.action
+        if self.crashed:
+            action["steering"] = 0
+            action["acceleration"] = -1.0 * self.speed
+        action["steering"] = float(action["steering"])
+        acceleration = float(action["acceleration"])
+        if self.speed > self.MAX_SPEED:
+            acceleration = min(acceleration, 1.0 * (self.MAX_SPEED - self.speed))
+        elif self.speed < self.MIN_SPEED:
+            acceleration = max(acceleration, 1.0 * (self.MIN_SPEED - self.speed))
+        action["acceleration"] = acceleration
+
+    def follow_road(self) -> None:
+        """At the end of the target lane, switch to the next one (highway-env's ``follow_road``)."""
+        index = self.target_lane_index
+        lane = self.road.network.graph[index[0]][index[1]][index[2]]
+        s = local_xy(lane, float(self.position[0]), float(self.position[1]))[0]
+        if s > lane.length - lane.VEHICLE_LENGTH / 2:
+            self.target_lane_index = self.road.network.next_lane(
+                index, route=self.route, position=self.position, np_random=self.road.np_random)
+
+    def steering_control(self, target_lane_index: LaneIndex) -> float:
+        """``ControlledVehicle.steering_control`` (paper eqs. 1-2) on floats."""
+        lane = self.road.network.graph[target_lane_index[0]][target_lane_index[1]][target_lane_index[2]]
+        s, r = local_xy(lane, float(self.position[0]), float(self.position[1]))
+        future_heading = heading_at(lane, s + self.speed * self.TAU_PURSUIT)
+        speed = not_zero(self.speed)
+        heading_command = math.asin(_clip(-self.KP_LATERAL * r / speed, -1.0, 1.0))
+        heading_ref = future_heading + _clip(heading_command, -math.pi / 4, math.pi / 4)
+        heading_rate = self.KP_HEADING * wrap_to_pi(heading_ref - self.heading)
+        slip_angle = math.asin(_clip(self.LENGTH / 2 / speed * heading_rate, -1.0, 1.0))
+        steering = math.atan(2 * math.tan(slip_angle))
+        return _clip(steering, -self.MAX_STEERING_ANGLE, self.MAX_STEERING_ANGLE)
+
+    def lane_distance_to(self, other: Any, lane: Any = None) -> float:
+        """Signed distance to ``other`` along ``lane`` (the own lane by default)."""
+        if not other:
+            return math.nan
+        lane = lane or self.lane
+        return (local_xy(lane, float(other.position[0]), float(other.position[1]))[0]
+                - local_xy(lane, float(self.position[0]), float(self.position[1]))[0])
+
+    def front_distance_to(self, other: Any) -> float:
+        """Distance to ``other`` along the own heading."""
+        return (math.cos(self.heading) * (other.position[0] - self.position[0])
+                + math.sin(self.heading) * (other.position[1] - self.position[1]))
+
+
+def _clip(x: float, low: float, high: float) -> float:
+    return low if x < low else high if x > high else x
+
+
+def not_zero(x: float, eps: float = 1e-2) -> float:
+    """``highway_env.utils.not_zero``."""
+    if abs(x) > eps:
+        return x
+    return eps if x >= 0 else -eps
 
 
 class CAVehicle(RouteTrackingMixin, ControlledVehicle):
@@ -71,20 +164,20 @@ class CAVehicle(RouteTrackingMixin, ControlledVehicle):
         if action is not None:
             self.acceleration_command = float(action)
         self.follow_road()
-        steering = float(np.clip(self.steering_control(self.target_lane_index),
-                                 -self.MAX_STEERING_ANGLE, self.MAX_STEERING_ANGLE))
-        Vehicle.act(self, {"steering": steering, "acceleration": self.acceleration_command})
+        steering = _clip(self.steering_control(self.target_lane_index), -self.MAX_STEERING_ANGLE,
+                         self.MAX_STEERING_ANGLE)
+        self.action = {"steering": steering, "acceleration": self.acceleration_command}
 
     def step(self, dt: float) -> None:
         self._dt = dt
-        super().step(dt)
+        self._integrate(dt)
 
     def clip_actions(self) -> None:
         super().clip_actions()
         dt = getattr(self, "_dt", None)
         if dt:
             low, high = -self.speed / dt, (self.max_speed - self.speed) / dt
-            self.action["acceleration"] = float(np.clip(self.action["acceleration"], low, high))
+            self.action["acceleration"] = float(_clip(self.action["acceleration"], low, high))
 
 
 class HumanVehicle(RouteTrackingMixin, IDMVehicle):
@@ -108,6 +201,53 @@ class HumanVehicle(RouteTrackingMixin, IDMVehicle):
         self.target_speed = desired_speed
         self.is_yielding = False
         self.yield_timer = 0
+
+    def act(self, action: Any = None) -> None:
+        """``IDMVehicle.act``: MOBIL lane decision, lane-following steering, IDM acceleration."""
+        if self.crashed:
+            return
+        self.follow_road()
+        if self.enable_lane_change:
+            self.change_lane_policy()
+        steering = _clip(self.steering_control(self.target_lane_index), -self.MAX_STEERING_ANGLE,
+                         self.MAX_STEERING_ANGLE)
+        front, rear = self.road.neighbour_vehicles(self, self.lane_index)
+        acceleration = self.acceleration(self, front, rear)
+        if self.lane_index != self.target_lane_index:  # changing lane: respect both lanes
+            front, rear = self.road.neighbour_vehicles(self, self.target_lane_index)
+            acceleration = min(acceleration, self.acceleration(self, front, rear))
+        self.action = {"steering": steering, "acceleration": _clip(acceleration, -self.ACC_MAX, self.ACC_MAX)}
+
+    def step(self, dt: float) -> None:
+        self.timer += dt
+        self._integrate(dt)
+
+    def acceleration(self, ego_vehicle: Any, front_vehicle: Any = None, rear_vehicle: Any = None) -> float:
+        """IDM acceleration (paper eq. 4) of ``ego_vehicle`` behind ``front_vehicle``, with this HV's parameters."""
+        if not ego_vehicle or not isinstance(ego_vehicle, Vehicle):
+            return 0
+        target_speed = getattr(ego_vehicle, "target_speed", 0)
+        lane = ego_vehicle.lane
+        if lane and lane.speed_limit is not None:
+            target_speed = _clip(target_speed, 0, lane.speed_limit)
+        acceleration = self.COMFORT_ACC_MAX * (
+            1 - (max(ego_vehicle.speed, 0) / abs(not_zero(target_speed))) ** self.DELTA)
+        if front_vehicle:
+            d = ego_vehicle.lane_distance_to(front_vehicle)
+            acceleration -= self.COMFORT_ACC_MAX * (self.desired_gap(ego_vehicle, front_vehicle) / not_zero(d)) ** 2
+        return acceleration
+
+    def desired_gap(self, ego_vehicle: Any, front_vehicle: Any = None, projected: bool = True) -> float:
+        """IDM desired gap (paper eq. 5) d0 + v T + v dv / (2 sqrt(a b))."""
+        ab = -self.COMFORT_ACC_MAX * self.COMFORT_ACC_MIN
+        speed = ego_vehicle.speed
+        if projected:
+            c, s = math.cos(ego_vehicle.heading), math.sin(ego_vehicle.heading)
+            vf, hf = front_vehicle.speed, front_vehicle.heading
+            dv = (speed * c - vf * math.cos(hf)) * c + (speed * s - vf * math.sin(hf)) * s
+        else:
+            dv = speed - front_vehicle.speed
+        return self.DISTANCE_WANTED + speed * self.TIME_WANTED + speed * dv / (2 * math.sqrt(ab))
 
     def set_style(self, style: str) -> None:
         """Apply a driver style of the paper's Table I."""

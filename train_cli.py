@@ -1,0 +1,36 @@
+"""Command line of sb3-magaddpg: ``python train_cli.py [subcommand] [options]``.
+
+``train`` (the default when the first argument is an option) runs rl-zoo3's training with our
+algorithms, e.g. ``python train_cli.py --algo magaddpg --env sb3_magaddpg/Intersection-CAVOnly-v0``;
+``python train_cli.py train --help`` lists rl-zoo3's flags. Subcommands map to functions taking the
+remaining arguments.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable
+
+
+def _train(argv: list[str]) -> None:
+    from sb3_magaddpg.zoo import train
+
+    train(argv)
+
+
+SUBCOMMANDS: dict[str, Callable[[list[str]], None]] = {"train": _train}
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Dispatch on the first positional word; options only (or nothing) mean ``train``."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    if not args or args[0].startswith("-"):
+        args.insert(0, "train")
+    command, rest = args[0], args[1:]
+    if command not in SUBCOMMANDS:
+        sys.exit(f"unknown subcommand {command!r}; known: {', '.join(SUBCOMMANDS)}")
+    SUBCOMMANDS[command](rest)
+
+
+if __name__ == "__main__":
+    main()

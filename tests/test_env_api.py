@@ -164,3 +164,20 @@ def test_render_rgb_array_headless():
     frame = env.render()
     assert frame.shape == (600, 600, 3)
     assert frame.std() > 5  # not a blank frame
+
+
+def test_episode_lengths_do_not_count_padding_steps():
+    venv = make_vec_env("sb3_magaddpg/Intersection-CAVOnly-v0", n_envs=1, seed=3)
+    venv.reset()
+    rng = np.random.default_rng(0)
+    active_steps = np.zeros(4, dtype=int)
+    checked = 0
+    for _ in range(120):
+        _, _, dones, infos = venv.step(rng.uniform(-0.2, 1, (4, 1)).astype(np.float32))
+        for i, (done, info) in enumerate(zip(dones, infos, strict=True)):
+            active_steps[i] += info["active"]
+            if done:
+                assert info["episode"]["l"] == active_steps[i]
+                active_steps[i] = 0
+                checked += 1
+    assert checked >= 8

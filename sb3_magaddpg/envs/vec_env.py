@@ -9,7 +9,7 @@ The stack, bottom to top::
                                  contiguous: copy 0 is slots 0..N-1, copy 1 is N..2N-1, ...)
     -> MultiAgentVecEnv          seeding that works, one ``done`` per agent and episode, time-outs
                                  marked ``TimeLimit.truncated``
-    -> VecMonitor                episode returns and lengths per agent
+    -> ActiveVecMonitor          episode returns and lengths per agent (padding steps not counted)
 
 Per-slot infos the learners rely on:
 
@@ -100,6 +100,9 @@ class FinishedAgentPadding(ParallelEnv):
             # every agent the episode-level keys (e.g. ``success``) of the agents that finished last.
             episode_keys = {key: value for agent in live for key, value in infos.get(agent, {}).items()
                             if key in self.EPISODE_KEYS}
+            for agent in live:
+                # SuperSuit overwrites info["terminal_observation"] with the returned obs when the copy is done
+                out_obs[agent] = obs[agent]
             for agent in self.possible_agents:
                 out_info[agent].update(episode_keys)
                 if not out_term[agent] and not out_trunc[agent]:
@@ -194,6 +197,17 @@ class MultiAgentVecEnv(VecEnvWrapper):
         return [markov_env.par_env.env for markov_env in self.venv.venv.vec_envs]
 
 
+class ActiveVecMonitor(VecMonitor):
+    """``VecMonitor`` that does not count an agent's padding steps (``info["active"] = False``) in episode lengths."""
+
+    def step_wait(self) -> VecEnvStepReturn:
+        obs, rewards, dones, infos = super().step_wait()
+        for i, info in enumerate(infos):
+            if not info.get("active", True):
+                self.episode_lengths[i] -= 1  # padding rewards are 0, so returns need no change
+        return obs, rewards, dones, infos
+
+
 def parallel_env_to_vec_env(
     make_env: Callable[[], ParallelEnv], n_envs: int = 1, seed: int | None = None, monitor: bool = True
 ) -> VecEnv:
@@ -202,7 +216,7 @@ def parallel_env_to_vec_env(
     :param make_env: builds one copy of the PettingZoo parallel env
     :param n_envs: number of env copies
     :param seed: copy ``k`` is seeded with ``seed + k`` at the first reset; later episodes follow from it
-    :param monitor: wrap in ``VecMonitor`` (episode statistics per agent)
+    :param monitor: wrap in :class:`ActiveVecMonitor` (episode statistics per agent)
     :return: the VecEnv; ``venv.n_agents`` gives the agents per copy
     """
     if n_envs < 1:
@@ -216,5 +230,5 @@ def parallel_env_to_vec_env(
     # SuperSuit's copies are clones of one env: without distinct seeds they would replay the same episodes.
     venv.seed(int(np.random.SeedSequence().generate_state(1)[0] % 2**31) if seed is None else seed)
     if monitor:
-        venv = VecMonitor(venv, info_keywords=())
+        venv = ActiveVecMonitor(venv, info_keywords=())
     return venv

@@ -78,7 +78,10 @@ def stock(seed: int, **config: Any) -> Runner:
     env = make_stock_env(**{**STOCK_DENSITY, **config})
 
     def done(env: Any, term: Any, trunc: Any) -> bool:
-        return bool(term or trunc)
+        # our episode rule (all 4 finished, or the time limit) rather than stock's "any crash", so that
+        # both envs see the same kind of traffic; resets are not timed either way
+        finished = all(v.crashed or env.has_arrived(v) for v in env.controlled_vehicles)
+        return bool(finished or trunc)
 
     return Runner("stock", env, lambda rng: tuple(rng.uniform(-1.0, 1.0, size=1) for _ in range(4)), done, seed)
 

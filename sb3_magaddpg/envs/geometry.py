@@ -131,6 +131,17 @@ def heading_at(lane: AbstractLane, s: float) -> float:
 
 def distance_with_heading(lane: AbstractLane, x: float, y: float, heading: float) -> float:
     """``lane.distance_with_heading((x, y), heading)`` (heading weight 1) as a float."""
-    s, r = local_xy(lane, x, y)
-    length = lane_frame(lane)[6] if lane_frame(lane)[0] != _OTHER else float(lane.length)
-    return abs(r) + max(s - length, 0.0) + max(-s, 0.0) + abs(wrap_to_pi(heading - heading_at(lane, s)))
+    f = lane_frame(lane)
+    if f[0] == _STRAIGHT:
+        dx, dy = x - f[1], y - f[2]
+        s, r = dx * f[3] + dy * f[4], dx * -f[4] + dy * f[3]
+        lane_heading = f[5]
+    elif f[0] == _CIRCULAR:
+        dx, dy = x - f[1], y - f[2]
+        phi = f[5] + wrap_to_pi(math.atan2(dy, dx) - f[5])
+        s, r = f[4] * (phi - f[5]) * f[3], f[4] * (f[3] - math.sqrt(dx * dx + dy * dy))
+        lane_heading = f[4] * s / f[3] + f[5] + math.pi / 2 * f[4]
+    else:
+        return float(lane.distance_with_heading(np.array([x, y]), heading))
+    length = f[6]
+    return abs(r) + max(s - length, 0.0) + max(-s, 0.0) + abs(wrap_to_pi(heading - lane_heading))

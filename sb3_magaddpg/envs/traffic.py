@@ -13,6 +13,8 @@ target speed becomes 0 until the next check. CAVs never yield: their agent decid
 
 from __future__ import annotations
 
+from bisect import bisect_left
+
 import numpy as np
 from highway_env.road.road import LaneIndex, Road, RoadNetwork
 from highway_env.vehicle.kinematics import Vehicle
@@ -89,7 +91,7 @@ class IntersectionRoad(Road):
         self.regulation_frequency = regulation_frequency
         self.steps = 0
         self._positions: np.ndarray | None = None
-        self._projections: dict[LaneIndex, tuple[np.ndarray, np.ndarray]] = {}
+        self._projections: dict[LaneIndex, tuple[np.ndarray, list[float], list[int]]] = {}
         self._index: dict[int, int] = {}
 
     # -- per-frame cache of positions ------------------------------------------------------------
@@ -104,12 +106,17 @@ class IntersectionRoad(Road):
             self._projections = {}
         return self._positions
 
-    def _projection(self, lane_index: LaneIndex) -> tuple[np.ndarray, np.ndarray]:
-        if lane_index not in self._projections:
+    def _projection(self, lane_index: LaneIndex) -> tuple[np.ndarray, list[float], list[int]]:
+        """All vehicles' longitudinal coordinates on the lane, and the on-lane ones sorted by it (values, rows)."""
+        projection = self._projections.get(lane_index)
+        if projection is None:
             lane = self.network.get_lane(lane_index)
             s, lat = lane_local_coordinates(lane, self._ensure_positions())
-            self._projections[lane_index] = (s, on_lane_mask(lane, s, lat, margin=1.0))
-        return self._projections[lane_index]
+            on_lane = np.flatnonzero(on_lane_mask(lane, s, lat, margin=1.0))
+            order = on_lane[np.argsort(s[on_lane], kind="stable")]
+            projection = (s, s[order].tolist(), order.tolist())
+            self._projections[lane_index] = projection
+        return projection
 
     def act(self) -> None:
         self._invalidate()
@@ -119,22 +126,31 @@ class IntersectionRoad(Road):
     def neighbour_vehicles(
         self, vehicle: Vehicle, lane_index: LaneIndex = None
     ) -> tuple[Vehicle | None, Vehicle | None]:
-        """The vehicles just ahead of and just behind ``vehicle``, projected on ``lane_index`` (its lane by default)."""
+        """The vehicles just ahead of and just behind ``vehicle``, projected on ``lane_index`` (its lane by default).
+
+        Same result as highway-env's ``Road.neighbour_vehicles``: among the vehicles on the lane (1 m lateral
+        margin), the nearest with a longitudinal coordinate >= the vehicle's, and the nearest with a smaller one.
+        """
         lane_index = lane_index or vehicle.lane_index
         if not lane_index or vehicle is None:
             return None, None
-        s_all, mask = self._projection(lane_index)
+        s_all, s_sorted, rows = self._projection(lane_index)
         k = self._index.get(id(vehicle))
-        if k is None or self.vehicles[k] is not vehicle:
+        if k is None or k >= len(self.vehicles) or self.vehicles[k] is not vehicle:
+            k = -1
             s = self.network.get_lane(lane_index).local_coordinates(vehicle.position)[0]
         else:
             s = s_all[k]
-            mask = mask.copy()
-            mask[k] = False
-        front = mask & (s_all >= s)
-        rear = mask & (s_all < s)
-        v_front = self.vehicles[int(np.flatnonzero(front)[np.argmin(s_all[front])])] if front.any() else None
-        v_rear = self.vehicles[int(np.flatnonzero(rear)[np.argmax(s_all[rear])])] if rear.any() else None
+        first = bisect_left(s_sorted, s)
+        v_front = v_rear = None
+        for position in range(first, len(rows)):
+            if rows[position] != k:
+                v_front = self.vehicles[rows[position]]
+                break
+        for position in range(first - 1, -1, -1):
+            if rows[position] != k:
+                v_rear = self.vehicles[rows[position]]
+                break
         return v_front, v_rear
 
     def step(self, dt: float) -> None:

@@ -116,11 +116,12 @@ def test_trajectories_agree(runs: dict[str, tuple]) -> None:
 
 
 def test_lanes_agree(runs: dict[str, tuple]) -> None:
-    """Same lane at every frame, except where highway-env's own criterion ties between two lanes.
+    """Same lane at every frame, except where highway-env's search leaves the route on a near tie.
 
-    Where a right-turn lane and the straight lane leave the same point with the same heading,
-    ``get_closest_lane_index`` scores both the same and takes the first one of the network (here the
-    straight one, off the route); route tracking takes the route's lane.
+    Where a right-turn lane and the straight lane leave the same point, ``get_closest_lane_index``
+    (searching the whole network) can score the straight lane a few millimetres better for a frame and
+    put the turning vehicle off its route; route tracking keeps the route's lane. Allowed only then:
+    highway-env's lane off the route, ours on it, scores within 1 cm, at most 2 vehicle-frames.
     """
     states, fast_lanes, _ = runs["fast"]
     network = make_intersection_network(1)
@@ -132,8 +133,9 @@ def test_lanes_agree(runs: dict[str, tuple]) -> None:
             mismatches += 1
             x, y, heading, _ = states[frame, k]
             scores = [network.get_lane(index).distance_with_heading(np.array([x, y]), heading) for index in (a, b)]
-            assert scores[0] == pytest.approx(scores[1], abs=1e-6)
-            assert a[:2] in [index[:2] for index in route_lanes(*_origin_and_turn(k), 0, 1)]
+            route = [index[:2] for index in route_lanes(*_origin_and_turn(k), 0, 1)]
+            assert a[:2] in route and b[:2] not in route
+            assert scores[0] == pytest.approx(scores[1], abs=0.01)
     assert mismatches <= 2
 
 

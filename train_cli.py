@@ -2,8 +2,9 @@
 
 ``train`` (the default when the first argument is an option) runs rl-zoo3's training with our
 algorithms, e.g. ``python train_cli.py --algo magaddpg --env sb3_magaddpg/Intersection-CAVOnly-v0``;
-``python train_cli.py train --help`` lists rl-zoo3's flags. Subcommands map to functions taking the
-remaining arguments.
+``python train_cli.py train --help`` lists rl-zoo3's flags. ``evaluate`` runs a model on the unseen
+scenario seeds (``python train_cli.py evaluate --help``), ``demo`` a random-policy rollout. Subcommands
+map to functions taking the remaining arguments.
 """
 
 from __future__ import annotations
@@ -18,7 +19,19 @@ def _train(argv: list[str]) -> None:
     train(argv)
 
 
-SUBCOMMANDS: dict[str, Callable[[list[str]], None]] = {"train": _train}
+def _evaluate(argv: list[str]) -> None:
+    from sb3_magaddpg.evaluation.cli import evaluate
+
+    evaluate(argv)
+
+
+def _demo(argv: list[str]) -> None:
+    from sb3_magaddpg.demo import main as demo
+
+    demo(argv)
+
+
+SUBCOMMANDS: dict[str, Callable[[list[str]], None]] = {"train": _train, "evaluate": _evaluate, "demo": _demo}
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -29,7 +42,10 @@ def main(argv: list[str] | None = None) -> None:
     command, rest = args[0], args[1:]
     if command not in SUBCOMMANDS:
         sys.exit(f"unknown subcommand {command!r}; known: {', '.join(SUBCOMMANDS)}")
-    SUBCOMMANDS[command](rest)
+    try:
+        SUBCOMMANDS[command](rest)
+    except ValueError as error:  # bad input: a clear message, no traceback
+        sys.exit(f"error: {error}")
 
 
 if __name__ == "__main__":

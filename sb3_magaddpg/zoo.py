@@ -20,6 +20,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import rl_zoo3
 import rl_zoo3.exp_manager
 import rl_zoo3.train
@@ -86,6 +87,19 @@ class MultiAgentExperimentManager(ExperimentManager):
         super().save_trained_model(model)
 
 
+def _check_training_seed(args: list[str]) -> None:
+    """Keep training seeds below ``MAX_TRAINING_SEED`` so evaluation scenarios stay unseen (draw one if absent)."""
+    from sb3_magaddpg.evaluation.rollout import MAX_TRAINING_SEED
+
+    if "--seed" not in args:
+        args += ["--seed", str(int(np.random.default_rng().integers(MAX_TRAINING_SEED)))]
+        return
+    value = args[args.index("--seed") + 1] if args.index("--seed") + 1 < len(args) else ""
+    if not value.lstrip("-").isdigit() or not 0 <= int(value) < MAX_TRAINING_SEED:
+        raise ValueError(f"--seed must be an integer in [0, {MAX_TRAINING_SEED}) (higher seeds are kept for "
+                         f"evaluation scenarios), got {value!r}")
+
+
 def train(argv: list[str] | None = None) -> None:
     """Run rl-zoo3's ``train`` with our algorithms, env factory and configs.
 
@@ -97,6 +111,7 @@ def train(argv: list[str] | None = None) -> None:
         args.remove("--no-progress")
     elif "-P" not in args and "--progress" not in args:
         args.append("--progress")
+    _check_training_seed(args)
     register_algorithms()
     rl_zoo3.train.ExperimentManager = MultiAgentExperimentManager  # type: ignore[misc]
     saved_argv = sys.argv

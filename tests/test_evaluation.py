@@ -81,3 +81,28 @@ def test_evaluation_run_writes_the_files(tmp_path):
     assert len(lines) > 4 * 3
     assert len((tmp_path / "episodes.csv").read_text().splitlines()) == 4
     assert summary["success_rate"] == sum(r.success for r in records) / 3
+
+
+def test_evaluate_cli_rejects_a_corrupt_checkpoint(tmp_path):
+    from train_cli import main
+
+    bad = tmp_path / "model.zip"
+    bad.write_bytes(b"not a zip")
+    with pytest.raises(SystemExit, match="not a Stable-Baselines3 model archive"):
+        main(["evaluate", "--model", str(bad), "--out", str(tmp_path / "out")])
+
+
+def test_evaluate_cli_with_a_reference_policy(tmp_path):
+    from train_cli import main
+
+    main(["evaluate", "--policy", "random", "--env", "sb3_magaddpg/Intersection-CAVOnly-v0", "--episodes", "2",
+          "--seed", "50", "--out", str(tmp_path), "--no-progress"])
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["seeds"] == [50, 51] and summary["env_config"]["traffic"] == "cav_only"
+
+
+def test_training_refuses_evaluation_seeds():
+    from train_cli import main
+
+    with pytest.raises(SystemExit, match="--seed must be"):
+        main(["--algo", "maddpg", "--env", "sb3_magaddpg/Intersection-CAVOnly-v0", "--seed", "10000000"])

@@ -1,7 +1,9 @@
 """Evaluation episodes: run a policy on fixed scenario seeds and record everything needed for the metrics.
 
-Scenario ``k`` of an evaluation uses the env seed ``seed + k``. Training never uses seeds from
-:data:`EVALUATION_SEED` upward (the CLI refuses a training seed there), so these scenarios are unseen.
+Scenario ``k`` of an evaluation uses the env seed ``seed + k``, from :data:`EVALUATION_SEED` by default.
+Training never resets with a seed that high: ``train_cli.py`` refuses a training ``--seed`` above
+:data:`MAX_TRAINING_SEED` (and draws one below it when none is given); the training-time evaluation
+copies use ``seed + 1_000_000``. So the default evaluation scenarios are unseen.
 """
 
 from __future__ import annotations
@@ -15,7 +17,8 @@ from tqdm import tqdm
 
 from sb3_magaddpg.envs import make_parallel_env, scenario_config
 
-EVALUATION_SEED = 1_000_000  # first evaluation scenario; training seeds must stay below it
+EVALUATION_SEED = 10_000_000  # first evaluation scenario
+MAX_TRAINING_SEED = 1_000_000  # training seeds stay below; their eval copies below 2_000_000
 
 TRAJECTORY_COLUMNS = ("episode", "step", "time_s", "vehicle_id", "is_cav", "x", "y", "vx", "vy", "heading",
                       "crashed", "arrived")

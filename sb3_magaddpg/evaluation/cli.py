@@ -1,0 +1,77 @@
+"""``python train_cli.py evaluate ...``: a trained model (or a reference policy) on the unseen scenario seeds."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import zipfile
+from pathlib import Path
+from typing import Any
+
+from sb3_magaddpg.envs import SCENARIOS, make_parallel_env, scenario_config
+from sb3_magaddpg.evaluation.metrics import write_outputs
+from sb3_magaddpg.evaluation.rollout import EVALUATION_SEED, model_policy, random_policy, run_evaluation
+
+
+def current_commit() -> str:
+    """The git commit of the code that runs (``unknown`` outside a git checkout)."""
+    try:
+        root = Path(__file__).resolve().parents[2]
+        out = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, check=True)
+        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, check=True).stdout.strip()
+        return out.stdout.strip() + ("-dirty" if dirty else "")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def load_model(path: str | Path) -> Any:
+    """Load a saved MADDPG / AttentionMADDPG / MAGADDPG ``.zip``; a clear ``ValueError`` if it is not one."""
+    from sb3_magaddpg.maddpg import MADDPG, MAGADDPG, AttentionMADDPG
+
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"model file not found: {path}")
+    try:
+        with zipfile.ZipFile(path) as archive:
+            data = json.loads(archive.read("data"))
+    except (zipfile.BadZipFile, KeyError, json.JSONDecodeError) as error:
+        raise ValueError(f"{path} is not a Stable-Baselines3 model archive (corrupt or wrong file): {error}") \
+            from error
+    policy = str(data.get("policy_class", {}).get(":serialized:", "")) + json.dumps(data.get("policy_class", ""))
+    cls = AttentionMADDPG if "Attention" in policy else MADDPG
+    if "safety_wrapper" in json.dumps(data):
+        cls = MAGADDPG
+    try:
+        return cls.load(path, device="cpu")
+    except Exception as error:  # a damaged archive fails in many ways inside SB3
+        raise ValueError(f"could not load the model {path}: {error}") from error
+
+
+def evaluate(argv: list[str]) -> dict[str, Any]:
+    """Parse the arguments, run the evaluation, write ``DIR/summary.json``, ``episodes.csv``, ``trajectories.csv``."""
+    parser = argparse.ArgumentParser(prog="train_cli.py evaluate", description=__doc__)
+    source = parser.add_mutually_exclusive_group(required=True)
+    source.add_argument("--model", help="a trained model .zip")
+    source.add_argument("--policy", choices=["random"], help="a reference policy instead of a model")
+    parser.add_argument("--env", default="sb3_magaddpg/Intersection-Heterogeneous-v0", choices=list(SCENARIOS))
+    parser.add_argument("--episodes", type=int, default=100)
+    parser.add_argument("--seed", type=int, default=EVALUATION_SEED,
+                        help=f"first scenario seed (then seed+1, ...); default {EVALUATION_SEED}, never used in training")
+    parser.add_argument("--out", required=True, help="output directory")
+    parser.add_argument("--safety", action="store_true", help="run with the safety inspector")
+    parser.add_argument("--no-progress", action="store_true")
+    args = parser.parse_args(argv)
+    if args.episodes < 1:
+        parser.error("--episodes must be >= 1")
+    policy = model_policy(load_model(args.model)) if args.model else random_policy(args.seed)
+    records = run_evaluation(policy, args.env, episodes=args.episodes, seed=args.seed, safety=args.safety,
+                             progress=not args.no_progress)
+    env_config = make_parallel_env(**scenario_config(args.env)).unwrapped.config
+    extra = {"env_id": args.env, "env_config": env_config, "model": args.model or f"policy:{args.policy}",
+             "safety": args.safety, "first_seed": args.seed, "commit": current_commit()}
+    summary = write_outputs(args.out, records, extra)
+    print(json.dumps({k: summary[k] for k in ("episodes", "success_rate", "collision_rate", "pet_mean_s",
+                                              "mean_speed", "travel_time_mean_s")}, indent=2))
+    return summary

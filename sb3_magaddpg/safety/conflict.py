@@ -56,7 +56,7 @@ def _in_conflict(circ_a: np.ndarray, circ_b: np.ndarray, threshold: np.ndarray) 
 
 def _per_step(flags: np.ndarray, substeps: int) -> np.ndarray:
     """(..., T * substeps) sample flags -> (..., T) step flags (any sample of the step)."""
-    return flags.reshape(*flags.shape[:-1], -1, substeps).any(axis=-1)
+    return flags.reshape(*flags.shape[:-1], flags.shape[-1] // substeps, substeps).any(axis=-1)
 
 
 def pair_conflicts(

@@ -219,6 +219,7 @@ def time_to_conflict_prior(
     speed: np.ndarray,
     conflict_radius: float = 3.0,
     speed_floor: float = 1.0,
+    ds: float = 1.0,
 ) -> PriorityScore:
     """Stand-in prior without attention: first come, first served at the conflict zones.
 
@@ -232,9 +233,10 @@ def time_to_conflict_prior(
     :param speed: (N_cav,) speeds [m/s]
     :param conflict_radius: see :func:`conflict_zone_distance` [m]
     :param speed_floor: speed used for stopped CAVs [m/s]
+    :param ds: resampling step of the paths [m] (<= ``conflict_radius / sqrt(2)`` so no crossing is missed)
     :return: score per CAV identity, for :func:`level_rank`
     """
-    d = conflict_zone_distance(path_xy, path_s, conflict_radius)
+    d = conflict_zone_distance(path_xy, path_s, conflict_radius, ds)
     ttc = d.min(axis=1) / np.maximum(np.asarray(speed, dtype=float), speed_floor)
     score = np.where(np.isfinite(ttc), 1.0 / (1.0 + ttc), 0.0)
     cav_ids = np.asarray(cav_ids)

@@ -43,6 +43,8 @@ from sb3_magaddpg.safety.conflict import (
     DEFAULT_LENGTH,
     DEFAULT_MARGIN,
     DEFAULT_WIDTH,
+    _in_conflict,
+    _per_step,
     best_candidate,
     circle_radius,
     pair_conflicts,
@@ -206,6 +208,38 @@ def predict_hv_circles(scene: Scene, hv_index: np.ndarray, config: InspectorConf
     return vehicle_circles(scene.path_xy[hv_index], scene.path_s[hv_index], s, scene.length[hv_index])
 
 
+def may_conflict(
+    scene: Scene, rows_a: np.ndarray, reach_a: np.ndarray, rows_b: np.ndarray, reach_b: np.ndarray,
+    margin: float = DEFAULT_MARGIN,
+) -> np.ndarray:
+    """Conservative pre-check: (A, B) False where vehicles a and b cannot conflict within the horizon.
+
+    Vehicle a's centre stays on its path within arc lengths [0, reach_a]; its circles within L/4 of it.
+    The pair can only conflict if those swept path pieces come within ``r_a + r_b + margin`` plus the
+    circle offsets, the path sampling steps and any extension past the path's end.
+
+    :param scene: the scene
+    :param rows_a: (A,) scene rows
+    :param reach_a: (A,) upper bounds of the arc length travelled over the horizon [m]
+    :param rows_b: (B,) scene rows
+    :param reach_b: (B,) upper bounds of the arc length travelled [m]
+    :param margin: the conflict margin [m]
+    """
+    def side(rows: np.ndarray, reach: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        path_s = scene.path_s[rows]
+        step = np.diff(path_s, axis=1).max(axis=1, initial=0.0)
+        mask = path_s <= (reach + step)[:, None]
+        slack = scene.length[rows] / 4 + circle_radius(scene.length[rows], scene.width[rows]) + step
+        return mask, slack + np.maximum(reach - path_s[:, -1], 0.0), scene.path_xy[rows]
+
+    mask_a, slack_a, xy_a = side(rows_a, np.asarray(reach_a, dtype=float))
+    mask_b, slack_b, xy_b = side(rows_b, np.asarray(reach_b, dtype=float))
+    diff = xy_a[:, :, None, None, :] - xy_b[None, None]
+    d2 = np.einsum("apbqk,apbqk->apbq", diff, diff)
+    d2 = np.where(mask_a[:, :, None, None] & mask_b[None, None], d2, np.inf).min(axis=(1, 3))
+    return d2 < (slack_a[:, None] + slack_b[None, :] + margin) ** 2
+
+
 def inspect(
     actions: np.ndarray,
     cav_index: np.ndarray,
@@ -244,19 +278,47 @@ def inspect(
     hv_index = np.setdiff1d(np.arange(n), cav_index)
     ci_hv = np.zeros((n_cav, candidates.shape[1]), dtype=int)
     if hv_index.size:
-        circ_hv = predict_hv_circles(scene, hv_index, config)
         seen = (
             np.ones((n_cav, hv_index.size), bool)
             if visible is None
             else np.asarray(visible, bool)[:, hv_index]
         )
-        for i in range(n_cav):
-            points = pair_conflicts(
-                circ_cav[i], rad_cav[i], circ_hv, rad[hv_index], config.substeps, config.margin
-            )
-            ci_hv[i] = (points & seen[i][None, :, None]).sum(axis=(1, 2))
+        # cheap cull: pairs whose swept paths over the horizon never come close cannot conflict
+        horizon_s = config.horizon * config.dt
+        hv_reach = np.minimum(
+            scene.speed[hv_index] * horizon_s + 0.5 * config.idm_accel_bound * horizon_s**2,
+            max(config.speed_max, float(scene.speed[hv_index].max())) * horizon_s,
+        )
+        seen &= may_conflict(scene, cav_index, s_cav[:, :, -1].max(axis=1), hv_index, hv_reach, config.margin)
+        keep = seen.any(axis=0)
+        hv_index, seen = hv_index[keep], seen[:, keep]
+    if hv_index.size:
+        circ_hv = predict_hv_circles(scene, hv_index, config)
+        # all CAVs, all candidates, all HVs at once: (N_cav, C, J, T) conflict points
+        threshold = rad_cav[:, None, None] + rad[hv_index][None, None, :] + config.margin
+        points = _per_step(_in_conflict(circ_cav[:, :, None], circ_hv[None, None], threshold), config.substeps)
+        ci_hv = (points & seen[:, None, :, None]).sum(axis=(2, 3))
 
     cautious = np.argmin(candidates, axis=1)  # full braking, the "yield" assumption
+    # CAV-CAV conflict points for the two plans another CAV usually has (its policy action, slot 0, and
+    # its full braking, slot 1), all pairs at once: table[i, c, j, slot]; other plans are computed on demand.
+    usual = np.stack([np.zeros(n_cav, dtype=int), cautious], axis=1)  # (N_cav, 2) candidate indices
+    threshold = rad_cav[:, None, None, None] + rad_cav[None, None, :, None] + config.margin
+    table = _per_step(
+        _in_conflict(circ_cav[:, :, None, None], circ_cav[np.arange(n_cav)[:, None], usual][None, None], threshold),
+        config.substeps,
+    ).sum(axis=-1)  # (N_cav, C, N_cav, 2)
+
+    def cav_conflicts(i: int, j: int, c: int) -> np.ndarray:
+        """CI contribution (C,) of CAV j driving candidate c to CAV i's candidates."""
+        if c == usual[j, 0]:
+            return table[i, :, j, 0]
+        if c == usual[j, 1]:
+            return table[i, :, j, 1]
+        return pair_conflicts(
+            circ_cav[i], rad_cav[i], circ_cav[j, c][None], rad_cav[j][None], config.substeps, config.margin
+        ).sum(axis=(1, 2))
+
     chosen = np.zeros(n_cav, dtype=int)  # executed candidate per CAV (0 = policy action)
     ci_before = np.zeros(n_cav, dtype=int)
     ci_after = np.zeros(n_cav, dtype=int)
@@ -269,12 +331,8 @@ def inspect(
         elif config.lower_ranked == "proposed":
             others += [(j, 0) for j in order[r + 1 :]]
         ci = ci_hv[i].copy()
-        if others:
-            js = np.array([j for j, _ in others])
-            cs = np.array([c for _, c in others])
-            ci += pair_conflicts(
-                circ_cav[i], rad_cav[i], circ_cav[js, cs], rad_cav[js], config.substeps, config.margin
-            ).sum(axis=(1, 2))
+        for j, c in others:
+            ci += cav_conflicts(i, j, c)
         ci_before[i] = ci[0]
         if ci[0] > 0:
             sed = safety_enhancement_degree(ci[0], ci)

@@ -77,6 +77,8 @@ def path_points(path_xy: np.ndarray, path_s: np.ndarray, s: np.ndarray) -> np.nd
     s = np.asarray(s, dtype=float)
     n, p = path_s.shape
     flat = s.reshape(n, int(np.prod(s.shape[1:], dtype=int)))
+    if n == 0 or flat.size == 0:
+        return np.zeros((*s.shape, 2))
     if p == 1:
         return np.broadcast_to(path_xy[:, None, 0, :], (*flat.shape, 2)).reshape(*s.shape, 2).copy()
     valid = np.diff(path_s, axis=1) > _EPS  # (N, P-1) non-degenerate segments
@@ -84,7 +86,12 @@ def path_points(path_xy: np.ndarray, path_s: np.ndarray, s: np.ndarray) -> np.nd
     first_k = np.argmax(valid, axis=1)
     last_k = np.where(has_valid, p - 2 - np.argmax(valid[:, ::-1], axis=1), 0)
     # segment k with path_s[k] <= s < path_s[k+1]; duplicates are skipped because all are counted
-    k = (path_s[:, None, :] <= flat[..., None]).sum(axis=-1) - 1
+    # k = (number of path_s <= s) - 1, one searchsorted over rows laid end to end
+    lo, hi = path_s[:, :1], path_s[:, -1:]
+    stride = float(np.max(hi - lo)) + 1.0
+    offset = np.arange(n, dtype=float)[:, None] * stride - lo
+    k = np.searchsorted((path_s + offset).ravel(), (np.clip(flat, lo, hi) + offset).ravel(), side="right")
+    k = k.reshape(flat.shape) - 1 - np.arange(n)[:, None] * p
     k = np.clip(k, first_k[:, None], last_k[:, None])
     s0 = np.take_along_axis(path_s, k, axis=1)
     s1 = np.take_along_axis(path_s, k + 1, axis=1)
@@ -115,14 +122,13 @@ def rollout_constant_accel(
     """
     h = dt / substeps
     v, a = np.broadcast_arrays(np.asarray(speed, dtype=float), np.asarray(accel, dtype=float))
-    v = v.copy()
-    s = np.zeros(v.shape)
-    out = np.empty((*v.shape, horizon * substeps))
-    for k in range(horizon * substeps):
-        s = s + v * h
-        v = np.clip(v + a * h, 0.0, speed_max)
-        out[..., k] = s
-    return out
+    # Closed form of the Euler loop: with a constant acceleration the clipped speed after the first
+    # sub-step is clip(v_1 + a h m, 0, speed_max) m sub-steps later (the clip is absorbing), and
+    # s_k = h * (v_0 + ... + v_{k-1}).
+    v1 = np.clip(v + a * h, 0.0, speed_max)
+    ramp = h * np.arange(horizon * substeps - 1, dtype=float)
+    later = np.clip(v1[..., None] + a[..., None] * ramp, 0.0, speed_max)
+    return h * np.cumsum(np.concatenate([v[..., None], later], axis=-1), axis=-1)
 
 
 def idm_acceleration(
@@ -184,15 +190,23 @@ def rollout_idm(
     :return: (N, horizon * substeps) arc length at the end of every sub-step
     """
     h = dt / substeps
-    v = np.asarray(speed, dtype=float).copy()
+    v = np.maximum(np.asarray(speed, dtype=float), 0.0)  # no reversing
     gap0 = np.asarray(leader_gap, dtype=float)
-    v_lead = np.where(np.isfinite(gap0), np.asarray(leader_speed, dtype=float), 0.0)
+    has_leader = np.isfinite(gap0)
+    v_lead = np.where(has_leader, np.asarray(leader_speed, dtype=float), 0.0)
+    gap0 = np.where(has_leader, gap0, 0.0)
+    # idm_acceleration with its per-vehicle constants hoisted out of the loop (same formula)
+    a = np.asarray(idm.acc_max, dtype=float)
+    inv_v0 = 1.0 / np.maximum(np.abs(idm.desired_speed), _EPS)
+    inv_2sqrt_ab = 1.0 / (2.0 * np.sqrt(a * idm.comfort_decel))
+    interacting = has_leader.astype(float)
     s = np.zeros(v.shape)
     out = np.empty((*v.shape, horizon * substeps))
     for k in range(horizon * substeps):
-        gap = gap0 + v_lead * (k * h) - s
-        acc = idm_acceleration(v, gap, v_lead, idm, accel_bound)
+        gap = np.maximum(gap0 + v_lead * (k * h) - s, 1e-3)  # (np.clip is slow on small arrays)
+        d_star = np.maximum(idm.jam_distance + v * (idm.time_headway + (v - v_lead) * inv_2sqrt_ab), 0.0)
+        acc = a * (1.0 - (v * inv_v0) ** idm.delta - interacting * (d_star / gap) ** 2)
         s = s + v * h
-        v = np.clip(v + acc * h, 0.0, speed_max)
+        v = np.minimum(np.maximum(v + np.minimum(np.maximum(acc, -accel_bound), accel_bound) * h, 0.0), speed_max)
         out[..., k] = s
     return out

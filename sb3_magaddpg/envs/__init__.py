@@ -44,14 +44,19 @@ def make_parallel_env(traffic: str = "heterogeneous", lanes: int = 1, seed: int 
     :param traffic: ``cav_only``, ``homogeneous`` or ``heterogeneous``
     :param lanes: lanes per direction, 1, 2 or 3
     :param seed: seed of the first reset (later resets continue the same random stream)
-    :param safety: wrap with the game prior and safety inspector (not available yet)
+    :param safety: wrap with the game prior and safety inspector (:class:`sb3_magaddpg.safety.SafetyWrapper`)
     :param render_mode: ``None`` or ``"rgb_array"``
-    :param config: any other key of :func:`default_config`
+    :param config: any other key of :func:`default_config`; keys ``safety_<name>`` are the wrapper's
+        argument ``<name>`` (``safety_inspector=False``, ``safety_prior="stand_in"``,
+        ``safety_inspector_config={...}``), used only with ``safety=True``
     """
-    if safety:
-        raise NotImplementedError("the safety inspector (safety=True) is not implemented yet")
+    safety_kwargs = {key[len("safety_"):]: config.pop(key) for key in list(config) if key.startswith("safety_")}
     env = CAVIntersectionEnv(config={**config, "traffic": traffic, "lanes": lanes}, render_mode=render_mode)
-    parallel = IntersectionParallelEnv(env)
+    parallel: IntersectionParallelEnv = IntersectionParallelEnv(env)
+    if safety:
+        from sb3_magaddpg.safety.wrapper import SafetyWrapper
+
+        parallel = SafetyWrapper(parallel, **safety_kwargs)  # type: ignore[assignment]
     if seed is not None:
         parallel.reset(seed=seed)
     return parallel

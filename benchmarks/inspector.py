@@ -1,0 +1,103 @@
+"""Safety inspector benchmark (issue 5): collision share with and without it, and its cost per env step.
+
+(a) A random policy (uniform actions in [-1, 1], one draw per CAV and step from a per-episode seed)
+    in ``cav_only`` traffic, the same seeds with and without ``SafetyWrapper``: the share of episodes
+    with at least one collision, and the ratio (the issue asks for >= 5x).
+(b) In heterogeneous traffic at the default density, one process: the plain env step vs the
+    wrapper's own work (scene gathering, prior, inspection), timed side by side on the same states.
+
+    python benchmarks/inspector.py                 # both parts, 40 episodes
+    python benchmarks/inspector.py --episodes 100 --part collisions
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from sb3_magaddpg.envs import make_parallel_env
+from sb3_magaddpg.safety.wrapper import SafetyWrapper
+
+
+def run_episode(env, seed: int) -> dict[str, float]:
+    """One episode of the random policy; returns whether a CAV crashed and the wrapper's counters."""
+    env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    crashed, steps = False, 0
+    while env.agents:
+        draws = rng.uniform(-1.0, 1.0, size=(len(env.possible_agents), 1)).astype(np.float32)
+        actions = {a: draws[k] for k, a in enumerate(env.possible_agents) if a in env.agents}
+        _, _, _, _, infos = env.step(actions)
+        crashed |= any(info.get("crashed", False) for info in infos.values())
+        steps += 1
+    out = {"crashed": float(crashed), "steps": float(steps)}
+    if isinstance(env, SafetyWrapper):
+        out.update(decisions=env.episode_decisions, conflicts=env.episode_conflicts,
+                   corrections=env.episode_corrections)
+    return out
+
+
+def collisions(episodes: int, traffic: str, seed: int, **safety_kwargs) -> None:
+    """Part (a): collision share of a random policy with and without the inspector, same seeds."""
+    plain = make_parallel_env(traffic=traffic)
+    safe = make_parallel_env(traffic=traffic, safety=True, **safety_kwargs)
+    seeds = [seed + k for k in range(episodes)]
+    base = [run_episode(plain, s) for s in seeds]
+    guarded = [run_episode(safe, s) for s in seeds]
+    share_plain = np.mean([r["crashed"] for r in base])
+    share_safe = np.mean([r["crashed"] for r in guarded])
+    decisions = sum(r["decisions"] for r in guarded)
+    print(f"(a) random policy, {traffic}, {episodes} episodes, seeds {seeds[0]}..{seeds[-1]}")
+    print(f"    episodes with a collision: without inspector {share_plain:.3f}, with {share_safe:.3f}")
+    ratio = share_plain / share_safe if share_safe > 0 else float("inf")
+    print(f"    ratio {ratio:.1f}x (issue: >= 5x); with the inspector: corrections per CAV-step "
+          f"{sum(r['corrections'] for r in guarded) / max(decisions, 1):.3f}, conflicts per CAV-step "
+          f"{sum(r['conflicts'] for r in guarded) / max(decisions, 1):.3f}")
+
+
+def cost(steps: int, traffic: str, seed: int) -> None:
+    """Part (b): the wrapper's own work vs an env step, timed side by side on the same states."""
+    env = make_parallel_env(traffic=traffic, safety=True, safety_inspector=False)
+    env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    t_env, t_safety, n_vehicles, n = 0.0, 0.0, 0, 0
+    while n < steps:
+        if not env.agents:
+            env.reset()
+        live = list(env.agents)
+        actions = rng.uniform(-1.0, 1.0, size=len(live))
+        t0 = time.perf_counter()
+        env._inspect(live, actions)  # the wrapper's whole per-step work
+        t1 = time.perf_counter()
+        env.env.step({a: np.array([actions[k]], dtype=np.float32) for k, a in enumerate(live)})
+        t2 = time.perf_counter()
+        t_safety += t1 - t0
+        t_env += t2 - t1
+        n_vehicles += len(env.unwrapped.road.vehicles)
+        n += 1
+    print(f"(b) {traffic}, default density, {steps} steps, {n_vehicles / n:.1f} vehicles on the road on average")
+    print(f"    env step {1e3 * t_env / n:.2f} ms, inspector (scene + prior + inspect) {1e3 * t_safety / n:.2f} ms"
+          f" = {100 * t_safety / t_env:.0f} % of an env step (issue: <= 25 %)")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--part", choices=("all", "collisions", "cost"), default="all")
+    parser.add_argument("--episodes", type=int, default=40)
+    parser.add_argument("--steps", type=int, default=600, help="timed steps of part (b)")
+    parser.add_argument("--seed", type=int, default=1000)
+    parser.add_argument("--lower-ranked", default=None, help="InspectorConfig.lower_ranked override")
+    args = parser.parse_args()
+    kwargs = {}
+    if args.lower_ranked:
+        kwargs["safety_inspector_config"] = {"lower_ranked": args.lower_ranked}
+    if args.part in ("all", "collisions"):
+        collisions(args.episodes, "cav_only", args.seed, **kwargs)
+    if args.part in ("all", "cost"):
+        cost(args.steps, "heterogeneous", args.seed)
+
+
+if __name__ == "__main__":
+    main()

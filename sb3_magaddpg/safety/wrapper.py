@@ -1,0 +1,264 @@
+"""The game prior and safety inspector injected into the intersection env's ``step()`` (MA-GA-DDPG, Alg. 3).
+
+:class:`SafetyWrapper` is a PettingZoo ``ParallelEnv`` around
+:class:`~sb3_magaddpg.envs.parallel.IntersectionParallelEnv` (``make_parallel_env(..., safety=True)``
+builds it, ``make_vec_env(..., safety=True)`` too). Each ``step(actions)``:
+
+1. gathers the scene of the current state from the simulator (``vehicle_paths``: every vehicle's path
+   ahead, speed, IDM parameters and leader; ``observe()``: each CAV's observation rows, their vehicle
+   ids and distances). Live CAVs are inspected; arrived CAVs are gone from the road; crashed CAVs stay
+   on the road as static obstacles (speed 0, no acceleration);
+2. ranks the live CAVs: Algorithm 1 on the attention of the attached policy
+   (:meth:`SafetyWrapper.set_attention_source`), ties broken by the stand-in score; with no policy
+   attached, or ``prior="stand_in"``, the stand-in
+   :func:`~sb3_magaddpg.safety.game_prior.time_to_conflict_prior` (first come, first served);
+3. runs the inspector (Algorithm 2) with an :class:`InspectorConfig` taken from the env config
+   (``acc_range = +-cav_max_acceleration``, ``speed_max = cav_max_speed``, ``dt = 1 / policy_frequency``,
+   ``substeps = simulation_frequency // policy_frequency``), each CAV seeing the HVs of its observation;
+4. steps the env with the corrected actions and reports per CAV ``info["executed_action"]``
+   (float32 (1,), the action really executed: the corrected one, clipped by the env) and
+   ``info["safety"]`` (see :meth:`SafetyWrapper.step`).
+
+With ``inspector=False`` the wrapper only monitors: the same diagnostics, the policy's actions executed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import gymnasium
+import numpy as np
+from pettingzoo import ParallelEnv
+
+from sb3_magaddpg.safety.game_prior import game_prior, level_rank, time_to_conflict_prior
+from sb3_magaddpg.safety.inspector import InspectionResult, InspectorConfig, Scene, inspect
+from sb3_magaddpg.safety.prediction import IDMParams
+
+AttentionFn = Callable[[np.ndarray], np.ndarray]
+PRIORS = ("attention", "stand_in")
+# IDM row of a crashed CAV: (almost) no acceleration (a = 1e-6), so it stays where it is at speed 0
+_STATIC_IDM = (1.0, 1e-6, 1.0, 1.0, 5.0, 4.0)
+
+
+def inspector_config_from_env(config: dict[str, Any], **overrides: Any) -> InspectorConfig:
+    """The inspector settings matching the env: action range, speed bound, policy step and frames.
+
+    :param config: the env config (``env.unwrapped.config``)
+    :param overrides: any other :class:`InspectorConfig` field (``horizon``, ``candidates``, ``margin``...)
+    """
+    a_max = float(config["cav_max_acceleration"])
+    values = {
+        "acc_range": (-a_max, a_max),
+        "speed_max": float(config["cav_max_speed"]),
+        "dt": 1.0 / config["policy_frequency"],
+        "substeps": config["simulation_frequency"] // config["policy_frequency"],
+        **overrides,
+    }
+    if "candidates" in values:
+        values["candidates"] = tuple(float(c) for c in values["candidates"])
+    return InspectorConfig(**values)
+
+
+class SafetyWrapper(ParallelEnv):
+    """Game prior (Alg. 1) + safety inspector (Alg. 2) around the intersection's PettingZoo env.
+
+    :param env: the parallel env (its ``unwrapped`` is the ``CAVIntersectionEnv``)
+    :param inspector: correct the actions (``False``: monitor only, the policy's actions are executed)
+    :param prior: ``"attention"`` (Algorithm 1 on the attached policy's attention; the stand-in while
+        none is attached) or ``"stand_in"`` (always the time-to-conflict prior)
+    :param inspector_config: overrides of :class:`InspectorConfig` fields (on top of the env-derived ones)
+    :param path_length: metres of path ahead gathered per vehicle (>= speed_max * horizon * dt + 2.5)
+    :param path_points: samples along it
+    :param dis_0: Algorithm 1's attention radius [m]
+    :param delta_0: Algorithm 1's attention threshold
+    :param q_max: Algorithm 1's Q
+    """
+
+    def __init__(self, env: ParallelEnv, inspector: bool = True, prior: str = "attention",
+                 inspector_config: dict[str, Any] | None = None, path_length: float = 40.0,
+                 path_points: int = 21, dis_0: float = 40.0, delta_0: float = 0.05, q_max: int = 5) -> None:
+        if prior not in PRIORS:
+            raise ValueError(f"SafetyWrapper: prior must be one of {PRIORS}, got {prior!r}")
+        self.env = env
+        self.inspector = bool(inspector)
+        self.prior = prior
+        self.config = inspector_config_from_env(env.unwrapped.config, **(inspector_config or {}))
+        needed = self.config.speed_max * self.config.horizon * self.config.dt + 2.5
+        if path_length < needed:
+            raise ValueError(f"SafetyWrapper: path_length {path_length} m < the {needed:.1f} m the horizon needs")
+        self.path_length, self.path_points = float(path_length), int(path_points)
+        self.dis_0, self.delta_0, self.q_max = dis_0, delta_0, q_max
+        self.possible_agents = list(env.possible_agents)
+        self.metadata = getattr(env, "metadata", {})
+        self.render_mode = getattr(env, "render_mode", None)
+        self._attention_fn: AttentionFn | None = None
+        self.last_result: InspectionResult | None = None
+        self._reset_counters()
+
+    # -- the policy's attention --------------------------------------------------------------------
+    def set_attention_source(self, attention_fn: AttentionFn | None) -> None:
+        """Attach the live actor's attention: ``(4, rows, 7)`` observations -> ``(4, rows)`` head-averaged weights.
+
+        Called on every step with the CAVs' current observations, so the prior follows the current
+        weights. ``None`` detaches it (back to the stand-in). Not pickled: attach it after the env (or
+        VecEnv) is built, e.g. with :func:`attach_attention_source`.
+        """
+        self._attention_fn = attention_fn
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = dict(self.__dict__)
+        state["_attention_fn"] = None  # never pickle (a stale copy of) the model into env clones
+        return state
+
+    # -- PettingZoo API -----------------------------------------------------------------------------
+    @property
+    def agents(self) -> list[str]:
+        return self.env.agents
+
+    @agents.setter
+    def agents(self, value: list[str]) -> None:
+        # ParallelEnv's base sets ``agents`` on some code paths; the wrapped env owns the list
+        pass
+
+    @property
+    def unwrapped(self) -> Any:
+        return self.env.unwrapped
+
+    def observation_space(self, agent: str) -> gymnasium.Space:
+        return self.env.observation_space(agent)
+
+    def action_space(self, agent: str) -> gymnasium.Space:
+        return self.env.action_space(agent)
+
+    def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
+        self._reset_counters()
+        self.last_result = None
+        return self.env.reset(seed=seed, options=options)
+
+    def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
+        """Inspect and correct the live CAVs' actions, then step the env with them.
+
+        Per live agent, ``info["executed_action"]`` is the executed action and ``info["safety"]`` a dict:
+        ``rank`` (0 = highest priority, inspected first), ``corrected`` (bool), ``ci_before`` / ``ci_after``
+        (CI_i under the policy's / the executed action), ``proposed`` (the policy's action), ``prior``
+        (``"attention"`` or ``"stand_in"``, the one used) and the episode's running totals over all
+        CAVs: ``episode_decisions`` (CAV-steps inspected), ``episode_conflicts`` (of them with
+        ``ci_before > 0``), ``episode_corrections`` (corrected). The values on an episode's last step
+        are its totals; they are also attributes of the same names.
+        """
+        live = [agent for agent in self.env.agents if agent in actions]
+        proposed = {agent: np.asarray(actions[agent], dtype=np.float32).reshape(-1) for agent in live}
+        diagnostics: dict[str, dict[str, Any]] = {}
+        executed = dict(actions)
+        if live and all(value.size == 1 and np.all(np.isfinite(value)) for value in proposed.values()):
+            result, prior_used = self._inspect(live, np.array([proposed[a][0] for a in live], dtype=float))
+            self.last_result = result
+            for k, agent in enumerate(live):
+                corrected = bool(result.corrected[k]) and self.inspector
+                if corrected:
+                    executed[agent] = np.array([result.actions[k]], dtype=np.float32)
+                diagnostics[agent] = {"rank": int(result.rank[k]), "corrected": corrected,
+                                      "ci_before": int(result.ci_before[k]),
+                                      "ci_after": int(result.ci_after[k] if corrected else result.ci_before[k]),
+                                      "proposed": proposed[agent].copy(), "prior": prior_used}
+                self.episode_decisions += 1
+                self.episode_conflicts += int(result.ci_before[k] > 0)
+                self.episode_corrections += int(corrected)
+        # malformed actions go through unchanged: the env raises the documented ValueError
+        obs, rewards, terms, truncs, infos = self.env.step(executed)
+        totals = {"episode_decisions": self.episode_decisions, "episode_conflicts": self.episode_conflicts,
+                  "episode_corrections": self.episode_corrections}
+        for agent, diag in diagnostics.items():
+            info = infos.setdefault(agent, {})
+            info["safety"] = {**diag, **totals}
+            # the env's value: the executed (corrected) action after its clipping
+            info["executed_action"] = np.asarray(
+                info.get("executed_action", np.clip(executed[agent], -1, 1)), dtype=np.float32).reshape(1)
+        return obs, rewards, terms, truncs, infos
+
+    def render(self) -> Any:
+        return self.env.render()
+
+    def close(self) -> None:
+        self.env.close()
+
+    def state(self) -> np.ndarray:
+        return self.env.state()
+
+    def row_ids(self, agent: str) -> np.ndarray:
+        return self.env.row_ids(agent)
+
+    # -- internals ---------------------------------------------------------------------------------
+    def _reset_counters(self) -> None:
+        self.episode_decisions = 0
+        self.episode_conflicts = 0
+        self.episode_corrections = 0
+
+    def scene(self) -> tuple[Scene, dict[str, np.ndarray]]:
+        """The inspector's :class:`Scene` of the current state, and the raw ``vehicle_paths`` arrays."""
+        raw = self.unwrapped.vehicle_paths(self.path_length, self.path_points)
+        speed = raw["speed"].copy()
+        idm = np.stack([raw[key] for key in ("v0", "a", "b", "time_headway", "d0", "delta")])
+        crashed = np.array([v.crashed for v in self.unwrapped.road.vehicles], dtype=bool)
+        static = crashed & raw["is_cav"]
+        speed[static] = 0.0
+        idm[:, static] = np.array(_STATIC_IDM)[:, None]
+        scene = Scene(raw["path_xy"], raw["path_s"], speed, idm=IDMParams(*idm), leader_gap=raw["leader_gap"],
+                      leader_speed=raw["leader_speed"], ids=raw["ids"])
+        return scene, raw
+
+    def _inspect(self, live: list[str], actions: np.ndarray) -> tuple[InspectionResult, str]:
+        env = self.unwrapped
+        scene, raw = self.scene()
+        agent_rows = np.array([self.possible_agents.index(a) for a in live])
+        cav_ids = np.asarray(env.cav_ids)[agent_rows]
+        row_of = {int(vid): k for k, vid in enumerate(raw["ids"])}
+        cav_index = np.array([row_of[int(vid)] for vid in cav_ids])
+        observations = env.observe()
+        ids = observations.row_ids[agent_rows]
+        visible = (raw["ids"][None, :, None] == ids[:, None, :]).any(axis=2)  # N_i: the HVs CAV i observes
+        stand_in = time_to_conflict_prior(cav_ids, scene.path_xy[cav_index], scene.path_s[cav_index],
+                                          scene.speed[cav_index], ds=2.0)
+        if self.prior == "attention" and self._attention_fn is not None:
+            attention = np.asarray(self._attention_fn(observations.matrices), dtype=float)[agent_rows]
+            order = game_prior(attention, ids, observations.row_distances[agent_rows], cav_ids, self.dis_0,
+                               self.delta_0, self.q_max, tie_break=stand_in.lookup(cav_ids)).order
+            used = "attention"
+        else:
+            order, used = level_rank(cav_ids, stand_in), "stand_in"
+        return inspect(actions, cav_index, order, scene, self.config, visible=visible), used
+
+
+def safety_wrappers(env: Any) -> list[SafetyWrapper]:
+    """Every :class:`SafetyWrapper` inside ``env``: a parallel env, or a VecEnv from ``make_vec_env``."""
+    found: list[SafetyWrapper] = []
+    seen: set[int] = set()
+
+    def visit(obj: Any, depth: int = 0) -> None:
+        if obj is None or id(obj) in seen or depth > 12:
+            return
+        seen.add(id(obj))
+        if isinstance(obj, SafetyWrapper):
+            found.append(obj)
+            return
+        if hasattr(obj, "parallel_envs"):
+            for par in obj.parallel_envs():
+                visit(par, depth + 1)
+        for attr in ("venv", "env", "par_env"):
+            visit(getattr(obj, attr, None), depth + 1)
+
+    visit(env)
+    return found
+
+
+def attach_attention_source(env: Any, attention_fn: AttentionFn | None) -> int:
+    """Attach ``attention_fn`` to every :class:`SafetyWrapper` in ``env``; return how many were found."""
+    wrappers = safety_wrappers(env)
+    for wrapper in wrappers:
+        wrapper.set_attention_source(attention_fn)
+    return len(wrappers)
+
+
+__all__ = ["PRIORS", "SafetyWrapper", "attach_attention_source", "inspector_config_from_env", "safety_wrappers"]
+

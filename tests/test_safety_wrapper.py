@@ -1,0 +1,144 @@
+"""SafetyWrapper: the game prior and inspector wired into the real intersection env."""
+
+import numpy as np
+import pytest
+from pettingzoo.test import parallel_api_test
+
+from sb3_magaddpg.envs import make_parallel_env, make_vec_env
+from sb3_magaddpg.envs.road import ACCESS_LENGTH
+from sb3_magaddpg.safety.wrapper import SafetyWrapper, attach_attention_source, safety_wrappers
+
+
+def place(env, k: int, before: float, speed: float) -> None:
+    """Put CAV k on its approach ``before`` metres before the junction box, at ``speed``."""
+    u = env.unwrapped
+    cav = u.controlled_vehicles[k]
+    lane = u.road.network.get_lane((f"o{cav.arm}", f"ir{cav.arm}", 0))
+    s = ACCESS_LENGTH - before
+    cav.position, cav.heading, cav.speed = lane.position(s, 0.0), lane.heading_at(s), speed
+    u._observations = None  # the state changed by hand
+
+
+def collision_course(safety: bool, **kwargs):
+    """cav_0 (20 m out) and cav_1 (25 m out) at 8 m/s, both accelerating into the left-turn conflict."""
+    env = make_parallel_env(traffic="cav_only", safety=safety, **kwargs)
+    env.reset(seed=0)
+    for k, (before, speed) in enumerate([(20.0, 8.0), (25.0, 8.0), (90.0, 0.0), (90.0, 0.0)]):
+        place(env, k, before, speed)
+    return env
+
+
+def full_throttle(env) -> dict:
+    return {a: np.array([1.0 if a in ("cav_0", "cav_1") else -1.0], np.float32) for a in env.agents}
+
+
+@pytest.mark.parametrize("traffic", ["cav_only", "heterogeneous"])
+def test_parallel_api(traffic):
+    parallel_api_test(make_parallel_env(traffic=traffic, seed=0, safety=True), num_cycles=30)
+
+
+def test_without_inspector_the_course_crashes():
+    env = collision_course(safety=False)
+    crashed = False
+    while env.agents and not crashed:
+        _, _, _, _, infos = env.step(full_throttle(env))
+        crashed = any(infos[a]["crashed"] for a in ("cav_0", "cav_1") if a in infos)
+    assert crashed
+
+
+@pytest.mark.parametrize("prior", ["stand_in", "attention"])
+def test_lower_ranked_cav_is_corrected_and_nobody_crashes(prior):
+    env = collision_course(safety=True, safety_prior=prior)
+    first = None
+    for _ in range(40):
+        if not env.agents:
+            break
+        _, _, _, _, infos = env.step(full_throttle(env))
+        assert not any(info["crashed"] for info in infos.values())
+        if first is None and any(info["safety"]["corrected"] for info in infos.values()):
+            first = infos
+    assert first is not None
+    high, low = sorted(("cav_0", "cav_1"), key=lambda a: first[a]["safety"]["rank"])
+    assert high == "cav_0"  # nearer the conflict zone: first come, first served
+    assert not first[high]["safety"]["corrected"] and first[high]["executed_action"][0] == 1.0
+    assert first[low]["safety"]["corrected"] and first[low]["executed_action"][0] < 1.0
+    low_safety = first[low]["safety"]
+    assert low_safety["ci_before"] > 0 and low_safety["ci_after"] < low_safety["ci_before"]
+    assert first[low]["safety"]["prior"] == "stand_in"  # no attention source attached
+    assert env.episode_corrections >= 1 and env.episode_conflicts >= env.episode_corrections
+
+
+def test_monitor_only_reports_but_does_not_correct():
+    env = collision_course(safety=True, safety_inspector=False)
+    _, _, _, _, infos = env.step(full_throttle(env))
+    _, _, _, _, infos = env.step(full_throttle(env))
+    assert any(info["safety"]["ci_before"] > 0 for info in infos.values())
+    assert not any(info["safety"]["corrected"] for info in infos.values())
+    assert infos["cav_1"]["executed_action"][0] == 1.0
+
+
+def test_no_conflict_no_change_and_executed_is_what_the_vehicle_did():
+    env = make_parallel_env(traffic="cav_only", safety=True)
+    env.reset(seed=0)
+    for k in range(4):
+        place(env, k, 45.0, 2.0)
+    actions = {a: np.array([0.3 - 0.2 * k], np.float32) for k, a in enumerate(env.agents)}
+    _, _, _, _, infos = env.step(actions)
+    a_max = env.unwrapped.config["cav_max_acceleration"]
+    for k, agent in enumerate(env.possible_agents):
+        info = infos[agent]
+        assert info["safety"]["ci_before"] == 0 and not info["safety"]["corrected"]
+        assert info["executed_action"].dtype == np.float32 and info["executed_action"].shape == (1,)
+        np.testing.assert_allclose(info["executed_action"], actions[agent])
+        assert env.unwrapped.controlled_vehicles[k].acceleration_command == pytest.approx(
+            float(info["executed_action"][0]) * a_max)
+
+
+def test_corrected_action_is_executed_by_the_vehicle():
+    env = collision_course(safety=True)
+    a_max = env.unwrapped.config["cav_max_acceleration"]
+    for _ in range(10):
+        _, _, _, _, infos = env.step(full_throttle(env))
+        for k, agent in enumerate(env.possible_agents):
+            if agent in infos:
+                assert env.unwrapped.controlled_vehicles[k].acceleration_command == pytest.approx(
+                    float(infos[agent]["executed_action"][0]) * a_max)
+
+
+def test_attention_source_is_called_with_live_observations():
+    env = collision_course(safety=True)
+    calls = []
+
+    def attention(obs):
+        calls.append(obs.copy())
+        weights = np.zeros(obs.shape[:2])
+        weights[:, 1] = 1.0  # every CAV attends to its next CAV: ranks come from BAt
+        return weights
+
+    env.set_attention_source(attention)
+    expected = env.unwrapped.observe().matrices.copy()
+    _, _, _, _, infos = env.step(full_throttle(env))
+    assert len(calls) == 1 and calls[0].shape == (4, 15, 7)
+    np.testing.assert_array_equal(calls[0], expected)
+    assert infos["cav_0"]["safety"]["prior"] == "attention"
+    env.set_attention_source(None)
+    _, _, _, _, infos = env.step(full_throttle(env))
+    assert infos["cav_0"]["safety"]["prior"] == "stand_in"
+
+
+def test_config_from_env_and_kwargs_through_make_vec_env():
+    env = make_parallel_env(traffic="cav_only", safety=True, cav_max_acceleration=2.0,
+                            safety_inspector_config={"horizon": 4})
+    assert isinstance(env, SafetyWrapper)
+    cfg = env.config
+    assert cfg.acc_range == (-2.0, 2.0) and cfg.speed_max == 12.0 and cfg.horizon == 4
+    assert cfg.dt == pytest.approx(0.5) and cfg.substeps == 5
+    with pytest.raises(ValueError, match="prior"):
+        make_parallel_env(traffic="cav_only", safety=True, safety_prior="telepathy")
+    venv = make_vec_env("sb3_magaddpg/Intersection-CAVOnly-v0", n_envs=2, seed=0, safety=True)
+    assert len(safety_wrappers(venv)) == 2
+    assert attach_attention_source(venv, lambda obs: np.ones(obs.shape[:2]) / obs.shape[1]) == 2
+    venv.reset()
+    _, _, _, infos = venv.step(np.zeros((8, 1), dtype=np.float32))
+    assert all(info["safety"]["prior"] == "attention" for info in infos)
+    venv.close()

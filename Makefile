@@ -13,7 +13,7 @@ $(BIN)/activate: pyproject.toml
 setup: $(BIN)/activate
 
 demo: setup
-	SDL_VIDEODRIVER=offscreen $(BIN)/python -m sb3_magaddpg.demo
+	SDL_VIDEODRIVER=offscreen $(BIN)/python train_cli.py demo
 
 test: setup
 	SDL_VIDEODRIVER=offscreen $(BIN)/python -m pytest -q

@@ -1,8 +1,12 @@
-"""A random-policy rollout of a scenario that prints its statistics (``python -m sb3_magaddpg.demo``)."""
+"""``python train_cli.py demo``: the main job in miniature: train a default MA-GA-DDPG run, then evaluate it.
+
+``--random`` instead prints the statistics of a random-policy rollout of the scenario.
+"""
 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
@@ -35,14 +39,30 @@ def random_rollout(env_id: str, episodes: int, seed: int) -> dict[str, float]:
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Command line: ``python -m sb3_magaddpg.demo [--env ID] [--episodes N] [--seed S]``."""
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--env", default="sb3_magaddpg/Intersection-Heterogeneous-v0", choices=list(SCENARIOS))
-    parser.add_argument("--episodes", type=int, default=20)
-    parser.add_argument("--seed", type=int, default=10_000)
+    """Command line: ``demo [--env ID] [--timesteps N] [--episodes N] [--seed S] [--out DIR] [--random]``."""
+    parser = argparse.ArgumentParser(prog="train_cli.py demo", description=__doc__)
+    parser.add_argument("--env", default="sb3_magaddpg/Intersection-CAVOnly-v0", choices=list(SCENARIOS))
+    parser.add_argument("--timesteps", type=int, default=40_000, help="agent transitions to train for")
+    parser.add_argument("--episodes", type=int, default=20, help="evaluation episodes (unseen seeds)")
+    parser.add_argument("--seed", type=int, default=0, help="training seed")
+    parser.add_argument("--out", default="runs/demo", help="run directory")
+    parser.add_argument("--random", action="store_true", help="only a random-policy rollout of the scenario")
     args = parser.parse_args(argv)
-    for key, value in random_rollout(args.env, args.episodes, args.seed).items():
-        print(f"{key:28s} {value:.3f}" if isinstance(value, float) else f"{key:28s} {value}")
+    if args.random:
+        for key, value in random_rollout(args.env, args.episodes, 10_000).items():
+            print(f"{key:28s} {value:.3f}" if isinstance(value, float) else f"{key:28s} {value}")
+        return
+    from sb3_magaddpg.evaluation.cli import evaluate
+    from sb3_magaddpg.zoo import train
+
+    out = Path(args.out)
+    train(["--algo", "magaddpg", "--env", args.env, "-n", str(args.timesteps), "--seed", str(args.seed),
+           "-f", str(out), "--eval-freq", "-1", "--num-threads", "1"])
+    runs = sorted((out / "magaddpg").glob(f"{args.env.replace('/', '-')}_*"), key=lambda p: p.stat().st_mtime)
+    model = runs[-1] / f"{args.env.replace('/', '-')}.zip"
+    evaluate(["--model", str(model), "--env", args.env, "--episodes", str(args.episodes),
+              "--out", str(runs[-1] / "evaluation")])
+    print(f"model: {model}\nevaluation: {runs[-1] / 'evaluation'}")
 
 
 if __name__ == "__main__":

@@ -153,3 +153,22 @@ def test_scenario_exercises_the_models(runs: dict[str, tuple]) -> None:
     assert follower_speed.min() < 9.0 - 0.5
     # the CAVs' speeds follow their scripted accelerations
     assert not np.allclose(states[:, 4, 3], states[0, 4, 3])
+
+
+def test_collision_check_equals_highway_env() -> None:
+    """Our float separating-axes check gives highway-env's (intersecting, will intersect, impact) on close pairs."""
+    rng = np.random.default_rng(1)
+    road = IntersectionRoad(make_intersection_network(1), rng)
+    outcomes = set()
+    for _ in range(300):
+        a, b = (HumanVehicle(road, rng.uniform(-4, 4, size=2), rng.uniform(-np.pi, np.pi), rng.uniform(0, 10))
+                for _ in range(2))
+        ours = a._is_colliding(b, DT)
+        theirs = Vehicle._is_colliding(a, b, DT)
+        assert ours[:2] == theirs[:2]
+        if theirs[2] is None:
+            assert ours[2] is None
+        else:
+            np.testing.assert_allclose(ours[2], theirs[2], atol=1e-9)
+        outcomes.add(ours[:2])
+    assert {(True, True), (False, False), (False, True)} <= outcomes

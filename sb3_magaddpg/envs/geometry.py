@@ -145,3 +145,70 @@ def distance_with_heading(lane: AbstractLane, x: float, y: float, heading: float
         return float(lane.distance_with_heading(np.array([x, y]), heading))
     length = f[6]
     return abs(r) + max(s - length, 0.0) + max(-s, 0.0) + abs(wrap_to_pi(heading - lane_heading))
+
+
+def point_at(lane: AbstractLane, s: float) -> tuple[float, float, float]:
+    """``lane.position(s, 0)`` and ``lane.heading_at(s)`` as three floats."""
+    f = lane_frame(lane)
+    if f[0] == _STRAIGHT:
+        return f[1] + s * f[3], f[2] + s * f[4], f[5]
+    if f[0] == _CIRCULAR:
+        phi = f[4] * s / f[3] + f[5]
+        return f[1] + f[3] * math.cos(phi), f[2] + f[3] * math.sin(phi), phi + math.pi / 2 * f[4]
+    x, y = lane.position(s, 0.0)
+    return float(x), float(y), float(lane.heading_at(s))
+
+
+def rectangle_corners(x: float, y: float, heading: float, length: float, width: float) -> list[tuple[float, float]]:
+    """The corners of ``RoadObject.polygon()`` (same order, without the closing repeat) as floats."""
+    c, s = math.cos(heading), math.sin(heading)
+    half_l, half_w = length / 2, width / 2
+    return [(c * lx - s * ly + x, s * lx + c * ly + y)
+            for lx, ly in ((-half_l, -half_w), (-half_l, half_w), (half_l, half_w), (half_l, -half_w))]
+
+
+def _project(polygon: list[tuple[float, float]], nx: float, ny: float) -> tuple[float, float]:
+    values = [px * nx + py * ny for px, py in polygon]
+    return min(values), max(values)
+
+
+def _interval_distance(min_a: float, max_a: float, min_b: float, max_b: float) -> float:
+    return min_b - max_a if min_a < min_b else min_a - max_b
+
+
+def polygons_intersecting(a: list[tuple[float, float]], b: list[tuple[float, float]],
+                          displacement_a: tuple[float, float], displacement_b: tuple[float, float],
+                          ) -> tuple[bool, bool, np.ndarray | None]:
+    """``highway_env.utils.are_polygons_intersecting`` (separating axes, with displacement) on float corners."""
+    intersecting = will_intersect = True
+    min_distance = math.inf
+    axis_x = axis_y = 0.0
+    dvx, dvy = displacement_a[0] - displacement_b[0], displacement_a[1] - displacement_b[1]
+    centre_dx = sum(p[0] for p in a) / 4 - sum(p[0] for p in b) / 4
+    centre_dy = sum(p[1] for p in a) / 4 - sum(p[1] for p in b) / 4
+    for polygon in (a, b):
+        for k in range(4):
+            (x1, y1), (x2, y2) = polygon[k], polygon[(k + 1) % 4]
+            nx, ny = -y2 + y1, x2 - x1
+            norm = math.sqrt(nx * nx + ny * ny)
+            nx, ny = nx / norm, ny / norm
+            min_a, max_a = _project(a, nx, ny)
+            min_b, max_b = _project(b, nx, ny)
+            if _interval_distance(min_a, max_a, min_b, max_b) > 0:
+                intersecting = False
+            velocity_projection = nx * dvx + ny * dvy
+            if velocity_projection < 0:
+                min_a += velocity_projection
+            else:
+                max_a += velocity_projection
+            distance = _interval_distance(min_a, max_a, min_b, max_b)
+            if distance > 0:
+                will_intersect = False
+            if not intersecting and not will_intersect:
+                break
+            if abs(distance) < min_distance:
+                min_distance = abs(distance)
+                sign = 1.0 if centre_dx * nx + centre_dy * ny > 0 else -1.0
+                axis_x, axis_y = sign * nx, sign * ny
+    translation = np.array([min_distance * axis_x, min_distance * axis_y]) if will_intersect else None
+    return intersecting, will_intersect, translation

@@ -13,6 +13,7 @@ target speed becomes 0 until the next check. CAVs never yield: their agent decid
 
 from __future__ import annotations
 
+import math
 from bisect import bisect_left
 
 import numpy as np
@@ -20,10 +21,10 @@ from highway_env.road.road import LaneIndex, Road, RoadNetwork
 from highway_env.vehicle.kinematics import Vehicle
 
 from sb3_magaddpg.envs.geometry import (
-    lane_headings,
     lane_local_coordinates,
-    lane_positions,
+    local_xy,
     on_lane_mask,
+    point_at,
     polygons,
     rectangles_intersect,
 )
@@ -56,20 +57,17 @@ def positions_along_route(vehicle: Vehicle, distances: np.ndarray) -> tuple[np.n
     """
     network = vehicle.road.network
     lanes = [network.get_lane(index) for index in route_ahead(vehicle)]
-    s = lane_local_coordinates(lanes[0], vehicle.position)[0][0] + np.asarray(distances, dtype=float)
-    positions = np.empty((s.size, 2))
-    headings = np.empty(s.size)
-    remaining = np.ones(s.size, dtype=bool)
-    for k, lane in enumerate(lanes):
-        here = remaining & (s <= lane.length) if k < len(lanes) - 1 else remaining
-        if here.any():
-            positions[here] = lane_positions(lane, s[here])
-            headings[here] = lane_headings(lane, s[here])
-        remaining &= ~here
-        s = s - lane.length
-        if not remaining.any():
-            break
-    return positions, headings
+    s0 = local_xy(lanes[0], float(vehicle.position[0]), float(vehicle.position[1]))[0]
+    last = len(lanes) - 1
+    points = []
+    for distance in np.asarray(distances, dtype=float).tolist():
+        s, k = s0 + distance, 0
+        while k < last and s > lanes[k].length:  # the route's next lane, as position_heading_along_route
+            s -= lanes[k].length
+            k += 1
+        points.append(point_at(lanes[k], s))
+    array = np.array(points, dtype=float).reshape(-1, 3)
+    return array[:, :2], array[:, 2]
 
 
 class IntersectionRoad(Road):
@@ -83,6 +81,7 @@ class IntersectionRoad(Road):
     """
 
     PREDICTION_STEP = 0.25  # [s] as highway-env's RegulatedRoad.is_conflict_possible
+    SCALAR_LIMIT = 24  # up to this many vehicles, lane projections are computed on floats
 
     def __init__(self, network: RoadNetwork, np_random: np.random.Generator, record_history: bool = False,
                  yield_horizon: float = 3.0, regulation_frequency: int = 2) -> None:
@@ -91,6 +90,7 @@ class IntersectionRoad(Road):
         self.regulation_frequency = regulation_frequency
         self.steps = 0
         self._positions: np.ndarray | None = None
+        self._positions_list: list[list[float]] = []
         self._projections: dict[LaneIndex, tuple[np.ndarray, list[float], list[int]]] = {}
         self._index: dict[int, int] = {}
 
@@ -102,6 +102,7 @@ class IntersectionRoad(Road):
     def _ensure_positions(self) -> np.ndarray:
         if self._positions is None or len(self._positions) != len(self.vehicles):
             self._positions = np.array([v.position for v in self.vehicles], dtype=float).reshape(-1, 2)
+            self._positions_list = self._positions.tolist()
             self._index = {id(v): k for k, v in enumerate(self.vehicles)}
             self._projections = {}
         return self._positions
@@ -111,10 +112,19 @@ class IntersectionRoad(Road):
         projection = self._projections.get(lane_index)
         if projection is None:
             lane = self.network.get_lane(lane_index)
-            s, lat = lane_local_coordinates(lane, self._ensure_positions())
-            on_lane = np.flatnonzero(on_lane_mask(lane, s, lat, margin=1.0))
-            order = on_lane[np.argsort(s[on_lane], kind="stable")]
-            projection = (s, s[order].tolist(), order.tolist())
+            positions = self._ensure_positions()
+            if len(positions) > self.SCALAR_LIMIT:
+                s, lat = lane_local_coordinates(lane, positions)
+                on_lane = np.flatnonzero(on_lane_mask(lane, s, lat, margin=1.0))
+                order = on_lane[np.argsort(s[on_lane], kind="stable")]
+                projection = (s.tolist(), s[order].tolist(), order.tolist())
+            else:  # a few vehicles: plain floats beat numpy's per-call overhead
+                coordinates = [local_xy(lane, x, y) for x, y in self._positions_list]
+                half_width, length = lane.width / 2 + 1.0, lane.length
+                margin = lane.VEHICLE_LENGTH
+                on_lane = sorted((c[0], k) for k, c in enumerate(coordinates)
+                                 if abs(c[1]) <= half_width and -margin <= c[0] < length + margin)
+                projection = ([c[0] for c in coordinates], [c[0] for c in on_lane], [c[1] for c in on_lane])
             self._projections[lane_index] = projection
         return projection
 
@@ -163,17 +173,27 @@ class IntersectionRoad(Road):
         self._handle_collisions(dt)
 
     def _handle_collisions(self, dt: float) -> None:
-        n = len(self.vehicles)
+        """highway-env's pairwise ``handle_collisions`` (i < j), run only on pairs passing its own pre-check."""
+        vehicles = self.vehicles
+        n = len(vehicles)
         if n < 2:
             return
         positions = self._ensure_positions()
-        diagonals = np.array([v.diagonal for v in self.vehicles])
-        speeds = np.array([v.speed for v in self.vehicles])
-        distance = np.linalg.norm(positions[:, None, :] - positions[None, :, :], axis=-1)
-        reach = (diagonals[:, None] + diagonals[None, :]) / 2 + speeds[:, None] * dt
-        close_i, close_j = np.nonzero(np.triu(distance <= reach, k=1))
-        for i, j in zip(close_i.tolist(), close_j.tolist(), strict=True):
-            self.vehicles[i].handle_collisions(self.vehicles[j], dt)
+        if n > self.SCALAR_LIMIT:
+            diagonals = np.array([v.diagonal for v in vehicles])
+            speeds = np.array([v.speed for v in vehicles])
+            distance = np.linalg.norm(positions[:, None, :] - positions[None, :, :], axis=-1)
+            reach = (diagonals[:, None] + diagonals[None, :]) / 2 + speeds[:, None] * dt
+            close_i, close_j = np.nonzero(np.triu(distance <= reach, k=1))
+            pairs = zip(close_i.tolist(), close_j.tolist(), strict=True)
+        else:
+            points = self._positions_list
+            half_diagonals = [v.diagonal / 2 for v in vehicles]
+            pairs = [(i, j) for i in range(n - 1) for j in range(i + 1, n)
+                     if math.hypot(points[j][0] - points[i][0], points[j][1] - points[i][1])
+                     <= half_diagonals[i] + half_diagonals[j] + vehicles[i].speed * dt + 1e-9]
+        for i, j in pairs:
+            vehicles[i].handle_collisions(vehicles[j], dt)
 
     # -- yielding ---------------------------------------------------------------------------------
     def predict_constant_speed(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

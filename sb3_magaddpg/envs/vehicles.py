@@ -19,7 +19,14 @@ from highway_env.vehicle.controller import ControlledVehicle
 from highway_env.vehicle.kinematics import Vehicle
 
 from sb3_magaddpg.envs.config import DRIVER_STYLES
-from sb3_magaddpg.envs.geometry import distance_with_heading, heading_at, local_xy, wrap_to_pi
+from sb3_magaddpg.envs.geometry import (
+    distance_with_heading,
+    heading_at,
+    local_xy,
+    polygons_intersecting,
+    rectangle_corners,
+    wrap_to_pi,
+)
 
 
 class RouteTrackingMixin:
@@ -130,6 +137,18 @@ class RouteTrackingMixin:
         """Distance to ``other`` along the own heading."""
         return (math.cos(self.heading) * (other.position[0] - self.position[0])
                 + math.sin(self.heading) * (other.position[1] - self.position[1]))
+
+    def _is_colliding(self, other: Any, dt: float) -> tuple[bool, bool, np.ndarray | None]:
+        """``RoadObject._is_colliding`` (pre-check, then separating axes with displacement) on floats."""
+        sx, sy, ox, oy = float(self.position[0]), float(self.position[1]), float(other.position[0]), float(
+            other.position[1])
+        if math.hypot(ox - sx, oy - sy) > (self.diagonal + other.diagonal) / 2 + self.speed * dt:
+            return False, False, np.zeros(2)
+        a = rectangle_corners(sx, sy, self.heading, self.LENGTH, self.WIDTH)
+        b = rectangle_corners(ox, oy, other.heading, other.LENGTH, other.WIDTH)
+        da = (self.speed * math.cos(self.heading) * dt, self.speed * math.sin(self.heading) * dt)
+        db = (other.speed * math.cos(other.heading) * dt, other.speed * math.sin(other.heading) * dt)
+        return polygons_intersecting(a, b, da, db)
 
 
 def _clip(x: float, low: float, high: float) -> float:

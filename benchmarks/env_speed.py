@@ -103,7 +103,8 @@ def alternate(runners: list[Runner], rounds: int, budget: float, max_steps: int 
 
 def growth_config(target: int) -> dict[str, Any]:
     """Our config holding about ``target`` vehicles (4 CAVs + HVs): full at reset, fast arrivals, capped."""
-    return {"initial_hv_count": max(0, target - 4), "hv_arrival_rate": 4.0, "max_vehicles": target}
+    # initial_hv_count is a number of placement attempts (a spot within 15 m of another vehicle is skipped)
+    return {"initial_hv_count": 2 * target, "hv_arrival_rate": 4.0, "max_vehicles": target}
 
 
 def stock_growth_config(target: int) -> dict[str, Any]:
@@ -145,9 +146,9 @@ def main(argv: list[str] | None = None) -> None:
     stock_budget = {5: 1.0, 10: 1.5, 20: 3.0, 40: 6.0} if args.quick else {5: 3.0, 10: 4.0, 20: 8.0, 40: 15.0}
     for target in (5, 10, 20, 40):
         runners = [ours(args.seed, **growth_config(target)), stock(args.seed, **stock_growth_config(target))]
-        # a few warm-up steps fill the road to the cap before measuring
-        for runner in runners:
-            runner.run(budget=0.0 + 1e9, max_steps=4)
+        # warm-up steps fill the road towards the cap before measuring (fewer for slow stock)
+        runners[0].run(budget=1e9, max_steps=20)
+        runners[1].run(budget=1e9, max_steps=4)
         mine = alternate(runners[:1], 1, budget)["ours"]
         theirs = alternate(runners[1:], 1, stock_budget[target])["stock"]
         cells = []

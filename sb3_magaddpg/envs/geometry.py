@@ -94,7 +94,7 @@ def lane_frame(lane: AbstractLane) -> tuple:
                      float(lane.direction), float(lane.start_phase), float(lane.length))
         else:
             frame = (_OTHER,)
-        lane.__dict__["_scalar_frame"] = frame
+        lane._scalar_frame = frame
     return frame
 
 
@@ -105,7 +105,7 @@ def wrap_to_pi(angle: float) -> float:
 
 def local_xy(lane: AbstractLane, x: float, y: float) -> tuple[float, float]:
     """``lane.local_coordinates((x, y))`` as two floats."""
-    f = lane_frame(lane)
+    f = getattr(lane, "_scalar_frame", None) or lane_frame(lane)
     if f[0] == _STRAIGHT:
         dx, dy = x - f[1], y - f[2]
         return dx * f[3] + dy * f[4], dx * -f[4] + dy * f[3]
@@ -119,9 +119,18 @@ def local_xy(lane: AbstractLane, x: float, y: float) -> tuple[float, float]:
     return float(s), float(r)
 
 
+def local_xy_many(lane: AbstractLane, points: list[list[float]]) -> list[tuple[float, float]]:
+    """``local_xy`` for a list of points (the same floats, one loop)."""
+    f = getattr(lane, "_scalar_frame", None) or lane_frame(lane)
+    if f[0] == _STRAIGHT:
+        x0, y0, ux, uy = f[1], f[2], f[3], f[4]
+        return [((x - x0) * ux + (y - y0) * uy, (x - x0) * -uy + (y - y0) * ux) for x, y in points]
+    return [local_xy(lane, x, y) for x, y in points]
+
+
 def heading_at(lane: AbstractLane, s: float) -> float:
     """``lane.heading_at(s)`` as a float."""
-    f = lane_frame(lane)
+    f = getattr(lane, "_scalar_frame", None) or lane_frame(lane)
     if f[0] == _STRAIGHT:
         return f[5]
     if f[0] == _CIRCULAR:
@@ -131,7 +140,7 @@ def heading_at(lane: AbstractLane, s: float) -> float:
 
 def distance_with_heading(lane: AbstractLane, x: float, y: float, heading: float) -> float:
     """``lane.distance_with_heading((x, y), heading)`` (heading weight 1) as a float."""
-    f = lane_frame(lane)
+    f = getattr(lane, "_scalar_frame", None) or lane_frame(lane)
     if f[0] == _STRAIGHT:
         dx, dy = x - f[1], y - f[2]
         s, r = dx * f[3] + dy * f[4], dx * -f[4] + dy * f[3]
@@ -149,7 +158,7 @@ def distance_with_heading(lane: AbstractLane, x: float, y: float, heading: float
 
 def point_at(lane: AbstractLane, s: float) -> tuple[float, float, float]:
     """``lane.position(s, 0)`` and ``lane.heading_at(s)`` as three floats."""
-    f = lane_frame(lane)
+    f = getattr(lane, "_scalar_frame", None) or lane_frame(lane)
     if f[0] == _STRAIGHT:
         return f[1] + s * f[3], f[2] + s * f[4], f[5]
     if f[0] == _CIRCULAR:

@@ -23,6 +23,7 @@ from highway_env.vehicle.kinematics import Vehicle
 from sb3_magaddpg.envs.geometry import (
     lane_local_coordinates,
     local_xy,
+    local_xy_many,
     on_lane_mask,
     point_at,
     polygons,
@@ -119,7 +120,7 @@ class IntersectionRoad(Road):
                 order = on_lane[np.argsort(s[on_lane], kind="stable")]
                 projection = (s.tolist(), s[order].tolist(), order.tolist())
             else:  # a few vehicles: plain floats beat numpy's per-call overhead
-                coordinates = [local_xy(lane, x, y) for x, y in self._positions_list]
+                coordinates = local_xy_many(lane, self._positions_list)
                 half_width, length = lane.width / 2 + 1.0, lane.length
                 margin = lane.VEHICLE_LENGTH
                 on_lane = sorted((c[0], k) for k, c in enumerate(coordinates)

@@ -2,6 +2,7 @@
 
 from sb3_magaddpg.evaluation.metrics import episode_pets, summarize, write_outputs
 from sb3_magaddpg.evaluation.pet import post_encroachment_time
+from sb3_magaddpg.evaluation.references import fcfs_policy, idm_policy
 from sb3_magaddpg.evaluation.rollout import (
     EVALUATION_SEED,
     EpisodeRecord,
@@ -15,6 +16,8 @@ __all__ = [
     "EVALUATION_SEED",
     "EpisodeRecord",
     "episode_pets",
+    "fcfs_policy",
+    "idm_policy",
     "model_policy",
     "post_encroachment_time",
     "random_policy",

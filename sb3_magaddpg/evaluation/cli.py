@@ -6,12 +6,27 @@ import argparse
 import json
 import subprocess
 import zipfile
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from sb3_magaddpg.envs import SCENARIOS, make_parallel_env, scenario_config
 from sb3_magaddpg.evaluation.metrics import write_outputs
-from sb3_magaddpg.evaluation.rollout import EVALUATION_SEED, model_policy, random_policy, run_evaluation
+from sb3_magaddpg.evaluation.references import fcfs_policy, idm_policy
+from sb3_magaddpg.evaluation.rollout import EVALUATION_SEED, Policy, model_policy, random_policy, run_evaluation
+
+REFERENCE_POLICIES: dict[str, Callable[[int], Policy]] = {
+    "random": random_policy,
+    "idm": lambda seed: idm_policy(),
+    "fcfs": lambda seed: fcfs_policy(),
+}
+
+
+def reference_policy(name: str, seed: int = 0) -> Policy:
+    """A reference policy by name (``random``, ``idm``, ``fcfs``); ``seed`` seeds the random one."""
+    if name not in REFERENCE_POLICIES:
+        raise ValueError(f"unknown reference policy {name!r}; known: {', '.join(REFERENCE_POLICIES)}")
+    return REFERENCE_POLICIES[name](seed)
 
 
 def current_commit() -> str:
@@ -54,18 +69,20 @@ def evaluate(argv: list[str]) -> dict[str, Any]:
     parser = argparse.ArgumentParser(prog="train_cli.py evaluate", description=__doc__)
     source = parser.add_mutually_exclusive_group(required=True)
     source.add_argument("--model", help="a trained model .zip")
-    source.add_argument("--policy", choices=["random"], help="a reference policy instead of a model")
+    source.add_argument("--policy", choices=list(REFERENCE_POLICIES),
+                        help="a reference policy instead of a model (docs/evaluation.md)")
     parser.add_argument("--env", default="sb3_magaddpg/Intersection-Heterogeneous-v0", choices=list(SCENARIOS))
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--seed", type=int, default=EVALUATION_SEED,
-                        help=f"first scenario seed (then seed+1, ...); default {EVALUATION_SEED}, never used in training")
+                        help=f"first scenario seed (then seed+1, ...); default {EVALUATION_SEED}, "
+                             "never used in training")
     parser.add_argument("--out", required=True, help="output directory")
     parser.add_argument("--safety", action="store_true", help="run with the safety inspector")
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
     if args.episodes < 1:
         parser.error("--episodes must be >= 1")
-    policy = model_policy(load_model(args.model)) if args.model else random_policy(args.seed)
+    policy = model_policy(load_model(args.model)) if args.model else reference_policy(args.policy, args.seed)
     records = run_evaluation(policy, args.env, episodes=args.episodes, seed=args.seed, safety=args.safety,
                              progress=not args.no_progress)
     env_config = make_parallel_env(**scenario_config(args.env)).unwrapped.config

@@ -61,37 +61,45 @@ def build_observations(state: VehicleArrays, cav_ids: list[int], cav_arms: list[
     :param frame: ``"approach"`` (rotate each CAV's view so its arm is south) or ``"world"``
     """
     n_cav = len(cav_ids)
-    matrices = np.zeros((n_cav, rows, len(OBSERVATION_FEATURES)), dtype=np.float32)
+    n_features = len(OBSERVATION_FEATURES)
+    matrices = np.zeros((n_cav, rows, n_features), dtype=np.float32)
     row_ids = np.full((n_cav, rows), -1, dtype=np.int64)
     row_distances = np.full((n_cav, rows), np.inf)
-    index = {int(vid): k for k, vid in enumerate(state.ids)}
+    index = {int(vid): k for k, vid in enumerate(state.ids.tolist())}
+    present = [a for a, ego_id in enumerate(cav_ids) if ego_id in index]
+    if not present:
+        return Observations(matrices, row_ids, row_distances)
     scale = np.array([features_range[key][1] for key in ("x", "y", "vx", "vy")], dtype=float)
+    egos = np.array([index[cav_ids[a]] for a in present])
+    # chosen[p, r]: the vehicle (row of ``state``) in observation row r of CAV present[p], -1 if none
+    chosen = np.full((len(present), rows), -1, dtype=np.int64)
+    for p, a in enumerate(present):
+        chosen[p, :n_cav] = [index.get(cav_ids[(a + k) % n_cav], -1) for k in range(n_cav)]
     hv_rows = np.flatnonzero(~state.is_cav)
-    for a, ego_id in enumerate(cav_ids):
-        ego = index.get(ego_id)
-        if ego is None:
-            continue
-        order = [index.get(cav_ids[(a + k) % n_cav]) for k in range(n_cav)]  # ego, then the others
-        slots = [k for k, v in enumerate(order) if v is not None]
-        members = [order[k] for k in slots]
-        gaps = np.linalg.norm(state.positions[hv_rows] - state.positions[ego], axis=-1)
-        seen = np.argsort(gaps[gaps <= perception_range], kind="stable")
-        hvs = hv_rows[gaps <= perception_range][seen][: rows - n_cav]
-        chosen = np.array(members + hvs.tolist(), dtype=np.int64)
-        slot_of = np.array(slots + list(range(n_cav, n_cav + hvs.size)), dtype=np.int64)
-        angle = -np.pi / 2 * cav_arms[a] if frame == "approach" else 0.0
-        pos = _rotate(state.positions[chosen], angle)
-        vel = _rotate(state.velocities[chosen], angle)
-        heading = state.headings[chosen] + angle
-        rel_pos, rel_vel = pos.copy(), vel.copy()
-        rel_pos[1:] -= pos[0]
-        rel_vel[1:] -= vel[0]
-        features = np.concatenate([rel_pos, rel_vel], axis=-1) / scale
-        m = matrices[a]
-        m[slot_of, 0] = 1.0
-        m[slot_of, 1:5] = np.clip(features, -1.0, 1.0)
-        m[slot_of, 5] = np.cos(heading)
-        m[slot_of, 6] = np.sin(heading)
-        row_ids[a, slot_of] = state.ids[chosen]
-        row_distances[a, slot_of] = np.linalg.norm(state.positions[chosen] - state.positions[ego], axis=-1)
+    n_hv_rows = min(rows - n_cav, hv_rows.size)
+    if n_hv_rows > 0:
+        gaps = np.linalg.norm(state.positions[hv_rows][None, :, :] - state.positions[egos][:, None, :], axis=-1)
+        gaps = np.where(gaps <= perception_range, gaps, np.inf)
+        nearest = np.argsort(gaps, axis=1, kind="stable")[:, :n_hv_rows]
+        seen = np.isfinite(np.take_along_axis(gaps, nearest, axis=1))
+        chosen[:, n_cav:n_cav + n_hv_rows] = np.where(seen, hv_rows[nearest], -1)
+    valid = chosen >= 0
+    take = np.where(valid, chosen, egos[:, None])
+    angle = (-np.pi / 2 * np.array([cav_arms[a] for a in present], dtype=float) if frame == "approach"
+             else np.zeros(len(present)))[:, None]
+    pos = _rotate(state.positions[take], angle)
+    vel = _rotate(state.velocities[take], angle)
+    heading = state.headings[take] + angle
+    pos[:, 1:] -= pos[:, :1]
+    vel[:, 1:] -= vel[:, :1]
+    features = np.empty((len(present), rows, n_features))
+    features[..., 0] = 1.0
+    features[..., 1:5] = np.clip(np.concatenate([pos, vel], axis=-1) / scale, -1.0, 1.0)
+    features[..., 5] = np.cos(heading)
+    features[..., 6] = np.sin(heading)
+    features[~valid] = 0.0
+    matrices[present] = features
+    row_ids[present] = np.where(valid, state.ids[take], -1)
+    distances = np.linalg.norm(state.positions[take] - state.positions[egos][:, None, :], axis=-1)
+    row_distances[present] = np.where(valid, distances, np.inf)
     return Observations(matrices, row_ids, row_distances)

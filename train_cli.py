@@ -3,7 +3,8 @@
 ``train`` (the default when the first argument is an option) runs rl-zoo3's training with our
 algorithms, e.g. ``python train_cli.py --algo magaddpg --env sb3_magaddpg/Intersection-CAVOnly-v0``;
 ``python train_cli.py train --help`` lists rl-zoo3's flags. ``evaluate`` runs a model on the unseen
-scenario seeds (``python train_cli.py evaluate --help``), ``demo`` a random-policy rollout. Subcommands
+scenario seeds (``python train_cli.py evaluate --help``), ``record`` writes an episode GIF with the attention
+and the inspector's corrections drawn, ``demo`` a random-policy rollout. Subcommands
 map to functions taking the remaining arguments.
 """
 
@@ -25,13 +26,20 @@ def _evaluate(argv: list[str]) -> None:
     evaluate(argv)
 
 
+def _record(argv: list[str]) -> None:
+    from sb3_magaddpg.evaluation.record import record
+
+    record(argv)
+
+
 def _demo(argv: list[str]) -> None:
     from sb3_magaddpg.demo import main as demo
 
     demo(argv)
 
 
-SUBCOMMANDS: dict[str, Callable[[list[str]], None]] = {"train": _train, "evaluate": _evaluate, "demo": _demo}
+SUBCOMMANDS: dict[str, Callable[[list[str]], None]] = {"train": _train, "evaluate": _evaluate, "record": _record,
+                                                       "demo": _demo}
 
 
 def main(argv: list[str] | None = None) -> None:

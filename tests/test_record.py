@@ -1,0 +1,77 @@
+"""Episode GIFs: frames written, attention lines mapped to the right vehicles and drawn, corrections ringed."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from sb3_magaddpg.envs import make_parallel_env, make_vec_env
+from sb3_magaddpg.evaluation import model_policy, random_policy
+from sb3_magaddpg.evaluation.record import attention_segments, draw_frame, record_episode
+
+CAV_ONLY = "sb3_magaddpg/Intersection-CAVOnly-v0"
+
+
+def _frames(path) -> list[np.ndarray]:
+    image = Image.open(path)
+    out = []
+    for k in range(image.n_frames):
+        image.seek(k)
+        out.append(np.asarray(image.convert("RGB")))
+    return out
+
+
+def test_attention_segments_map_rows_to_vehicles() -> None:
+    row_ids = np.array([[0, 1, 7, -1], [1, 0, 7, -1], [2, 0, 1, -1], [3, 0, 1, -1]])
+    weights = np.array([[0.5, 0.3, 0.2, 0.0], [0.9, 0.01, 0.09, 0.0]])  # cav_0 and cav_1 live
+    positions = {0: np.array([0.0, 10.0]), 1: np.array([10.0, 0.0]), 7: np.array([-5.0, -5.0])}
+    segments = attention_segments(weights, row_ids, [0, 1], positions, min_weight=0.02)
+    assert [(s.cav, s.end, s.weight) for s in segments] == [(0, (10.0, 0.0), 0.3), (0, (-5.0, -5.0), 0.2),
+                                                            (1, (-5.0, -5.0), 0.09)]
+    assert all(s.start == tuple(positions[s.cav]) for s in segments)  # from the ego CAV
+    assert attention_segments(weights, row_ids, [0, 1], {1: positions[1]}) == []  # cav_0 gone, cav_1's targets gone
+
+
+def test_random_policy_gif(tmp_path) -> None:
+    out = tmp_path / "random.gif"
+    n = record_episode(random_policy(0), "sb3_magaddpg/Intersection-Heterogeneous-v0", seed=5, out=out, max_steps=6)
+    frames = _frames(out)
+    assert n == len(frames) == 7 and frames[0].shape == (600, 600, 3)
+    assert any((a != b).any() for a, b in itertools.pairwise(frames))  # vehicles move
+
+
+def test_correction_ring_is_drawn() -> None:
+    env = make_parallel_env(traffic="cav_only", lanes=1, seed=0, render_mode="rgb_array")
+    env.reset(seed=0)
+    plain = draw_frame(env.unwrapped, [], [])
+    ringed = draw_frame(env.unwrapped, [], [0])
+    changed = (plain != ringed).any(axis=2)
+    assert changed.any()
+    assert (ringed[changed] == [255, 0, 0]).all(axis=1).mean() > 0.5  # red
+    env.close()
+
+
+@pytest.fixture(scope="module")
+def tiny_attention_model():
+    from sb3_magaddpg import AttentionMADDPG
+
+    venv = make_vec_env(CAV_ONLY, n_envs=1, seed=0)
+    model = AttentionMADDPG("MlpPolicy", venv, buffer_size=2_000, learning_starts=100, train_freq=100, gradient_steps=1, seed=0,
+                            device="cpu")
+    model.learn(300)
+    return model
+
+
+def test_attention_lines_are_drawn(tmp_path, tiny_attention_model) -> None:
+    policy = model_policy(tiny_attention_model)
+    with_lines, without = tmp_path / "attention.gif", tmp_path / "plain.gif"
+    record_episode(policy, CAV_ONLY, seed=3, out=with_lines, attention_fn=tiny_attention_model.attention_weights,
+                   max_steps=2)
+    record_episode(policy, CAV_ONLY, seed=3, out=without, max_steps=2)
+    a, b = _frames(with_lines), _frames(without)
+    assert len(a) == len(b) == 3
+    differs = (a[0] != b[0]).any(axis=2)
+    assert differs.sum() > 100  # the lines between the four CAVs

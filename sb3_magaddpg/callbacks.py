@@ -20,7 +20,9 @@ class EpisodeStatsCallback(BaseCallback):
     - ``rollout/mean_speed``: mean of ``info["speed"]`` over the CAVs' live steps [m/s];
     - ``rollout/mean_reward``: mean reward per CAV and step (the paper's "mean reward");
     - ``rollout/episode_reward``: episode return summed over the copy's CAVs (the paper's "cumulative
-      reward" of an episode), and ``rollout/total_episodes``.
+      reward" of an episode), and ``rollout/total_episodes``;
+    - with the safety inspector (``info["safety"]``): ``safety/correction_rate`` (corrected CAV decisions /
+      CAV decisions) and ``safety/conflicts_per_episode`` (CAV decisions with a predicted conflict, CI > 0).
 
     Keys absent from the infos are skipped (e.g. toy envs without ``speed``). Losses are logged by the
     algorithm (``train/actor_loss``, ``train/critic_loss``).
@@ -44,11 +46,14 @@ class EpisodeStatsCallback(BaseCallback):
         self._speed_n = np.zeros(n_copies)
         self._crashed = np.zeros(n_copies, dtype=bool)
         self._success = np.zeros(n_copies, dtype=bool)
+        self._corrections = np.zeros(n_copies)
+        self._conflicts = np.zeros(n_copies)
+        self._inspected = np.zeros(n_copies, dtype=bool)
 
-    def _record(self, key: str, value: float) -> None:
-        values = self.stats.setdefault(key, deque(maxlen=self.window))
+    def _record(self, key: str, value: float, group: str = "rollout") -> None:
+        values = self.stats.setdefault(f"{group}/{key}", deque(maxlen=self.window))
         values.append(value)
-        self.logger.record(f"rollout/{key}", float(np.mean(values)))
+        self.logger.record(f"{group}/{key}", float(np.mean(values)))
 
     def _on_step(self) -> bool:
         infos, dones = self.locals["infos"], np.asarray(self.locals["dones"], dtype=bool)
@@ -67,6 +72,11 @@ class EpisodeStatsCallback(BaseCallback):
                     self._speed_n[copy] += 1
                 self._crashed[copy] |= bool(info.get("crashed", False))
                 self._success[copy] |= bool(info.get("success", False))
+                safety = info.get("safety")
+                if safety is not None:
+                    self._inspected[copy] = True
+                    self._corrections[copy] += bool(safety.get("corrected", False))
+                    self._conflicts[copy] += float(safety.get("ci_before", 0)) > 0
             copy_dones = dones[copy * self.n_agents : (copy + 1) * self.n_agents]
             if copy_dones.any() and np.all(copy_dones | ~active):
                 self._end_episode(copy)
@@ -80,6 +90,10 @@ class EpisodeStatsCallback(BaseCallback):
             self._record("mean_speed", self._speed_sum[copy] / self._speed_n[copy])
         self._record("mean_reward", self._reward[copy] / max(self._steps[copy], 1))
         self._record("episode_reward", self._reward[copy])
+        if self._inspected[copy]:
+            self._record("correction_rate", self._corrections[copy] / max(self._steps[copy], 1), group="safety")
+            self._record("conflicts_per_episode", self._conflicts[copy], group="safety")
         self.logger.record("rollout/total_episodes", self.n_episodes)
-        for array in (self._reward, self._steps, self._speed_sum, self._speed_n, self._crashed, self._success):
+        for array in (self._reward, self._steps, self._speed_sum, self._speed_n, self._crashed, self._success,
+                      self._corrections, self._conflicts, self._inspected):
             array[copy] = 0

@@ -10,6 +10,8 @@ What differs from plain ``python -m rl_zoo3.train``:
   (Python modules: our policy classes do not resolve in rl-zoo3's YAML ``eval``), shows a progress bar with
   ETA unless ``--no-progress``, logs :class:`~sb3_magaddpg.callbacks.EpisodeStatsCallback` to TensorBoard,
   and on Ctrl-C saves the model *and* the replay buffer;
+- ``magaddpg`` trains on ``make_vec_env(..., safety=True)``: the game prior and safety inspector act on every
+  step and the model hands them its live attention (``--env-kwargs safety:False`` is the ablation without);
 - ``--eval-freq`` and ``--save-freq`` count agent transitions like ``n_timesteps`` (rl-zoo3 divides them
   by the number of VecEnv slots, not env copies).
 """
@@ -61,9 +63,11 @@ class MultiAgentExperimentManager(ExperimentManager):
         """``n_envs`` copies of the scenario (``n_envs * n_agents`` slots); eval copies use other seeds."""
         if self.env_name.gym_id not in SCENARIOS:
             return super().create_envs(n_envs, eval_env=eval_env, no_log=no_log)
-        env_kwargs = self.eval_env_kwargs if eval_env else self.env_kwargs
+        env_kwargs = dict((self.eval_env_kwargs if eval_env else self.env_kwargs) or {})
+        if self.algo == "magaddpg" and not eval_env:
+            env_kwargs.setdefault("safety", True)  # Algorithm 3: the inspector acts during training
         seed = self.seed + EVAL_SEED_OFFSET if eval_env else self.seed
-        return make_vec_env(self.env_name.gym_id, n_envs=n_envs, seed=seed, **(env_kwargs or {}))
+        return make_vec_env(self.env_name.gym_id, n_envs=n_envs, seed=seed, **env_kwargs)
 
     def create_callbacks(self) -> None:
         # rl-zoo3 divides the frequencies by n_envs (copies); our VecEnv steps n_envs * n_agents slots

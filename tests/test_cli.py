@@ -50,7 +50,8 @@ def test_short_training_run_saves_a_loadable_model_and_logs_driving_stats(tmp_pa
     events.Reload()
     tags = set(events.Tags()["scalars"])
     expected = {"rollout/success_rate", "rollout/collision_rate", "rollout/mean_speed", "train/critic_loss",
-                "train/actor_loss", "rollout/episode_reward"}
+                "train/actor_loss", "rollout/episode_reward", "safety/correction_rate",
+                "safety/conflicts_per_episode"}  # magaddpg trains with the inspector
     assert expected <= tags, sorted(tags)
 
 

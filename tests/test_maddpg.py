@@ -119,6 +119,22 @@ def test_magaddpg_hands_the_live_attention_to_the_safety_wrapper(tmp_path: Path)
     assert MAGADDPG.load(tmp_path / "m.zip").safety_wrapper is None
 
 
+def test_magaddpg_attaches_to_the_safety_wrappers_of_its_env() -> None:
+    from sb3_magaddpg.envs import make_vec_env
+    from sb3_magaddpg.safety.wrapper import safety_wrappers
+
+    venv = make_vec_env("sb3_magaddpg/Intersection-CAVOnly-v0", n_envs=2, seed=0, safety=True)
+    model = MAGADDPG("MlpPolicy", venv, learning_starts=50, seed=0)
+    assert model.n_attached == 2
+    assert len(safety_wrappers(venv)) == 2
+    venv.reset()
+    _, _, _, infos = venv.step(np.zeros((8, 1), dtype=np.float32))
+    assert {info["safety"]["prior"] for info in infos if info["active"]} == {"attention"}
+    model.learn(200)
+    executed = model.replay_buffer.actions[: model.replay_buffer.pos].reshape(-1)
+    assert np.all(np.abs(executed) <= 1.0)
+
+
 def test_time_outs_bootstrap_and_terminations_do_not() -> None:
     venv = parallel_env_to_vec_env(lambda: StampEnv(n_agents=2, finish_steps=[2, 99], max_steps=3), seed=0)
     model = MADDPG("MlpPolicy", venv, learning_starts=10**9, seed=0)

@@ -8,7 +8,7 @@ from typing import Any, ClassVar, Protocol, TypeVar
 import numpy as np
 import torch as th
 from stable_baselines3.common.policies import BasePolicy
-from stable_baselines3.common.type_aliases import MaybeCallback
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 
 from sb3_magaddpg.common.attention import EgoAttentionExtractor
 from sb3_magaddpg.maddpg.maddpg import MADDPG
@@ -80,20 +80,38 @@ class AttentionConsumer(Protocol):
 class MAGADDPG(AttentionMADDPG):
     """MA-GA-DDPG (Algorithm 3): Attention-MADDPG whose attention feeds the game prior and safety inspector.
 
-    The inspector lives in the environment (a wrapper that corrects the actions and reports them in
-    ``info["executed_action"]``, which the buffer stores, Alg. 3 line 11). It needs the live actor's
-    attention weights ``At_i`` (Alg. 1): pass it as ``safety_wrapper`` (anything with
-    ``set_attention_source(fn)``, see :class:`AttentionConsumer`) and the model hands it
-    :meth:`attention_weights` when built. Without it, MAGADDPG trains exactly as :class:`AttentionMADDPG`.
+    The inspector lives in the environment (:class:`~sb3_magaddpg.safety.wrapper.SafetyWrapper`, built by
+    ``make_vec_env(..., safety=True)``): it corrects the actions and reports them in
+    ``info["executed_action"]``, which the buffer stores (Alg. 3 line 11). It needs the live actor's
+    attention weights ``At_i`` (Alg. 1): the model hands :meth:`attention_weights` to every safety wrapper
+    of its env when it is built and at every :meth:`set_env` (``n_attached`` tells how many), so the prior
+    always reads the current actor, never a copy. ``safety_wrapper`` attaches one more consumer by hand
+    (anything with ``set_attention_source(fn)``, see :class:`AttentionConsumer`). With no safety wrapper,
+    MAGADDPG trains exactly as :class:`AttentionMADDPG`.
 
-    :param safety_wrapper: the attention consumer to attach, or ``None``
+    :param safety_wrapper: an extra attention consumer to attach, or ``None``
     The other parameters are :class:`MADDPG`'s.
     """
 
     def __init__(self, *args: Any, safety_wrapper: AttentionConsumer | None = None, **kwargs: Any) -> None:
         self.safety_wrapper = safety_wrapper
+        self.n_attached = 0
         super().__init__(*args, **kwargs)
         self.attach_safety_wrapper(safety_wrapper)
+
+    def _setup_model(self) -> None:
+        super()._setup_model()
+        self._attach_to_env()
+
+    def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
+        super().set_env(env, force_reset)
+        self._attach_to_env()
+
+    def _attach_to_env(self) -> None:
+        from sb3_magaddpg.safety.wrapper import attach_attention_source
+
+        if self.env is not None:
+            self.n_attached = attach_attention_source(self.env, self.attention_weights)
 
     def attach_safety_wrapper(self, safety_wrapper: AttentionConsumer | None) -> None:
         """Attach (or replace) the attention consumer; ``None`` detaches nothing and attaches nothing."""

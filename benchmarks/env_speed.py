@@ -137,7 +137,9 @@ def main(argv: list[str] | None = None) -> None:
         r = result[name]
         print(f"{name:5s}: {r['rate']:8.1f} vehicle-s/s (median; rounds {', '.join(f'{x:.1f}' for x in r['rates'])}),"
               f" mean vehicles {r['mean_vehicles']:.1f}, {r['steps']} steps")
-    print(f"ratio ours/stock: {result['ours']['rate'] / result['stock']['rate']:.1f}x")
+    per_round = [a / b for a, b in zip(result["ours"]["rates"], result["stock"]["rates"], strict=True)]
+    print(f"ratio ours/stock: {result['ours']['rate'] / result['stock']['rate']:.1f}x (ratio of medians);"
+          f" per round {', '.join(f'{x:.1f}' for x in per_round)}, median {statistics.median(per_round):.1f}x")
 
     if args.no_growth:
         return

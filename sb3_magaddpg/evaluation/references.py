@@ -14,7 +14,11 @@ action is ``acceleration / cav_max_acceleration`` clipped to [-1, 1].
 over ``T_h`` (``road.conflicting_pairs()``), and for each conflicting pair ``road.yielding_vehicle()``
 (lower lane priority yields, at equal priority the one behind). When the yielding vehicle is the CAV,
 its target speed is 0 for that decision (IDM's free-road term with v0 = 0 saturates: full braking,
-``-cav_max_acceleration``, and no creeping once stopped). CAV-CAV pairs follow the same rule.
+``-cav_max_acceleration``, and no creeping once stopped). CAV-CAV pairs follow the same rule. Read
+literally the rule releases a yielding vehicle as soon as its own slowed-down constant-speed prediction
+no longer overlaps, and it re-accelerates into the conflict (the HVs do the same); the option
+``release_speed`` (default ``None``: the rule as the HVs apply it) predicts a CAV that yielded at the
+previous decision at ``max(v, release_speed)``, i.e. it is released only when going would be free.
 
 **FCFS** (:func:`fcfs_policy`): a reservation-based intersection manager for the CAVs.
 

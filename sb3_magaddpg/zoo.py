@@ -18,6 +18,7 @@ What differs from plain ``python -m rl_zoo3.train``:
 
 from __future__ import annotations
 
+import signal
 import sys
 from pathlib import Path
 from typing import Any
@@ -91,6 +92,19 @@ class MultiAgentExperimentManager(ExperimentManager):
         super().save_trained_model(model)
 
 
+def _raise_interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+def _interrupt_on_signals() -> None:
+    """Ctrl-C and ``kill`` (SIGTERM) both stop training the way Ctrl-C does: model and buffer are saved.
+
+    A background job (``cmd &`` in a script) starts with SIGINT ignored; it is restored here.
+    """
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, _raise_interrupt)
+
+
 def _check_training_seed(args: list[str]) -> None:
     """Keep training seeds below ``MAX_TRAINING_SEED`` so evaluation scenarios stay unseen (draw one if absent)."""
     from sb3_magaddpg.evaluation.rollout import MAX_TRAINING_SEED
@@ -116,6 +130,7 @@ def train(argv: list[str] | None = None) -> None:
     elif "-P" not in args and "--progress" not in args:
         args.append("--progress")
     _check_training_seed(args)
+    _interrupt_on_signals()
     register_algorithms()
     rl_zoo3.train.ExperimentManager = MultiAgentExperimentManager  # type: ignore[misc]
     saved_argv = sys.argv

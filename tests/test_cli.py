@@ -55,14 +55,15 @@ def test_short_training_run_saves_a_loadable_model_and_logs_driving_stats(tmp_pa
     assert expected <= tags, sorted(tags)
 
 
-def test_ctrl_c_saves_model_and_replay_buffer(tmp_path: Path) -> None:
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_ctrl_c_saves_model_and_replay_buffer(tmp_path: Path, signum: int) -> None:
     process = subprocess.Popen(command(tmp_path, "maddpg", 10**6), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                text=True, cwd=tmp_path, env={**os.environ, "SDL_VIDEODRIVER": "offscreen"})
     assert process.stdout is not None
     for line in process.stdout:  # wait until training has produced a first log table
         if "n_updates" in line:
             break
-    process.send_signal(signal.SIGINT)
+    process.send_signal(signum)
     output, _ = process.communicate(timeout=300)
     saved = tmp_path / "logs" / "maddpg" / f"{RUN}_1"
     assert process.returncode == 0, output[-3000:]

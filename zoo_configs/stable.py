@@ -1,0 +1,27 @@
+"""A stable alternative to the paper's Table II settings: ``--conf-file zoo_configs/stable.py``.
+
+Table II's learning rate 0.01 with one update every 100 env steps drives the DDPG actors to saturation
+(see docs/algorithms.md for the evidence); these settings differ only in optimisation and exploration:
+lr 1e-3, a larger buffer and batch, an update every 4 env steps with 2 gradient steps, more noise.
+gamma, tau and the network sizes are the paper's.
+"""
+
+from sb3_magaddpg.envs import SCENARIOS
+
+STABLE = dict(
+    policy="MlpPolicy",
+    n_timesteps=480_000,  # agent transitions, as the paper config (about 2000 episodes)
+    n_envs=1,
+    learning_rate=1e-3,
+    buffer_size=200_000,
+    batch_size=256,
+    gamma=0.95,
+    tau=0.01,
+    train_freq=4,  # env steps (16 agent transitions) ...
+    gradient_steps=2,  # ... then 2 gradient steps: one per 8 agent transitions
+    learning_starts=5000,
+    noise_type="normal",
+    noise_std=0.3,
+)
+
+hyperparams = {env_id: dict(STABLE) for env_id in SCENARIOS}

@@ -59,8 +59,8 @@ def tiny_attention_model():
     from sb3_magaddpg import AttentionMADDPG
 
     venv = make_vec_env(CAV_ONLY, n_envs=1, seed=0)
-    model = AttentionMADDPG("MlpPolicy", venv, buffer_size=2_000, learning_starts=100, train_freq=100, gradient_steps=1, seed=0,
-                            device="cpu")
+    model = AttentionMADDPG("MlpPolicy", venv, buffer_size=2_000, learning_starts=100, train_freq=100,
+                            gradient_steps=1, seed=0, device="cpu")
     model.learn(300)
     return model
 
@@ -75,3 +75,12 @@ def test_attention_lines_are_drawn(tmp_path, tiny_attention_model) -> None:
     assert len(a) == len(b) == 3
     differs = (a[0] != b[0]).any(axis=2)
     assert differs.sum() > 100  # the lines between the four CAVs
+
+
+def test_record_subcommand_with_a_reference_policy(tmp_path) -> None:
+    from train_cli import main
+
+    out = tmp_path / "fcfs.gif"
+    main(["record", "--policy", "fcfs", "--env", CAV_ONLY, "--seed", "1", "--out", str(out), "--max-steps", "2",
+          "--safety"])
+    assert len(_frames(out)) == 3

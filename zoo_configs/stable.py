@@ -2,7 +2,7 @@
 
 Table II's learning rate 0.01 with one update every 100 env steps drives the DDPG actors to saturation
 (see docs/algorithms.md for the evidence); these settings differ only in optimisation and exploration:
-lr 1e-3, a larger buffer and batch, an update every 4 env steps with 2 gradient steps, more noise.
+lr 1e-3, a larger buffer, an update every 8 env steps (instead of 100), more exploration noise.
 gamma, tau and the network sizes are the paper's.
 """
 
@@ -14,11 +14,11 @@ STABLE = dict(
     n_envs=1,
     learning_rate=1e-3,
     buffer_size=200_000,
-    batch_size=256,
+    batch_size=128,
     gamma=0.95,
     tau=0.01,
-    train_freq=4,  # env steps (16 agent transitions) ...
-    gradient_steps=2,  # ... then 2 gradient steps: one per 8 agent transitions
+    train_freq=8,  # env steps (32 agent transitions) ...
+    gradient_steps=1,  # ... then one gradient step
     learning_starts=5000,
     noise_type="normal",
     noise_std=0.3,

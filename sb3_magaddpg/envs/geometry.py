@@ -221,3 +221,24 @@ def polygons_intersecting(a: list[tuple[float, float]], b: list[tuple[float, flo
                 axis_x, axis_y = sign * nx, sign * ny
     translation = np.array([min_distance * axis_x, min_distance * axis_y]) if will_intersect else None
     return intersecting, will_intersect, translation
+
+
+def rotated_rectangles_overlap(centres_a: np.ndarray, headings_a: np.ndarray, centres_b: np.ndarray,
+                               headings_b: np.ndarray, length: float, width: float) -> np.ndarray:
+    """Separating-axis test between pairs of ``length`` x ``width`` rectangles, (P, 2) centres, (P,) headings.
+
+    The same test as :func:`rectangles_intersect` on the rectangles' corners, written with the four
+    edge directions directly: separated when, on one of them, the centre distance exceeds the sum of the
+    two half-extents (touching counts as overlapping).
+    """
+    dx, dy = centres_b[:, 0] - centres_a[:, 0], centres_b[:, 1] - centres_a[:, 1]
+    relative = headings_b - headings_a
+    c, s = np.abs(np.cos(relative)), np.abs(np.sin(relative))
+    half_l, half_w = length / 2, width / 2
+    along, across = half_l * c + half_w * s, half_l * s + half_w * c  # other rectangle's half-extents
+    overlap = np.ones(dx.shape, dtype=bool)
+    for heading in (headings_a, headings_b):
+        ux, uy = np.cos(heading), np.sin(heading)
+        overlap &= np.abs(dx * ux + dy * uy) <= half_l + along
+        overlap &= np.abs(-dx * uy + dy * ux) <= half_w + across
+    return overlap

@@ -26,8 +26,7 @@ from sb3_magaddpg.envs.geometry import (
     local_xy_many,
     on_lane_mask,
     point_at,
-    polygons,
-    rectangles_intersect,
+    rotated_rectangles_overlap,
 )
 
 
@@ -215,14 +214,14 @@ class IntersectionRoad(Road):
             return []
         positions, headings = self.predict_constant_speed(times)
         length = Vehicle.LENGTH
-        gaps = np.linalg.norm(positions[:, None] - positions[None, :], axis=-1)  # (N, N, K)
-        upper = np.triu(np.ones((n, n), dtype=bool), k=1)[..., None]
-        cand_i, cand_j, cand_t = np.nonzero((gaps <= length) & upper)
-        if cand_i.size == 0:
+        first, second = np.triu_indices(n, k=1)
+        delta = positions[first] - positions[second]  # (P, K, 2) for the pairs i < j
+        pair, step = np.nonzero(delta[..., 0] ** 2 + delta[..., 1] ** 2 <= length ** 2)
+        if pair.size == 0:
             return []
-        rect_i = polygons(positions[cand_i, cand_t], headings[cand_i, cand_t], 1.5 * length, 0.9 * Vehicle.WIDTH)
-        rect_j = polygons(positions[cand_j, cand_t], headings[cand_j, cand_t], 1.5 * length, 0.9 * Vehicle.WIDTH)
-        hit = rectangles_intersect(rect_i, rect_j)
+        cand_i, cand_j = first[pair], second[pair]
+        hit = rotated_rectangles_overlap(positions[cand_i, step], headings[cand_i, step], positions[cand_j, step],
+                                         headings[cand_j, step], 1.5 * length, 0.9 * Vehicle.WIDTH)
         return sorted({(int(i), int(j)) for i, j in zip(cand_i[hit], cand_j[hit], strict=True)})
 
     @staticmethod

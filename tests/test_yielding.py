@@ -8,8 +8,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from highway_env import utils
 from highway_env.road.regulation import RegulatedRoad
 
+from sb3_magaddpg.envs.geometry import rotated_rectangles_overlap
 from sb3_magaddpg.envs.road import ACCESS_LENGTH, make_intersection_network, route_lanes
 from sb3_magaddpg.envs.traffic import IntersectionRoad
 from sb3_magaddpg.envs.vehicles import CAVehicle, HumanVehicle
@@ -139,3 +141,24 @@ def test_prediction_in_the_box_equals_highway_env(road: IntersectionRoad) -> Non
                 for t in TIMES]
     np.testing.assert_allclose(positions[0], np.array([p for p, _ in expected]), atol=1e-9)
     np.testing.assert_allclose(headings[0], np.array([h for _, h in expected]), atol=1e-9)
+
+
+def test_rectangle_overlap_equals_highway_env_separating_axes() -> None:
+    rng = np.random.default_rng(2)
+    centres_a, centres_b = rng.uniform(-6, 6, (300, 2)), rng.uniform(-6, 6, (300, 2))
+    headings_a, headings_b = rng.uniform(-np.pi, np.pi, 300), rng.uniform(-np.pi, np.pi, 300)
+    length, width = 1.5 * 5.0, 0.9 * 2.0
+    ours = rotated_rectangles_overlap(centres_a, headings_a, centres_b, headings_b, length, width)
+    zero = np.zeros(2)
+    for k in range(300):
+        a = _stock_polygon(centres_a[k], headings_a[k], length, width)
+        b = _stock_polygon(centres_b[k], headings_b[k], length, width)
+        assert ours[k] == utils.are_polygons_intersecting(a, b, zero, zero)[0]
+    assert 0 < ours.sum() < 300
+
+
+def _stock_polygon(centre: np.ndarray, heading: float, length: float, width: float) -> np.ndarray:
+    corners = np.array([[-length, -width], [-length, width], [length, width], [length, -width]]) / 2
+    rotation = np.array([[np.cos(heading), -np.sin(heading)], [np.sin(heading), np.cos(heading)]])
+    points = corners @ rotation.T + centre
+    return np.vstack([points, points[:1]])

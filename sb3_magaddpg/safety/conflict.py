@@ -32,19 +32,22 @@ def circle_radius(length: np.ndarray, width: np.ndarray) -> np.ndarray:
     return np.hypot(np.asarray(length, dtype=float) / 4.0, np.asarray(width, dtype=float) / 2.0)
 
 
-def vehicle_circles(path_xy: np.ndarray, path_s: np.ndarray, s: np.ndarray, length: np.ndarray) -> np.ndarray:
+def vehicle_circles(
+    path_xy: np.ndarray, path_s: np.ndarray, s: np.ndarray, length: np.ndarray, step: float | None = None
+) -> np.ndarray:
     """Centres of the two footprint circles at arc lengths ``s`` along each path.
 
     :param path_xy: (N, P, 2) paths
     :param path_s: (N, P) cumulative arc lengths
     :param s: (N, ...) arc lengths of the vehicle centres
     :param length: (N,) vehicle lengths [m]
+    :param step: the paths' common sampling step if uniform (see ``path_points``)
     :return: (N, ..., 2, 2) centres, axis -2 = (front circle, rear circle)
     """
     s = np.asarray(s, dtype=float)
     quarter = (np.asarray(length, dtype=float) / 4.0).reshape(-1, *([1] * (s.ndim - 1)), 1)
     offsets = np.concatenate([quarter, -quarter], axis=-1)  # (N, 1.., 2)
-    return path_points(path_xy, path_s, s[..., None] + offsets)
+    return path_points(path_xy, path_s, s[..., None] + offsets, step)
 
 
 def _in_conflict(circ_a: np.ndarray, circ_b: np.ndarray, threshold: np.ndarray) -> np.ndarray:

@@ -27,7 +27,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from sb3_magaddpg.safety.prediction import path_points
+from sb3_magaddpg.safety.prediction import path_points, uniform_step
 
 
 class InteractionObjects(NamedTuple):
@@ -199,13 +199,18 @@ def conflict_zone_distance(
     """
     path_s = np.asarray(path_s, dtype=float)
     n = path_s.shape[0]
-    grid = np.arange(0.0, min(path_s[:, -1].max(), max_distance) + ds, ds)
-    pts = path_points(path_xy, path_s, np.broadcast_to(grid, (n, grid.size)))  # (N, G, 2)
-    valid = grid[None, :] <= path_s[:, -1:] + 1e-9  # (N, G)
-    sq = np.einsum("ngk,ngk->ng", pts, pts)
-    d2 = sq[:, None, :, None] + sq[None, :, None, :] - 2.0 * np.einsum("igk,jhk->ijgh", pts, pts)
-    close = d2 < conflict_radius**2  # (N, N, G, G)
-    close &= valid[:, None, :, None] & valid[None, :, None, :]
+    step = uniform_step(path_s)
+    if step is not None and abs(step - ds) <= 1e-9 and path_s[0, -1] <= max_distance:
+        grid, pts = path_s[0], np.asarray(path_xy, dtype=float)  # the samples are the path's own points
+        valid = None
+    else:
+        grid = np.arange(0.0, min(path_s[:, -1].max(), max_distance) + ds, ds)
+        pts = path_points(path_xy, path_s, np.broadcast_to(grid, (n, grid.size)))  # (N, G, 2)
+        valid = grid[None, :] <= path_s[:, -1:] + 1e-9  # (N, G)
+    diff = pts[:, None, :, None, :] - pts[None, :, None, :, :]
+    close = np.einsum("ijghk,ijghk->ijgh", diff, diff) < conflict_radius**2  # (N, N, G, G)
+    if valid is not None:
+        close &= valid[:, None, :, None] & valid[None, :, None, :]
     hit = close.any(axis=3)  # (N, N, G): sample of i near path j
     first = np.where(hit.any(axis=2), grid[np.argmax(hit, axis=2)], np.inf)
     np.fill_diagonal(first, np.inf)

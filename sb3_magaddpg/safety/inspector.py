@@ -51,7 +51,13 @@ from sb3_magaddpg.safety.conflict import (
     safety_enhancement_degree,
     vehicle_circles,
 )
-from sb3_magaddpg.safety.prediction import IDMParams, path_points, rollout_constant_accel, rollout_idm
+from sb3_magaddpg.safety.prediction import (
+    IDMParams,
+    path_points,
+    rollout_constant_accel,
+    rollout_idm,
+    uniform_step,
+)
 
 LowerRanked = Literal["yield", "proposed", "ignore"]
 
@@ -69,6 +75,9 @@ class Scene:
     :param leader_gap: (N,) centre-to-centre gap along the path to the leader [m], ``np.inf`` if none
     :param leader_speed: (N,) leader speeds [m/s]
     :param ids: (N,) vehicle identities (for diagnostics; default ``arange(N)``)
+
+    ``step`` (set on construction) is the paths' common sampling step when every row of ``path_s``
+    is ``0, ds, 2 ds...`` (as the env's), else None; interpolation then skips its segment search.
     """
 
     path_xy: np.ndarray
@@ -102,6 +111,7 @@ class Scene:
             IDMParams.default(n) if self.idm is None else IDMParams(*(column(x, 0.0) for x in self.idm))
         )
         self.ids = np.arange(n) if self.ids is None else np.asarray(self.ids).reshape(n)
+        self.step = uniform_step(self.path_s)
 
     @property
     def n_vehicles(self) -> int:
@@ -123,6 +133,8 @@ class InspectorConfig:
     :param idm_accel_bound: HV IDM acceleration bound [m/s^2]
     :param margin: safety margin of the two-circle conflict test [m]
     :param lower_ranked: how a CAV sees the CAVs ranked below it ("yield", "proposed" or "ignore")
+    :param cull: skip the vehicle pairs that ``may_conflict`` proves cannot conflict (same result;
+        ``False`` computes every pair, the reference of the tests)
     """
 
     horizon: int = 5
@@ -134,6 +146,7 @@ class InspectorConfig:
     idm_accel_bound: float = 6.0
     margin: float = DEFAULT_MARGIN
     lower_ranked: LowerRanked = "yield"
+    cull: bool = True
 
     def __post_init__(self) -> None:
         if self.horizon < 1 or self.substeps < 1 or self.dt <= 0:
@@ -187,7 +200,8 @@ def predict_cav_circles(
         config.substeps,
         config.speed_max,
     )
-    circles = vehicle_circles(scene.path_xy[cav_index], scene.path_s[cav_index], s, scene.length[cav_index])
+    circles = vehicle_circles(scene.path_xy[cav_index], scene.path_s[cav_index], s, scene.length[cav_index],
+                              scene.step)
     return s, circles
 
 
@@ -205,7 +219,7 @@ def predict_hv_circles(scene: Scene, hv_index: np.ndarray, config: InspectorConf
         config.speed_max,
         config.idm_accel_bound,
     )
-    return vehicle_circles(scene.path_xy[hv_index], scene.path_s[hv_index], s, scene.length[hv_index])
+    return vehicle_circles(scene.path_xy[hv_index], scene.path_s[hv_index], s, scene.length[hv_index], scene.step)
 
 
 def may_conflict(
@@ -271,46 +285,63 @@ def inspect(
     candidates = np.concatenate(
         [np.clip(actions, -1.0, 1.0)[:, None], np.broadcast_to(grid, (n_cav, grid.size))], 1
     )
-    s_cav, circ_cav = predict_cav_circles(scene, cav_index, candidates, config)
+    s_cav = rollout_constant_accel(
+        scene.speed[cav_index][:, None], config.to_acceleration(candidates), config.dt, config.horizon,
+        config.substeps, config.speed_max,
+    )  # (N_cav, C, K)
     rad = circle_radius(scene.length, scene.width)
     rad_cav = rad[cav_index]
 
+    # Conservative cull (may_conflict): the pairs whose swept paths over the horizon never come close
+    # cannot conflict under any candidate; they are not computed (their conflict points are 0).
     hv_index = np.setdiff1d(np.arange(n), cav_index)
+    horizon_s = config.horizon * config.dt
+    speed_hv = scene.speed[hv_index]
+    hv_reach = np.minimum(
+        speed_hv * horizon_s + 0.5 * config.idm_accel_bound * horizon_s**2,
+        np.maximum(config.speed_max, speed_hv) * horizon_s,
+    )
+    cav_reach = s_cav[:, :, -1].max(axis=1)
+    if config.cull:
+        near = may_conflict(scene, cav_index, cav_reach, np.concatenate([cav_index, hv_index]),
+                            np.concatenate([cav_reach, hv_reach]), config.margin)
+    else:
+        near = np.ones((n_cav, n_cav + hv_index.size), dtype=bool)
+    near_cav = near[:, :n_cav] & ~np.eye(n_cav, dtype=bool)
+    seen = near[:, n_cav:]
+    if visible is not None:
+        seen = seen & np.asarray(visible, bool)[:, hv_index]
+    keep = seen.any(axis=0)
+    hv_index, seen = hv_index[keep], seen[:, keep]
+    circ_cav = None
+    if hv_index.size or near_cav.any():
+        circ_cav = vehicle_circles(scene.path_xy[cav_index], scene.path_s[cav_index], s_cav,
+                                   scene.length[cav_index], scene.step)
     ci_hv = np.zeros((n_cav, candidates.shape[1]), dtype=int)
     if hv_index.size:
-        seen = (
-            np.ones((n_cav, hv_index.size), bool)
-            if visible is None
-            else np.asarray(visible, bool)[:, hv_index]
-        )
-        # cheap cull: pairs whose swept paths over the horizon never come close cannot conflict
-        horizon_s = config.horizon * config.dt
-        hv_reach = np.minimum(
-            scene.speed[hv_index] * horizon_s + 0.5 * config.idm_accel_bound * horizon_s**2,
-            max(config.speed_max, float(scene.speed[hv_index].max())) * horizon_s,
-        )
-        seen &= may_conflict(scene, cav_index, s_cav[:, :, -1].max(axis=1), hv_index, hv_reach, config.margin)
-        keep = seen.any(axis=0)
-        hv_index, seen = hv_index[keep], seen[:, keep]
-    if hv_index.size:
         circ_hv = predict_hv_circles(scene, hv_index, config)
-        # all CAVs, all candidates, all HVs at once: (N_cav, C, J, T) conflict points
-        threshold = rad_cav[:, None, None] + rad[hv_index][None, None, :] + config.margin
-        points = _per_step(_in_conflict(circ_cav[:, :, None], circ_hv[None, None], threshold), config.substeps)
-        ci_hv = (points & seen[:, None, :, None]).sum(axis=(2, 3))
+        # the (CAV, HV) pairs left by the cull, all candidates at once: (pairs, C, T) conflict points
+        pi, pj = np.nonzero(seen)
+        threshold = (rad_cav[pi] + rad[hv_index][pj] + config.margin)[:, None]
+        points = _per_step(_in_conflict(circ_cav[pi], circ_hv[pj][:, None], threshold), config.substeps)
+        np.add.at(ci_hv, pi, points.sum(axis=2))
 
     cautious = np.argmin(candidates, axis=1)  # full braking, the "yield" assumption
     # CAV-CAV conflict points for the two plans another CAV usually has (its policy action, slot 0, and
-    # its full braking, slot 1), all pairs at once: table[i, c, j, slot]; other plans are computed on demand.
+    # its full braking, slot 1), all close pairs at once: table[i, c, j, slot]; other plans on demand.
     usual = np.stack([np.zeros(n_cav, dtype=int), cautious], axis=1)  # (N_cav, 2) candidate indices
-    threshold = rad_cav[:, None, None, None] + rad_cav[None, None, :, None] + config.margin
-    table = _per_step(
-        _in_conflict(circ_cav[:, :, None, None], circ_cav[np.arange(n_cav)[:, None], usual][None, None], threshold),
-        config.substeps,
-    ).sum(axis=-1)  # (N_cav, C, N_cav, 2)
+    table = np.zeros((n_cav, candidates.shape[1], n_cav, 2), dtype=int)
+    if near_cav.any():
+        pi, pj = np.nonzero(near_cav)
+        threshold = (rad_cav[pi] + rad_cav[pj] + config.margin)[:, None, None]
+        plans_j = circ_cav[pj[:, None], usual[pj]]  # (pairs, 2, K, 2, 2)
+        flags = _in_conflict(circ_cav[pi][:, :, None], plans_j[:, None], threshold)  # (pairs, C, 2, K)
+        table[pi, :, pj] = _per_step(flags, config.substeps).sum(axis=-1)
 
-    def cav_conflicts(i: int, j: int, c: int) -> np.ndarray:
-        """CI contribution (C,) of CAV j driving candidate c to CAV i's candidates."""
+    def cav_conflicts(i: int, j: int, c: int) -> np.ndarray | int:
+        """CI contribution (C,) of CAV j driving candidate c to CAV i's candidates (0 if they cannot meet)."""
+        if not near_cav[i, j]:
+            return 0
         if c == usual[j, 0]:
             return table[i, :, j, 0]
         if c == usual[j, 1]:
@@ -343,5 +374,5 @@ def inspect(
     executed = np.where(corrected, candidates[np.arange(n_cav), chosen], actions)
     steps = slice(config.substeps - 1, None, config.substeps)
     s_plan = s_cav[np.arange(n_cav), chosen][:, steps]
-    plans = path_points(scene.path_xy[cav_index], scene.path_s[cav_index], s_plan)
+    plans = path_points(scene.path_xy[cav_index], scene.path_s[cav_index], s_plan, scene.step)
     return InspectionResult(executed, corrected, rank, ci_before, ci_after, plans)

@@ -27,6 +27,7 @@ Array contract (N vehicles, P polyline points):
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -63,13 +64,25 @@ class IDMParams(NamedTuple):
         return IDMParams(*(np.asarray(x, dtype=float)[index] for x in self))
 
 
-def path_points(path_xy: np.ndarray, path_s: np.ndarray, s: np.ndarray) -> np.ndarray:
+def uniform_step(path_s: np.ndarray) -> float | None:
+    """The common sampling step ``ds`` if every row of ``path_s`` is ``0, ds, 2 ds, ...`` (ds > 0), else None."""
+    path_s = np.asarray(path_s, dtype=float)
+    if path_s.ndim != 2 or path_s.shape[1] < 2 or path_s.shape[0] == 0:
+        return None
+    ds = float(path_s[0, 1])
+    grid = ds * np.arange(path_s.shape[1])
+    return ds if ds > _EPS and bool(np.all(np.abs(path_s - grid) <= 1e-9 * max(1.0, grid[-1]))) else None
+
+
+def path_points(path_xy: np.ndarray, path_s: np.ndarray, s: np.ndarray, step: float | None = None) -> np.ndarray:
     """Positions at arc lengths ``s`` along each vehicle's path (piecewise-linear interpolation).
 
     :param path_xy: (N, P, 2) polylines
     :param path_s: (N, P) cumulative arc lengths (non-decreasing)
     :param s: (N, ...) arc lengths; outside ``[0, path_s[:, -1]]`` the first / last non-degenerate
         segment is extended linearly
+    :param step: ``uniform_step(path_s)`` if known (every row sampled every ``step`` metres from 0):
+        the segment is then found by division instead of a search (same result to rounding)
     :return: (N, ..., 2) positions
     """
     path_xy = np.asarray(path_xy, dtype=float)
@@ -79,6 +92,13 @@ def path_points(path_xy: np.ndarray, path_s: np.ndarray, s: np.ndarray) -> np.nd
     flat = s.reshape(n, int(np.prod(s.shape[1:], dtype=int)))
     if n == 0 or flat.size == 0:
         return np.zeros((*s.shape, 2))
+    if step is not None and p > 1:
+        u = flat / step
+        k = np.minimum(np.maximum(np.floor(u), 0.0), p - 2).astype(np.intp)
+        rows = np.arange(n)[:, None]
+        p0 = path_xy[rows, k]
+        t = (u - k)[..., None]
+        return (p0 + t * (path_xy[rows, k + 1] - p0)).reshape(*s.shape, 2)
     if p == 1:
         return np.broadcast_to(path_xy[:, None, 0, :], (*flat.shape, 2)).reshape(*s.shape, 2).copy()
     valid = np.diff(path_s, axis=1) > _EPS  # (N, P-1) non-degenerate segments
@@ -190,6 +210,9 @@ def rollout_idm(
     :return: (N, horizon * substeps) arc length at the end of every sub-step
     """
     h = dt / substeps
+    if np.ndim(speed) == 1 and len(speed) <= SCALAR_IDM_LIMIT:
+        return _rollout_idm_floats(speed, idm, leader_gap, leader_speed, h, horizon * substeps, speed_max,
+                                   accel_bound)
     v = np.maximum(np.asarray(speed, dtype=float), 0.0)  # no reversing
     gap0 = np.asarray(leader_gap, dtype=float)
     has_leader = np.isfinite(gap0)
@@ -209,4 +232,36 @@ def rollout_idm(
         s = s + v * h
         v = np.minimum(np.maximum(v + np.minimum(np.maximum(acc, -accel_bound), accel_bound) * h, 0.0), speed_max)
         out[..., k] = s
+    return out
+
+
+SCALAR_IDM_LIMIT = 16  # up to this many HVs, the IDM loop runs on Python floats (numpy's per-call overhead)
+
+
+def _rollout_idm_floats(
+    speed: np.ndarray, idm: IDMParams, leader_gap: np.ndarray, leader_speed: np.ndarray, h: float, samples: int,
+    speed_max: float, accel_bound: float,
+) -> np.ndarray:
+    """:func:`rollout_idm` on Python floats, one HV at a time: the same formula and operation order."""
+    out = np.empty((len(speed), samples))
+    n = len(speed)
+    columns = zip(*(np.broadcast_to(np.asarray(x, dtype=float), (n,)).tolist()
+                    for x in (speed, leader_gap, leader_speed, *idm)), strict=True)
+    for row, (v, gap0, v_lead, v0, a, b, headway, d0, delta) in enumerate(columns):
+        v = max(v, 0.0)
+        has_leader = math.isfinite(gap0)
+        v_lead, gap0 = (v_lead, gap0) if has_leader else (0.0, 0.0)
+        inv_v0 = 1.0 / max(abs(v0), _EPS)
+        inv_2sqrt_ab = 1.0 / (2.0 * math.sqrt(a * b))
+        s, trace = 0.0, []
+        for k in range(samples):
+            acc = a * (1.0 - (v * inv_v0) ** delta)
+            if has_leader:
+                gap = max(gap0 + v_lead * (k * h) - s, 1e-3)
+                d_star = max(d0 + v * (headway + (v - v_lead) * inv_2sqrt_ab), 0.0)
+                acc = a * (1.0 - (v * inv_v0) ** delta - (d_star / gap) ** 2)
+            s = s + v * h
+            v = min(max(v + min(max(acc, -accel_bound), accel_bound) * h, 0.0), speed_max)
+            trace.append(s)
+        out[row] = trace
     return out

@@ -4,7 +4,8 @@
 :class:`~sb3_magaddpg.envs.parallel.IntersectionParallelEnv` (``make_parallel_env(..., safety=True)``
 builds it, ``make_vec_env(..., safety=True)`` too). Each ``step(actions)``:
 
-1. gathers the scene of the current state from the simulator (``vehicle_paths``: every vehicle's path
+1. gathers the scene of the current state from the simulator (``vehicle_paths``, vectorised by
+   :func:`~sb3_magaddpg.safety.scene.gather_paths`: every vehicle's path
    ahead, speed, IDM parameters and leader; ``observe()``: each CAV's observation rows, their vehicle
    ids and distances). Live CAVs are inspected; arrived CAVs are gone from the road; crashed CAVs stay
    on the road as static obstacles (speed 0, no acceleration);
@@ -34,6 +35,7 @@ from pettingzoo import ParallelEnv
 from sb3_magaddpg.safety.game_prior import game_prior, level_rank, time_to_conflict_prior
 from sb3_magaddpg.safety.inspector import InspectionResult, InspectorConfig, Scene, inspect
 from sb3_magaddpg.safety.prediction import IDMParams
+from sb3_magaddpg.safety.scene import gather_paths
 
 AttentionFn = Callable[[np.ndarray], np.ndarray]
 PRIORS = ("attention", "stand_in")
@@ -197,7 +199,7 @@ class SafetyWrapper(ParallelEnv):
 
     def scene(self) -> tuple[Scene, dict[str, np.ndarray]]:
         """The inspector's :class:`Scene` of the current state, and the raw ``vehicle_paths`` arrays."""
-        raw = self.unwrapped.vehicle_paths(self.path_length, self.path_points)
+        raw = gather_paths(self.unwrapped, self.path_length, self.path_points)  # = vehicle_paths, vectorised
         speed = raw["speed"].copy()
         idm = np.stack([raw[key] for key in ("v0", "a", "b", "time_headway", "d0", "delta")])
         crashed = np.array([v.crashed for v in self.unwrapped.road.vehicles], dtype=bool)

@@ -1,0 +1,118 @@
+"""The inspector's scene gathered from the simulator in one vectorised pass (the wrapper's step 1).
+
+:func:`gather_paths` returns what ``CAVIntersectionEnv.vehicle_paths`` returns (same keys, same
+meaning) but evaluates the lane geometry of all vehicles and path points at once: per vehicle only
+its route ahead, its lane coordinate and its leader are looked up in Python, the positions along the
+routes are closed-form lane formulas on (N, P) arrays (``StraightLane``: ``start + s * direction``;
+``CircularLane``: ``center + radius * (cos phi, sin phi)``, ``phi = direction * s / radius +
+start_phase``, i.e. highway-env's ``lane.position(s, 0)``). Lanes of another type fall back to the
+env's per-vehicle ``positions_along_route``. The result equals ``vehicle_paths`` to float rounding
+(``tests/test_inspector_fast.py``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from highway_env.road.lane import AbstractLane, CircularLane, StraightLane
+
+from sb3_magaddpg.envs.geometry import local_xy
+from sb3_magaddpg.envs.traffic import positions_along_route, route_ahead
+
+_STRAIGHT, _CIRCULAR = 0.0, 1.0
+
+
+def _lane_row(lane: AbstractLane) -> tuple[float, ...] | None:
+    """(kind, x0 or cx, y0 or cy, ux or radius, uy or direction, start_phase, length), cached on the lane."""
+    row = lane.__dict__.get("_inspector_row", False)
+    if row is False:
+        if type(lane) is StraightLane:
+            row = (_STRAIGHT, *map(float, lane.start), *map(float, lane.direction), 0.0, float(lane.length))
+        elif type(lane) is CircularLane:
+            row = (_CIRCULAR, *map(float, lane.center), float(lane.radius), float(lane.direction),
+                   float(lane.start_phase), float(lane.length))
+        else:
+            row = None
+        lane._inspector_row = row
+    return row
+
+
+def route_positions(vehicles: list[Any], distances: np.ndarray) -> np.ndarray:
+    """Positions (N, P, 2) at ``distances`` (P,) metres ahead along each vehicle's route.
+
+    The same points as ``positions_along_route`` (the route's lanes in turn from the vehicle's
+    longitudinal coordinate on its lane; past the route's end the last lane is extended).
+    """
+    distances = np.asarray(distances, dtype=float)
+    n, p = len(vehicles), distances.shape[0]
+    out = np.empty((n, p, 2))
+    if n == 0:
+        return out
+    routes, starts, fallback = [], [], []
+    for k, vehicle in enumerate(vehicles):
+        network = vehicle.road.network
+        rows = [_lane_row(network.get_lane(index)) for index in route_ahead(vehicle)]
+        if any(row is None for row in rows):
+            fallback.append(k)
+            rows = [(_STRAIGHT, 0.0, 0.0, 1.0, 0.0, 0.0, np.inf)]
+            starts.append(0.0)
+        else:
+            x, y = vehicle.position
+            starts.append(local_xy(network.get_lane(vehicle.lane_index), float(x), float(y))[0])
+        routes.append(rows)
+    depth = max(len(rows) for rows in routes)
+    table = np.zeros((n, depth, 7))
+    table[:, :, 6] = np.inf  # padding lanes are never reached
+    for k, rows in enumerate(routes):
+        table[k, : len(rows)] = rows
+        table[k, len(rows) - 1, 6] = np.inf  # the last lane is extended past its end
+    s = np.asarray(starts)[:, None] + distances[None, :]  # (N, P) along the route
+    ends = np.cumsum(table[:, :, 6], axis=1)  # (N, depth)
+    lane = (s[:, :, None] > ends[:, None, :]).sum(axis=2)  # lanes passed: the first with s <= its end
+    before = np.concatenate([np.zeros((n, 1)), ends[:, :-1]], axis=1)
+    rows = np.arange(n)[:, None]
+    local = s - np.where(lane > 0, before[rows, lane], 0.0)
+    f = table[rows, lane]  # (N, P, 7)
+    circular = f[..., 0] == _CIRCULAR
+    phi = f[..., 4] * local / np.where(circular, f[..., 3], 1.0) + f[..., 5]
+    out[..., 0] = np.where(circular, f[..., 1] + f[..., 3] * np.cos(phi), f[..., 1] + local * f[..., 3])
+    out[..., 1] = np.where(circular, f[..., 2] + f[..., 3] * np.sin(phi), f[..., 2] + local * f[..., 4])
+    for k in fallback:
+        out[k] = positions_along_route(vehicles[k], distances)[0]
+    return out
+
+
+def gather_paths(env: Any, path_length: float = 40.0, points: int = 41) -> dict[str, np.ndarray]:
+    """``env.vehicle_paths(path_length, points)`` computed in one vectorised pass (same keys and values).
+
+    :param env: the ``CAVIntersectionEnv`` (unwrapped)
+    :param path_length: metres of route ahead to sample
+    :param points: samples along it (point 0 is the vehicle's own position on its lane)
+    :return: ``ids, is_cav, path_xy (N, P, 2), path_s (N, P), speed, v0, a, b, time_headway, d0, delta,
+        leader_gap, leader_speed`` (see ``vehicle_paths``)
+    """
+    road = env.road
+    vehicles = road.vehicles
+    n = len(vehicles)
+    distances = np.linspace(0.0, path_length, points)
+    idm = np.zeros((6, n))
+    leader_gap, leader_speed = np.full(n, np.inf), np.zeros(n)
+    for k, vehicle in enumerate(vehicles):
+        if not vehicle.is_cav:
+            idm[:, k] = (vehicle.target_speed, vehicle.COMFORT_ACC_MAX, -vehicle.COMFORT_ACC_MIN,
+                         vehicle.TIME_WANTED, vehicle.DISTANCE_WANTED, vehicle.DELTA)
+            front, _ = road.neighbour_vehicles(vehicle)
+            if front is not None:
+                leader_gap[k] = vehicle.lane_distance_to(front)
+                leader_speed[k] = front.speed
+    return {
+        "ids": np.array([v.vehicle_id for v in vehicles], dtype=np.int64),
+        "is_cav": np.array([v.is_cav for v in vehicles], dtype=bool),
+        "path_xy": route_positions(vehicles, distances),
+        "path_s": np.broadcast_to(distances, (n, points)).copy(),
+        "speed": np.array([max(v.speed, 0.0) for v in vehicles], dtype=float),
+        "v0": idm[0], "a": idm[1], "b": idm[2], "time_headway": idm[3], "d0": idm[4], "delta": idm[5],
+        "leader_gap": leader_gap,
+        "leader_speed": leader_speed,
+    }

@@ -1,9 +1,10 @@
-"""The junction's road: highway-env's ``Road`` with array code on the hot paths.
+"""The junction's road: highway-env's ``Road`` with cheaper code on the hot paths.
 
-- ``neighbour_vehicles`` (IDM leader/follower search) projects all vehicles onto a lane at once;
-- collisions are pre-checked with one distance matrix, the exact polygon test runs on close pairs only;
+- ``neighbour_vehicles`` (IDM leader/follower search): all vehicles projected onto a lane once per frame,
+  then a sorted search (plain floats for small counts, arrays above);
+- collisions are pre-checked on centre distances, the exact polygon test runs on close pairs only;
 - yielding (highway-env's ``RegulatedRoad`` rule) predicts every vehicle along its route at constant
-  speed for ``yield_horizon`` seconds with array geometry instead of deep copies of the road.
+  speed for ``yield_horizon`` seconds with lane geometry instead of deep copies of the road.
 
 The yielding rule keeps its meaning: twice a second, for every pair of vehicles whose constant-speed
 predictions come within a vehicle length and whose (1.5 L x 0.9 W) rectangles overlap at the same

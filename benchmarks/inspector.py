@@ -4,7 +4,9 @@
     in ``cav_only`` traffic, the same seeds with and without ``SafetyWrapper``: the share of episodes
     with at least one collision, and the ratio (the issue asks for >= 5x).
 (b) In heterogeneous traffic at the default density, one process: the plain env step vs the
-    wrapper's own work (scene gathering, prior, inspection), timed side by side on the same states.
+    wrapper's own work (scene gathering, prior, inspection) with both methods (``"paths"``: 2-D
+    circle tests on gathered paths; ``"tables"``: route conflict grids), timed side by side on the
+    same states in alternating order; medians after a warm-up (the tables' lazy grid builds).
 
     python benchmarks/inspector.py                 # both parts, 40 episodes
     python benchmarks/inspector.py --episodes 100 --part collisions
@@ -57,29 +59,36 @@ def collisions(episodes: int, traffic: str, seed: int, **safety_kwargs) -> None:
           f"{sum(r['conflicts'] for r in guarded) / max(decisions, 1):.3f}")
 
 
-def cost(steps: int, traffic: str, seed: int) -> None:
-    """Part (b): the wrapper's own work vs an env step, timed side by side on the same states."""
+def cost(steps: int, traffic: str, seed: int, warmup: int = 200) -> None:
+    """Part (b): the wrapper's own work (both methods) vs an env step, side by side on the same states."""
     env = make_parallel_env(traffic=traffic, safety=True, safety_inspector=False)
     env.reset(seed=seed)
     rng = np.random.default_rng(seed)
-    t_env, t_safety, n_vehicles, n = 0.0, 0.0, 0, 0
-    while n < steps:
+    times: dict[str, list[float]] = {"env": [], "paths": [], "tables": []}
+    n_vehicles, n = 0, 0
+    while n < steps + warmup:
         if not env.agents:
             env.reset()
         live = list(env.agents)
         actions = rng.uniform(-1.0, 1.0, size=len(live))
+        for method in (("paths", "tables") if n % 2 else ("tables", "paths")):
+            env.method = method
+            t0 = time.perf_counter()
+            env._inspect(live, actions)  # the wrapper's whole per-step work
+            if n >= warmup:
+                times[method].append(time.perf_counter() - t0)
         t0 = time.perf_counter()
-        env._inspect(live, actions)  # the wrapper's whole per-step work
-        t1 = time.perf_counter()
         env.env.step({a: np.array([actions[k]], dtype=np.float32) for k, a in enumerate(live)})
-        t2 = time.perf_counter()
-        t_safety += t1 - t0
-        t_env += t2 - t1
-        n_vehicles += len(env.unwrapped.road.vehicles)
+        if n >= warmup:
+            times["env"].append(time.perf_counter() - t0)
+            n_vehicles += len(env.unwrapped.road.vehicles)
         n += 1
-    print(f"(b) {traffic}, default density, {steps} steps, {n_vehicles / n:.1f} vehicles on the road on average")
-    print(f"    env step {1e3 * t_env / n:.2f} ms, inspector (scene + prior + inspect) {1e3 * t_safety / n:.2f} ms"
-          f" = {100 * t_safety / t_env:.0f} % of an env step (issue: <= 25 %)")
+    med = {key: 1e3 * float(np.median(value)) for key, value in times.items()}
+    print(f"(b) {traffic}, default density, {steps} steps after {warmup} warm-up, "
+          f"{n_vehicles / steps:.1f} vehicles on the road on average; medians")
+    print(f"    env step {med['env']:.2f} ms; wrapper (scene + prior + inspect): "
+          f"paths {med['paths']:.2f} ms = {100 * med['paths'] / med['env']:.0f} %, "
+          f"tables {med['tables']:.2f} ms = {100 * med['tables'] / med['env']:.0f} % of an env step (issue: <= 25 %)")
 
 
 def main() -> None:
@@ -89,8 +98,9 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=600, help="timed steps of part (b)")
     parser.add_argument("--seed", type=int, default=1000)
     parser.add_argument("--lower-ranked", default=None, help="InspectorConfig.lower_ranked override")
+    parser.add_argument("--method", default="paths", choices=("paths", "tables"), help="part (a)'s inspector")
     args = parser.parse_args()
-    kwargs = {}
+    kwargs = {"safety_method": args.method}
     if args.lower_ranked:
         kwargs["safety_inspector_config"] = {"lower_ranked": args.lower_ranked}
     if args.part in ("all", "collisions"):

@@ -241,8 +241,19 @@ def time_to_conflict_prior(
     :param ds: resampling step of the paths [m] (<= ``conflict_radius / sqrt(2)`` so no crossing is missed)
     :return: score per CAV identity, for :func:`level_rank`
     """
-    d = conflict_zone_distance(path_xy, path_s, conflict_radius, ds)
-    ttc = d.min(axis=1) / np.maximum(np.asarray(speed, dtype=float), speed_floor)
+    return first_come_first_served(cav_ids, conflict_zone_distance(path_xy, path_s, conflict_radius, ds), speed,
+                                   speed_floor)
+
+
+def first_come_first_served(
+    cav_ids: np.ndarray, zone_distance: np.ndarray, speed: np.ndarray, speed_floor: float = 1.0
+) -> PriorityScore:
+    """The stand-in score ``1 / (1 + ttc)`` from the (N_cav, N_cav) distances to the conflict zones.
+
+    ``ttc_i = min_j zone_distance[i, j] / max(v_i, speed_floor)``; 0 without conflict zone.
+    """
+    ttc = np.asarray(zone_distance, dtype=float).min(axis=1) / np.maximum(np.asarray(speed, dtype=float),
+                                                                          speed_floor)
     score = np.where(np.isfinite(ttc), 1.0 / (1.0 + ttc), 0.0)
     cav_ids = np.asarray(cav_ids)
     idx = np.argsort(cav_ids, kind="stable")

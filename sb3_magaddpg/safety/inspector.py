@@ -34,6 +34,7 @@ default ``acc_range`` of +-5 m/s^2), plus the policy's own action.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal, NamedTuple
 
@@ -338,17 +339,48 @@ def inspect(
         flags = _in_conflict(circ_cav[pi][:, :, None], plans_j[:, None], threshold)  # (pairs, C, 2, K)
         table[pi, :, pj] = _per_step(flags, config.substeps).sum(axis=-1)
 
+    def extra(i: int, j: int, c: int) -> np.ndarray:
+        return pair_conflicts(
+            circ_cav[i], rad_cav[i], circ_cav[j, c][None], rad_cav[j][None], config.substeps, config.margin
+        ).sum(axis=(1, 2))
+
+    chosen, ci_before, ci_after, rank = decide(candidates, order, ci_hv, near_cav, usual, table, extra,
+                                               config.lower_ranked)
+    corrected = chosen != 0
+    executed = np.where(corrected, candidates[np.arange(n_cav), chosen], actions)
+    steps = slice(config.substeps - 1, None, config.substeps)
+    s_plan = s_cav[np.arange(n_cav), chosen][:, steps]
+    plans = path_points(scene.path_xy[cav_index], scene.path_s[cav_index], s_plan, scene.step)
+    return InspectionResult(executed, corrected, rank, ci_before, ci_after, plans)
+
+
+def decide(
+    candidates: np.ndarray, order: np.ndarray, ci_hv: np.ndarray, near_cav: np.ndarray, usual: np.ndarray,
+    table: np.ndarray, extra: Callable[[int, int, int], np.ndarray], lower_ranked: LowerRanked,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Algorithm 2's loop in rank order, from precomputed conflict points (shared by both inspectors).
+
+    :param candidates: (N_cav, C) candidates, column 0 = the policy's action
+    :param order: (N_cav,) priority order
+    :param ci_hv: (N_cav, C) conflict points with the HVs (and static vehicles) per candidate
+    :param near_cav: (N_cav, N_cav) bool, the CAV pairs that may conflict
+    :param usual: (N_cav, 2) the candidate indices of the two tabulated plans of each CAV (policy, braking)
+    :param table: (N_cav, C, N_cav, 2) conflict points of CAV i's candidates with CAV j's usual plans
+    :param extra: ``extra(i, j, c)`` -> (C,) conflict points of i's candidates with j driving candidate c
+    :param lower_ranked: the lower-ranked CAVs' assumed plans
+    :return: chosen candidate (N_cav,), ci_before, ci_after, rank
+    """
+    n_cav = candidates.shape[0]
+    cautious = usual[:, 1]
+
     def cav_conflicts(i: int, j: int, c: int) -> np.ndarray | int:
-        """CI contribution (C,) of CAV j driving candidate c to CAV i's candidates (0 if they cannot meet)."""
         if not near_cav[i, j]:
             return 0
         if c == usual[j, 0]:
             return table[i, :, j, 0]
         if c == usual[j, 1]:
             return table[i, :, j, 1]
-        return pair_conflicts(
-            circ_cav[i], rad_cav[i], circ_cav[j, c][None], rad_cav[j][None], config.substeps, config.margin
-        ).sum(axis=(1, 2))
+        return extra(i, j, c)
 
     chosen = np.zeros(n_cav, dtype=int)  # executed candidate per CAV (0 = policy action)
     ci_before = np.zeros(n_cav, dtype=int)
@@ -357,9 +389,9 @@ def inspect(
     rank[order] = np.arange(n_cav)
     for r, i in enumerate(order):
         others = [(j, chosen[j]) for j in order[:r]]
-        if config.lower_ranked == "yield":
+        if lower_ranked == "yield":
             others += [(j, cautious[j]) for j in order[r + 1 :]]
-        elif config.lower_ranked == "proposed":
+        elif lower_ranked == "proposed":
             others += [(j, 0) for j in order[r + 1 :]]
         ci = ci_hv[i].copy()
         for j, c in others:
@@ -369,10 +401,4 @@ def inspect(
             sed = safety_enhancement_degree(ci[0], ci)
             chosen[i] = best_candidate(candidates[i], sed, candidates[i, 0])
         ci_after[i] = ci[chosen[i]]
-
-    corrected = chosen != 0
-    executed = np.where(corrected, candidates[np.arange(n_cav), chosen], actions)
-    steps = slice(config.substeps - 1, None, config.substeps)
-    s_plan = s_cav[np.arange(n_cav), chosen][:, steps]
-    plans = path_points(scene.path_xy[cav_index], scene.path_s[cav_index], s_plan, scene.step)
-    return InspectionResult(executed, corrected, rank, ci_before, ci_after, plans)
+    return chosen, ci_before, ci_after, rank

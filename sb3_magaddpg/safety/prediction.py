@@ -254,14 +254,28 @@ def _rollout_idm_floats(
         inv_v0 = 1.0 / max(abs(v0), _EPS)
         inv_2sqrt_ab = 1.0 / (2.0 * math.sqrt(a * b))
         s, trace = 0.0, []
-        for k in range(samples):
-            acc = a * (1.0 - (v * inv_v0) ** delta)
+        lo = -accel_bound
+        for k in range(samples):  # clips as conditionals: builtin min/max calls dominate otherwise
             if has_leader:
-                gap = max(gap0 + v_lead * (k * h) - s, 1e-3)
-                d_star = max(d0 + v * (headway + (v - v_lead) * inv_2sqrt_ab), 0.0)
+                gap = gap0 + v_lead * (k * h) - s
+                if gap < 1e-3:
+                    gap = 1e-3
+                d_star = d0 + v * (headway + (v - v_lead) * inv_2sqrt_ab)
+                if d_star < 0.0:
+                    d_star = 0.0
                 acc = a * (1.0 - (v * inv_v0) ** delta - (d_star / gap) ** 2)
+            else:
+                acc = a * (1.0 - (v * inv_v0) ** delta)
             s = s + v * h
-            v = min(max(v + min(max(acc, -accel_bound), accel_bound) * h, 0.0), speed_max)
+            if acc > accel_bound:
+                acc = accel_bound
+            elif acc < lo:
+                acc = lo
+            v = v + acc * h
+            if v < 0.0:
+                v = 0.0
+            elif v > speed_max:
+                v = speed_max
             trace.append(s)
         out[row] = trace
     return out

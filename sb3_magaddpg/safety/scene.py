@@ -19,6 +19,7 @@ from highway_env.road.lane import AbstractLane, CircularLane, StraightLane
 
 from sb3_magaddpg.envs.geometry import local_xy
 from sb3_magaddpg.envs.traffic import positions_along_route, route_ahead
+from sb3_magaddpg.safety.routes import RouteTables
 
 _STRAIGHT, _CIRCULAR = 0.0, 1.0
 
@@ -116,3 +117,90 @@ def gather_paths(env: Any, path_length: float = 40.0, points: int = 41) -> dict[
         "leader_gap": leader_gap,
         "leader_speed": leader_speed,
     }
+
+
+def vehicle_route(vehicle: Any, tables: RouteTables) -> tuple[int, float]:
+    """The route id (in ``tables``) of a vehicle and the offset of its current lane along that route [m].
+
+    The route is the lanes of ``vehicle.route`` before the current lane (ids left open resolved to the
+    current lane id, as ``route_ahead`` does ahead), then ``route_ahead(vehicle)``: a straight-going
+    HV changing lanes on the approach moves to the route of its new lane. Cached on the vehicle until
+    its lane or route changes. A route with lanes of another type than straight or circular: ``(-1, 0)``.
+    """
+    key = (vehicle.lane_index, id(vehicle.route), len(vehicle.route or ()), id(tables))
+    cached = vehicle.__dict__.get("_inspector_route")
+    if cached is not None and cached[0] == key:
+        return cached[1], cached[2]
+    network = vehicle.road.network
+    current = vehicle.lane_index
+    route = list(vehicle.route or [])
+    start = next((k for k, index in enumerate(route) if index[:2] == current[:2]), 0)
+    before = [(f, t, current[2] if i is None else i) for f, t, i in route[:start]]
+    if any(i >= len(network.graph.get(f, {}).get(t, ())) for f, t, i in before) or (
+            before and before[-1][1] != current[0]):
+        before = []
+    lanes = [network.get_lane(index) for index in before + route_ahead(vehicle)]
+    rows = tuple(_lane_row(lane) for lane in lanes)
+    if any(row is None for row in rows):
+        rid, offset = -1, 0.0
+    else:
+        rid, offset = tables.route_id(rows), float(sum(lane.length for lane in lanes[: len(before)]))
+    vehicle._inspector_route = (key, rid, offset)
+    return rid, offset
+
+
+def gather_routes(env: Any, tables: RouteTables, models: bool = True) -> dict[str, np.ndarray] | None:
+    """Every vehicle's route id and arc length along it, with the keys of :func:`gather_paths` but the paths.
+
+    :param env: the ``CAVIntersectionEnv`` (unwrapped)
+    :param tables: the route registry
+    :param models: also gather the HVs' IDM parameters and leaders (else see :func:`hv_models`)
+    :return: ``ids, is_cav, crashed, route (N,) int, s (N,)`` (arc length of the vehicle along its
+        route, from its longitudinal coordinate on its lane), ``speed`` and, with ``models``, the IDM
+        columns, ``leader_gap``, ``leader_speed``; None if a route cannot be tabulated (use
+        :func:`gather_paths`)
+    """
+    vehicles = env.road.vehicles
+    n = len(vehicles)
+    route, s, speed = [0] * n, [0.0] * n, [0.0] * n
+    for k, vehicle in enumerate(vehicles):
+        rid, offset = vehicle_route(vehicle, tables)
+        if rid < 0:
+            return None
+        x, y = vehicle.position
+        route[k], s[k] = rid, offset + local_xy(vehicle.lane, float(x), float(y))[0]
+        speed[k] = max(vehicle.speed, 0.0)
+    out = {
+        "ids": np.array([v.vehicle_id for v in vehicles], dtype=np.int64),
+        "is_cav": np.array([v.is_cav for v in vehicles], dtype=bool),
+        "crashed": np.array([v.crashed for v in vehicles], dtype=bool),
+        "route": np.array(route, dtype=np.int64), "s": np.array(s, dtype=float),
+        "speed": np.array(speed, dtype=float),
+    }
+    if models:
+        out.update(hv_models(env, np.flatnonzero(~out["is_cav"])))
+    return out
+
+
+def hv_models(env: Any, rows: np.ndarray) -> dict[str, np.ndarray]:
+    """IDM parameters and leader (gap, speed) of the vehicles ``rows`` of ``env.road.vehicles``.
+
+    As :func:`gather_paths` (zeros and no leader for CAV rows): ``v0, a, b, time_headway, d0, delta,
+    leader_gap, leader_speed``, each (len(rows),).
+    """
+    road = env.road
+    n = len(rows)
+    idm = np.zeros((6, n))
+    leader_gap, leader_speed = np.full(n, np.inf), np.zeros(n)
+    for k, row in enumerate(np.asarray(rows, dtype=int).tolist()):
+        vehicle = road.vehicles[row]
+        if vehicle.is_cav:
+            continue
+        idm[:, k] = (vehicle.target_speed, vehicle.COMFORT_ACC_MAX, -vehicle.COMFORT_ACC_MIN,
+                     vehicle.TIME_WANTED, vehicle.DISTANCE_WANTED, vehicle.DELTA)
+        front, _ = road.neighbour_vehicles(vehicle)
+        if front is not None:
+            leader_gap[k] = vehicle.lane_distance_to(front)
+            leader_speed[k] = front.speed
+    return {"v0": idm[0], "a": idm[1], "b": idm[2], "time_headway": idm[3], "d0": idm[4], "delta": idm[5],
+            "leader_gap": leader_gap, "leader_speed": leader_speed}

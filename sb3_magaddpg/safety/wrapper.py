@@ -32,13 +32,22 @@ import gymnasium
 import numpy as np
 from pettingzoo import ParallelEnv
 
-from sb3_magaddpg.safety.game_prior import game_prior, level_rank, time_to_conflict_prior
+from sb3_magaddpg.safety.game_prior import (
+    PriorityScore,
+    first_come_first_served,
+    game_prior,
+    level_rank,
+    time_to_conflict_prior,
+)
 from sb3_magaddpg.safety.inspector import InspectionResult, InspectorConfig, Scene, inspect
 from sb3_magaddpg.safety.prediction import IDMParams
-from sb3_magaddpg.safety.scene import gather_paths
+from sb3_magaddpg.safety.route_inspector import RouteScene, inspect_routes
+from sb3_magaddpg.safety.routes import route_tables
+from sb3_magaddpg.safety.scene import gather_paths, gather_routes, hv_models
 
 AttentionFn = Callable[[np.ndarray], np.ndarray]
 PRIORS = ("attention", "stand_in")
+METHODS = ("tables", "paths")
 # IDM row of a crashed CAV: (almost) no acceleration (a = 1e-6), so it stays where it is at speed 0
 _STATIC_IDM = (1.0, 1e-6, 1.0, 1.0, 5.0, 4.0)
 
@@ -75,13 +84,20 @@ class SafetyWrapper(ParallelEnv):
     :param dis_0: Algorithm 1's attention radius [m]
     :param delta_0: Algorithm 1's attention threshold
     :param q_max: Algorithm 1's Q
+    :param method: ``"tables"`` (conflicts and the stand-in prior's conflict zones read from per-route-pair
+        grids on 1-D route positions, :mod:`~sb3_magaddpg.safety.routes`) or ``"paths"`` (2-D circle
+        tests on the gathered paths, the reference); equal up to the grids' 0.5 m resolution
     """
 
     def __init__(self, env: ParallelEnv, inspector: bool = True, prior: str = "attention",
                  inspector_config: dict[str, Any] | None = None, path_length: float = 40.0,
-                 path_points: int = 21, dis_0: float = 40.0, delta_0: float = 0.05, q_max: int = 5) -> None:
+                 path_points: int = 21, dis_0: float = 40.0, delta_0: float = 0.05, q_max: int = 5,
+                 method: str = "paths") -> None:
         if prior not in PRIORS:
             raise ValueError(f"SafetyWrapper: prior must be one of {PRIORS}, got {prior!r}")
+        if method not in METHODS:
+            raise ValueError(f"SafetyWrapper: method must be one of {METHODS}, got {method!r}")
+        self.method = method
         self.env = env
         self.inspector = bool(inspector)
         self.prior = prior
@@ -210,18 +226,39 @@ class SafetyWrapper(ParallelEnv):
                       leader_speed=raw["leader_speed"], ids=raw["ids"])
         return scene, raw
 
+    def route_scene(self) -> tuple[RouteScene, dict[str, np.ndarray]] | None:
+        """The :class:`RouteScene` of the current state and its raw arrays (None if a route cannot be tabulated).
+
+        The HVs' IDM parameters and leaders are looked up only for the HVs the inspector predicts.
+        """
+        env = self.unwrapped
+        tables = route_tables(margin=self.config.margin, zone_window=self.path_length)
+        raw = gather_routes(env, tables, models=False)
+        if raw is None:
+            return None
+        static = raw["crashed"] & raw["is_cav"]
+        speed = np.where(static, 0.0, raw["speed"])
+
+        def model(rows: np.ndarray) -> tuple[IDMParams, np.ndarray, np.ndarray]:
+            values = hv_models(env, rows)
+            idm = np.stack([values[key] for key in ("v0", "a", "b", "time_headway", "d0", "delta")])
+            idm[:, static[rows]] = np.array(_STATIC_IDM)[:, None]
+            return IDMParams(*idm), values["leader_gap"], values["leader_speed"]
+
+        return RouteScene(raw["route"], raw["s"], speed, tables, ids=raw["ids"], model=model), raw
+
     def _inspect(self, live: list[str], actions: np.ndarray) -> tuple[InspectionResult, str]:
         env = self.unwrapped
-        scene, raw = self.scene()
+        gathered = self.route_scene() if self.method == "tables" else None
+        scene, raw = gathered if gathered is not None else self.scene()
         agent_rows = np.array([self.possible_agents.index(a) for a in live])
         cav_ids = np.asarray(env.cav_ids)[agent_rows]
-        row_of = {int(vid): k for k, vid in enumerate(raw["ids"])}
-        cav_index = np.array([row_of[int(vid)] for vid in cav_ids])
+        row_of = {int(vid): k for k, vid in enumerate(raw["ids"].tolist())}
+        cav_index = np.array([row_of[int(vid)] for vid in cav_ids.tolist()])
         observations = env.observe()
         ids = observations.row_ids[agent_rows]
         visible = (raw["ids"][None, :, None] == ids[:, None, :]).any(axis=2)  # N_i: the HVs CAV i observes
-        stand_in = time_to_conflict_prior(cav_ids, scene.path_xy[cav_index], scene.path_s[cav_index],
-                                          scene.speed[cav_index], ds=2.0)
+        stand_in = self._stand_in(scene, cav_ids, cav_index)
         if self.prior == "attention" and self._attention_fn is not None:
             attention = np.asarray(self._attention_fn(observations.matrices), dtype=float)[agent_rows]
             order = game_prior(attention, ids, observations.row_distances[agent_rows], cav_ids, self.dis_0,
@@ -229,7 +266,18 @@ class SafetyWrapper(ParallelEnv):
             used = "attention"
         else:
             order, used = level_rank(cav_ids, stand_in), "stand_in"
+        if isinstance(scene, RouteScene):
+            return inspect_routes(actions, cav_index, order, scene, self.config, visible=visible), used
         return inspect(actions, cav_index, order, scene, self.config, visible=visible), used
+
+    @staticmethod
+    def _stand_in(scene: Scene | RouteScene, cav_ids: np.ndarray, cav_index: np.ndarray) -> PriorityScore:
+        """The time-to-conflict prior (on 2 m path samples, or on the route tables' cells)."""
+        if isinstance(scene, RouteScene):
+            zone = scene.tables.zone_distance(scene.route[cav_index], scene.s[cav_index])
+            return first_come_first_served(cav_ids, zone, scene.speed[cav_index])
+        return time_to_conflict_prior(cav_ids, scene.path_xy[cav_index], scene.path_s[cav_index],
+                                      scene.speed[cav_index], ds=2.0)
 
 
 def safety_wrappers(env: Any) -> list[SafetyWrapper]:
@@ -262,5 +310,6 @@ def attach_attention_source(env: Any, attention_fn: AttentionFn | None) -> int:
     return len(wrappers)
 
 
-__all__ = ["PRIORS", "SafetyWrapper", "attach_attention_source", "inspector_config_from_env", "safety_wrappers"]
+__all__ = ["METHODS", "PRIORS", "SafetyWrapper", "attach_attention_source", "inspector_config_from_env",
+           "safety_wrappers"]
 

@@ -1,0 +1,180 @@
+"""The safety inspector on route positions: Algorithm 2 with the conflict test as a table lookup.
+
+Same procedure, prediction and decision rule as :func:`~sb3_magaddpg.safety.inspector.inspect`
+(closed-form CAV rollouts, IDM for the HVs, the ``may_conflict``-style cull, ``decide``), but every
+vehicle is a route id and an arc length along its route (:class:`RouteScene`), and whether two
+vehicles conflict at a sample is read from the precomputed grid of their two routes
+(:class:`~sb3_magaddpg.safety.routes.RouteTables`): one fancy index for all (pair, candidate,
+sample) at once instead of interpolating paths and computing 2-D circle distances. The result equals
+the path inspector's except where a pair is within the grid resolution (0.5 m) of the conflict
+distance (``tests/test_inspector_tables.py``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from sb3_magaddpg.safety.conflict import _per_step
+from sb3_magaddpg.safety.inspector import InspectionResult, InspectorConfig, decide
+from sb3_magaddpg.safety.prediction import IDMParams, rollout_constant_accel, rollout_idm
+from sb3_magaddpg.safety.routes import RouteTables
+
+
+@dataclass
+class RouteScene:
+    """Every vehicle on the road as a position along its route (one row each, CAVs and HVs).
+
+    :param route: (N,) route ids in ``tables``
+    :param s: (N,) arc lengths along the routes [m]
+    :param speed: (N,) speeds [m/s]
+    :param tables: the route registry and conflict grids (vehicle size and margin are the tables')
+    :param idm: IDM parameters (N,) each (HV rows read)
+    :param leader_gap: (N,) centre-to-centre gap to the leader [m], ``np.inf`` if none
+    :param leader_speed: (N,) leader speeds [m/s]
+    :param ids: (N,) vehicle identities (default ``arange(N)``)
+    :param model: instead of ``idm``, ``leader_gap``, ``leader_speed``: ``model(rows)`` -> their values
+        for the HV rows the inspector predicts (the wrapper looks leaders up only for those)
+    """
+
+    route: np.ndarray
+    s: np.ndarray
+    speed: np.ndarray
+    tables: RouteTables
+    idm: IDMParams | None = None
+    leader_gap: np.ndarray | None = None
+    leader_speed: np.ndarray | None = None
+    ids: np.ndarray | None = None
+    model: Callable[[np.ndarray], tuple[IDMParams, np.ndarray, np.ndarray]] | None = None
+
+    def __post_init__(self) -> None:
+        self.route = np.asarray(self.route, dtype=np.int64).reshape(-1)
+        n = self.route.shape[0]
+        self.s = np.asarray(self.s, dtype=float).reshape(n)
+        self.speed = np.asarray(self.speed, dtype=float).reshape(n)
+        if self.model is None:
+            self.idm = IDMParams.default(n) if self.idm is None else IDMParams(
+                *(np.broadcast_to(np.asarray(x, dtype=float), (n,)) for x in self.idm))
+            gap = np.inf if self.leader_gap is None else self.leader_gap
+            self.leader_gap = np.broadcast_to(np.asarray(gap, dtype=float), (n,))
+            lead = 0.0 if self.leader_speed is None else self.leader_speed
+            self.leader_speed = np.broadcast_to(np.asarray(lead, dtype=float), (n,))
+        self.ids = np.arange(n) if self.ids is None else np.asarray(self.ids).reshape(n)
+
+    def hv_model(self, rows: np.ndarray) -> tuple[IDMParams, np.ndarray, np.ndarray]:
+        """IDM parameters, leader gaps and leader speeds of the vehicles ``rows``."""
+        if self.model is not None:
+            return self.model(rows)
+        return self.idm.take(rows), self.leader_gap[rows], self.leader_speed[rows]
+
+    @property
+    def n_vehicles(self) -> int:
+        """N, the number of vehicles."""
+        return int(self.route.shape[0])
+
+
+def inspect_routes(
+    actions: np.ndarray,
+    cav_index: np.ndarray,
+    order: np.ndarray,
+    scene: RouteScene,
+    config: InspectorConfig | None = None,
+    visible: np.ndarray | None = None,
+) -> InspectionResult:
+    """Correct the CAVs' actions in priority order (Algorithm 2) on a :class:`RouteScene`.
+
+    Arguments and result as :func:`~sb3_magaddpg.safety.inspector.inspect`; ``config.margin`` must be
+    the tables' margin. ``plans`` are interpolated on the route's cells.
+    """
+    config = InspectorConfig() if config is None else config
+    tables = scene.tables
+    if abs(config.margin - tables.margin) > 1e-12:
+        raise ValueError("inspect_routes: config.margin differs from the route tables' margin")
+    actions = np.asarray(actions, dtype=float).reshape(-1)
+    cav_index = np.asarray(cav_index, dtype=int).reshape(-1)
+    order = np.asarray(order, dtype=int).reshape(-1)
+    n_cav, n = actions.shape[0], scene.n_vehicles
+    if cav_index.shape[0] != n_cav or sorted(order.tolist()) != list(range(n_cav)):
+        raise ValueError("inspect: cav_index and order must have one entry per action, order a permutation")
+    grid = np.asarray(config.candidates, dtype=float)
+    candidates = np.concatenate(
+        [np.clip(actions, -1.0, 1.0)[:, None], np.broadcast_to(grid, (n_cav, grid.size))], 1
+    )
+    s_rel = rollout_constant_accel(
+        scene.speed[cav_index][:, None], config.to_acceleration(candidates), config.dt, config.horizon,
+        config.substeps, config.speed_max,
+    )  # (N_cav, C, K)
+    s0_cav = scene.s[cav_index]
+    s_cav = s0_cav[:, None, None] + s_rel
+    n_c = candidates.shape[1]
+
+    is_hv = np.ones(n, dtype=bool)
+    is_hv[cav_index] = False
+    hv_index = np.flatnonzero(is_hv)
+    others = np.concatenate([cav_index, hv_index])
+    slots = tables.conflict_slots(scene.route[cav_index][:, None], scene.route[others][None, :])
+    if config.cull:
+        # the grid's True cells lie in a box: a pair whose cell ranges over the horizon miss it cannot conflict
+        horizon_s = config.horizon * config.dt
+        speed_hv = scene.speed[hv_index]
+        hv_reach = np.minimum(
+            speed_hv * horizon_s + 0.5 * config.idm_accel_bound * horizon_s**2,
+            np.maximum(config.speed_max, speed_hv) * horizon_s,
+        )
+        reach = np.concatenate([s_rel[:, :, -1].max(axis=1), hv_reach])
+        s0 = scene.s[others]
+        box = tables.bounds(slots)
+        lo_a, hi_a = tables.cell(s0_cav)[:, None], tables.cell(s0_cav + reach[:n_cav])[:, None]
+        lo_b, hi_b = tables.cell(s0)[None, :], tables.cell(s0 + reach)[None, :]
+        near = ((slots > 0) & (lo_a < box[..., 1]) & (hi_a >= box[..., 0])
+                & (lo_b < box[..., 3]) & (hi_b >= box[..., 2]))
+    else:
+        near = np.ones((n_cav, others.size), dtype=bool)
+    near_cav = near[:, :n_cav] & ~np.eye(n_cav, dtype=bool)
+    seen = near[:, n_cav:]
+    if visible is not None:
+        seen = seen & np.asarray(visible, bool)[:, hv_index]
+    keep = seen.any(axis=0)
+    hv_slots = slots[:, n_cav:][:, keep]
+    hv_index, seen = hv_index[keep], seen[:, keep]
+
+    ci_hv = np.zeros((n_cav, n_c), dtype=int)
+    if hv_index.size:
+        idm, gap, lead = scene.hv_model(hv_index)
+        s_hv = scene.s[hv_index][:, None] + rollout_idm(
+            scene.speed[hv_index], idm, gap, lead, config.dt, config.horizon, config.substeps, config.speed_max,
+            config.idm_accel_bound,
+        )
+        pi, pj = np.nonzero(seen)
+        flags = tables.in_conflict(hv_slots[pi, pj][:, None, None], scene.route[cav_index][pi][:, None, None],
+                                   s_cav[pi], scene.route[hv_index][pj][:, None, None], s_hv[pj][:, None, :])
+        np.add.at(ci_hv, pi, _per_step(flags, config.substeps).sum(axis=2))
+
+    cautious = np.argmin(candidates, axis=1)
+    usual = np.stack([np.zeros(n_cav, dtype=int), cautious], axis=1)
+    table = np.zeros((n_cav, n_c, n_cav, 2), dtype=int)
+    cav_slots = slots[:, :n_cav]
+    if near_cav.any():
+        pi, pj = np.nonzero(near_cav)
+        plans_j = s_cav[pj[:, None], usual[pj]]  # (pairs, 2, K)
+        route_cav = scene.route[cav_index]
+        flags = tables.in_conflict(cav_slots[pi, pj][:, None, None, None], route_cav[pi][:, None, None, None],
+                                   s_cav[pi][:, :, None, :], route_cav[pj][:, None, None, None],
+                                   plans_j[:, None])  # (pairs, C, 2, K)
+        table[pi, :, pj] = _per_step(flags, config.substeps).sum(axis=-1)
+
+    def extra(i: int, j: int, c: int) -> np.ndarray:
+        route_cav = scene.route[cav_index]
+        flags = tables.in_conflict(cav_slots[i, j], route_cav[i], s_cav[i], route_cav[j], s_cav[j, c][None])
+        return _per_step(flags, config.substeps).sum(axis=-1)
+
+    chosen, ci_before, ci_after, rank = decide(candidates, order, ci_hv, near_cav, usual, table, extra,
+                                               config.lower_ranked)
+    corrected = chosen != 0
+    executed = np.where(corrected, candidates[np.arange(n_cav), chosen], actions)
+    steps = slice(config.substeps - 1, None, config.substeps)
+    s_plan = s_cav[np.arange(n_cav), chosen][:, steps]
+    plans = tables.positions(scene.route[cav_index], s_plan)
+    return InspectionResult(executed, corrected, rank, ci_before, ci_after, plans)

@@ -1,0 +1,322 @@
+"""Conflict tables over pairs of routes: the two-circle conflict test as a lookup on 1-D route positions.
+
+Every vehicle drives a known route (a fixed sequence of lanes, ``traffic.route_lanes``) along its
+centre line, so whether two vehicles conflict is a function of their two arc lengths along their
+routes only. :class:`RouteTables` registers each route by its geometry (the lanes' closed-form
+parameters, so routes are shared by every env and reset with the same layout) and precomputes, lazily
+per pair of routes, a boolean grid over ``(s_a, s_b)`` sampled every ``resolution`` metres: True
+where a footprint circle of a vehicle at ``s_a`` on route a and one of a vehicle at ``s_b`` on route
+b are closer than ``r_a + r_b + margin`` (exactly the test of :mod:`~sb3_magaddpg.safety.conflict`,
+circles at ``s +- L/4`` on the route). A lookup rounds both arc lengths to the nearest cell, so it
+equals the 2-D test except where the pair is within ``resolution`` metres (the distance is
+1-Lipschitz in each arc length) of the conflict distance. Grids are built in blocks (only block
+pairs whose bounding circles are close are computed) and stored cropped to their True cells, all in
+one flat array, so a step's lookups of all pairs, candidates and samples are one fancy index.
+
+The same machinery keeps, per pair of routes, the stand-in prior's distance to the first conflict
+zone (:meth:`RouteTables.zone_distance`, see ``game_prior.conflict_zone_distance``).
+
+Arc lengths are measured from the start of the route (the route's first lane's origin); past the
+route's last lane it is extended along that lane, before its first lane backwards along it; cells
+outside ``[S_MIN, route length + EXTRA]`` never conflict (not reached in the env: vehicles leave the
+road 20 m before their route's end and the prediction looks at most 40 m ahead).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from sb3_magaddpg.safety.conflict import DEFAULT_LENGTH, DEFAULT_MARGIN, DEFAULT_WIDTH
+
+S_MIN = -25.0  # [m] first cell of every route (HVs may reverse a little past their first lane's start)
+EXTRA = 60.0  # [m] cells past the route's end (the prediction look-ahead plus slack)
+BLOCK = 64  # cells per block of the block-wise grid construction
+LaneRow = tuple[float, ...]  # (kind, x0 | cx, y0 | cy, ux | radius, uy | direction, start_phase, length)
+_STRAIGHT, _CIRCULAR = 0.0, 1.0
+
+
+def route_xy(rows: Sequence[LaneRow], s: np.ndarray) -> np.ndarray:
+    """Positions (..., 2) at arc lengths ``s`` from the start of the route of lanes ``rows``.
+
+    Lane k is used for ``ends[k-1] < s <= ends[k]``; the first lane also for ``s < 0``, the last past
+    the route's end (both extended by their own formula: a straight lane linearly).
+    """
+    s = np.asarray(s, dtype=float)
+    out = np.empty((*s.shape, 2))
+    ends = np.cumsum([row[6] for row in rows])
+    lane = np.minimum(np.searchsorted(ends, s, side="left"), len(rows) - 1)
+    before = np.concatenate([[0.0], ends[:-1]])
+    for k, row in enumerate(rows):
+        mask = lane == k
+        local = s[mask] - before[k]
+        if row[0] == _CIRCULAR:
+            phi = row[4] * local / row[3] + row[5]
+            out[mask] = np.stack([row[1] + row[3] * np.cos(phi), row[2] + row[3] * np.sin(phi)], axis=-1)
+        else:
+            out[mask] = np.stack([row[1] + local * row[3], row[2] + local * row[4]], axis=-1)
+    return out
+
+
+class _FlatStore:
+    """2-D arrays stored cropped, end to end in one flat array, read with one fancy index for many grids."""
+
+    def __init__(self, fill: float | bool, dtype: type) -> None:
+        self.fill, self.dtype = fill, dtype
+        self._parts: list[np.ndarray] = [np.array([fill], dtype=dtype)]  # index 0: the fill value
+        self._rows: list[tuple[int, int, int, int, int]] = [(0, 0, 0, 0, 0)]  # base, lo_a, lo_b, rows, cols
+        self._size = 1
+        self._refresh()
+
+    @property
+    def meta(self) -> np.ndarray:
+        """(grids, 5) int: base offset, first cell on a, first cell on b, rows, cols of each stored grid."""
+        if self._dirty:
+            self._refresh()
+        return self._meta
+
+    def add(self, grid: np.ndarray, lo_a: int, lo_b: int) -> int:
+        """Store ``grid`` (cells ``lo_a..``, ``lo_b..`` of the full grid); return its id."""
+        self._rows.append((self._size, lo_a, lo_b, *grid.shape))
+        self._parts.append(np.ascontiguousarray(grid, dtype=self.dtype).ravel())
+        self._size += grid.size
+        self._dirty = True
+        return len(self._rows) - 1
+
+    def _refresh(self) -> None:
+        self.flat = np.concatenate(self._parts)
+        self._meta = np.array(self._rows, dtype=np.int64)
+        self._dirty = False
+
+    def lookup(self, ids: np.ndarray, ia: np.ndarray, ib: np.ndarray) -> np.ndarray:
+        """Values at cells ``(ia, ib)`` of grids ``ids`` (broadcast together); id 0 and outside = fill."""
+        base, lo_a, lo_b, rows, cols = np.moveaxis(self.meta[ids], -1, 0)
+        la, lb = ia - lo_a, ib - lo_b
+        inside = (la >= 0) & (la < rows) & (lb >= 0) & (lb < cols)
+        return self.flat[np.where(inside, base + la * cols + lb, 0)]
+
+
+def _crop(mask: np.ndarray) -> tuple[int, int, int, int] | None:
+    """Bounding box ``(a0, a1, b0, b1)`` of the True cells, None if there are none."""
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    if rows.size == 0:
+        return None
+    return int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
+
+
+def _close_cells(points_a: np.ndarray, points_b: np.ndarray, threshold: float) -> np.ndarray:
+    """(Ga, Gb) min distance between the points of cell i of a (points_a (Ga, k, 2)) and of cell j of b.
+
+    Computed block-wise, only for block pairs whose bounding circles come within ``threshold``
+    (elsewhere ``inf``; so the result is exact wherever it is below ``threshold``).
+    """
+    ga, gb = points_a.shape[0], points_b.shape[0]
+    out = np.full((ga, gb), np.inf)
+
+    def blocks(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        n_blocks = -(-points.shape[0] // BLOCK)
+        padded = np.concatenate([points, np.repeat(points[-1:], n_blocks * BLOCK - points.shape[0], axis=0)])
+        padded = padded.reshape(n_blocks, BLOCK, -1, 2)
+        centre = padded.reshape(n_blocks, -1, 2).mean(axis=1)
+        radius = np.linalg.norm(padded - centre[:, None, None], axis=-1).max(axis=(1, 2))
+        return padded, centre, radius
+
+    pa, ca, ra = blocks(points_a)
+    pb, cb, rb = blocks(points_b)
+    near_a, near_b = np.nonzero(np.linalg.norm(ca[:, None] - cb[None], axis=-1) < ra[:, None] + rb[None] + threshold)
+    for lo in range(0, near_a.size, 16):  # a few block pairs at a time (bounded memory)
+        ka, kb = near_a[lo : lo + 16], near_b[lo : lo + 16]
+        diff = pa[ka][:, :, None, :, None, :] - pb[kb][:, None, :, None, :, :]  # (P, B, B, k, k, 2)
+        close = np.sqrt(np.einsum("...i,...i->...", diff, diff).min(axis=(-1, -2)))
+        for block_a, block_b, values in zip(ka.tolist(), kb.tolist(), close, strict=True):
+            a0, b0 = block_a * BLOCK, block_b * BLOCK
+            rows, cols = min(BLOCK, ga - a0), min(BLOCK, gb - b0)
+            out[a0 : a0 + rows, b0 : b0 + cols] = values[:rows, :cols]
+    return out
+
+
+class RouteTables:
+    """Routes by geometry and, lazily per pair of routes, their conflict grid and prior zone table.
+
+    :param length: vehicle length [m] (all vehicles; the env's are 5 x 2 m)
+    :param width: vehicle width [m]
+    :param margin: the conflict margin [m] (``InspectorConfig.margin``)
+    :param resolution: cell size of the grids [m]
+    :param zone_radius: the stand-in prior's conflict radius [m] (``time_to_conflict_prior``)
+    :param zone_window: the stand-in prior's path length on both sides [m]
+    :param zone_step: the stand-in prior's sampling step along both paths [m] (a multiple of ``resolution``)
+    """
+
+    def __init__(self, length: float = DEFAULT_LENGTH, width: float = DEFAULT_WIDTH, margin: float = DEFAULT_MARGIN,
+                 resolution: float = 0.5, zone_radius: float = 3.0, zone_window: float = 40.0,
+                 zone_step: float = 2.0) -> None:
+        self.length, self.width, self.margin, self.resolution = length, width, margin, resolution
+        self.threshold = 2.0 * math.hypot(length / 4.0, width / 2.0) + margin
+        self.zone_radius, self.zone_window, self.zone_step = zone_radius, zone_window, zone_step
+        self._ids: dict[tuple[LaneRow, ...], int] = {}
+        self.rows: list[tuple[LaneRow, ...]] = []
+        self.cells: list[int] = []
+        self._centres: list[np.ndarray] = []
+        self._points = np.zeros((0, 2))  # every route's cell centres end to end
+        self._base = np.zeros(0, dtype=np.int64)
+        self._circles: list[np.ndarray] = []
+        self.band = resolution + 1e-6  # |change of the distance| when both arc lengths move by <= resolution / 2
+        self.conflicts = _FlatStore(0, np.int8)
+        self.zones = _FlatStore(np.inf, np.float32)
+        self._conflict_slot = np.full((0, 0), -1, dtype=np.int64)  # -1 = not built, else store id (0 = empty)
+        self._zone_slot = np.full((0, 0), -1, dtype=np.int64)
+
+    # -- routes -------------------------------------------------------------------------------------
+    def route_id(self, rows: tuple[LaneRow, ...]) -> int:
+        """The id of the route made of lanes ``rows`` (registered on first sight)."""
+        rid = self._ids.get(rows)
+        if rid is None:
+            rid = self._ids[rows] = len(self.rows)
+            self.rows.append(rows)
+            total = sum(row[6] for row in rows)
+            n = math.ceil((total + EXTRA - S_MIN) / self.resolution) + 1
+            s = S_MIN + self.resolution * np.arange(n)
+            quarter = self.length / 4.0
+            self.cells.append(n)
+            self._centres.append(route_xy(rows, s)[:, None, :])
+            self._base = np.append(self._base, self._points.shape[0])
+            self._points = np.concatenate([self._points, self._centres[-1][:, 0]])
+            self._circles.append(route_xy(rows, s[:, None] + np.array([quarter, -quarter])))
+            size = len(self.rows)
+            for name in ("_conflict_slot", "_zone_slot"):
+                old = getattr(self, name)
+                grown = np.full((size, size), -1, dtype=np.int64)
+                grown[: old.shape[0], : old.shape[1]] = old
+                setattr(self, name, grown)
+        return rid
+
+    def cell(self, s: np.ndarray) -> np.ndarray:
+        """Cell index of arc lengths ``s`` (nearest cell; clamping is left to the grids' bounds)."""
+        return np.rint((np.asarray(s, dtype=float) - S_MIN) / self.resolution).astype(np.int64)
+
+    def positions(self, route: np.ndarray, s: np.ndarray) -> np.ndarray:
+        """Positions (N, ..., 2) at arc lengths ``s`` (N, ...) along routes ``route`` (N,), linear between cells."""
+        route = np.asarray(route, dtype=np.int64)
+        s = np.asarray(s, dtype=float)
+        shape = (-1,) + (1,) * (s.ndim - 1)
+        last = (np.asarray(self.cells, dtype=np.int64)[route] - 2).reshape(shape)
+        u = (s - S_MIN) / self.resolution
+        k = np.clip(np.floor(u), 0, last).astype(np.int64)
+        index = self._base[route].reshape(shape) + k
+        p0, p1 = self._points[index], self._points[index + 1]
+        return p0 + (u - k)[..., None] * (p1 - p0)
+
+    # -- conflict grids -----------------------------------------------------------------------------
+    def conflict_slots(self, route_a: np.ndarray, route_b: np.ndarray) -> np.ndarray:
+        """Store ids of the conflict grids of route pairs (broadcast), built where missing (0 = never conflict)."""
+        slots = self._conflict_slot[route_a, route_b]
+        if (slots < 0).any():
+            a, b = np.broadcast_arrays(route_a, route_b)
+            for ra, rb in set(zip(a[slots < 0].tolist(), b[slots < 0].tolist(), strict=True)):
+                self._build_conflict(ra, rb)
+            slots = self._conflict_slot[route_a, route_b]
+        return slots
+
+    def _build_conflict(self, ra: int, rb: int) -> None:
+        # 1 = conflict, 2 = within ``resolution`` of the conflict distance (checked exactly), 0 = none
+        d = _close_cells(self._circles[ra], self._circles[rb], self.threshold + self.band)
+        grid = np.where(d < self.threshold - self.band, 1, np.where(d < self.threshold + self.band, 2, 0))
+        grid = grid.astype(np.int8)
+        box = _crop(grid > 0)
+        slot = 0 if box is None else self.conflicts.add(grid[box[0] : box[1], box[2] : box[3]], box[0], box[2])
+        self._conflict_slot[ra, rb] = slot
+        if box is None:
+            self._conflict_slot[rb, ra] = 0
+        elif self._conflict_slot[rb, ra] < 0:
+            self._conflict_slot[rb, ra] = self.conflicts.add(grid[box[0] : box[1], box[2] : box[3]].T, box[2], box[0])
+
+    def in_conflict(self, slots: np.ndarray, route_a: np.ndarray, s_a: np.ndarray, route_b: np.ndarray,
+                    s_b: np.ndarray) -> np.ndarray:
+        """Conflict flags of vehicles at ``s_a`` on ``route_a`` and at ``s_b`` on ``route_b`` (all broadcast).
+
+        ``slots = conflict_slots(route_a, route_b)``. Cells within ``resolution`` of the conflict
+        distance are decided by the exact two-circle test on positions interpolated between cells.
+        """
+        value = self.conflicts.lookup(slots, self.cell(s_a), self.cell(s_b))
+        flags = np.array(value == 1)
+        check = np.asarray(value == 2)
+        if check.any():
+            shape = value.shape
+            pick = [np.broadcast_to(x, shape)[check] for x in (route_a, s_a, route_b, s_b)]
+            quarter = np.array([self.length / 4.0, -self.length / 4.0])
+            pa = self.positions(pick[0], pick[1][:, None] + quarter)  # (m, 2, 2)
+            pb = self.positions(pick[2], pick[3][:, None] + quarter)
+            diff = pa[:, :, None, :] - pb[:, None, :, :]
+            flags[check] = np.einsum("mijk,mijk->mij", diff, diff).min(axis=(1, 2)) < self.threshold**2
+        return flags
+
+    def bounds(self, slots: np.ndarray) -> np.ndarray:
+        """(..., 4) cell ranges ``[a0, a1), [b0, b1)`` of the True cells of grids ``slots`` (empty for 0)."""
+        meta = self.conflicts.meta[slots]
+        return np.stack([meta[..., 1], meta[..., 1] + meta[..., 3], meta[..., 2], meta[..., 2] + meta[..., 4]], -1)
+
+    # -- the stand-in prior's conflict zones --------------------------------------------------------
+    def zone_distance(self, route: np.ndarray, s: np.ndarray) -> np.ndarray:
+        """(N, N) distance along route i from ``s_i`` to its first conflict zone with route j's path ahead.
+
+        As ``game_prior.conflict_zone_distance`` on the paths ``[s, s + zone_window]`` sampled every
+        ``zone_step``: the first sample of i's path within ``zone_radius`` of a sample of j's path
+        (samples on the cells nearest ``s``); ``inf`` if none and on the diagonal.
+        """
+        route = np.asarray(route, dtype=np.int64)
+        slots = self._zone_slot[route[:, None], route[None, :]]
+        if (slots < 0).any():
+            for ra, rb in {(int(route[i]), int(route[j])) for i, j in zip(*np.nonzero(slots < 0), strict=True)}:
+                self._build_zone(ra, rb)
+            slots = self._zone_slot[route[:, None], route[None, :]]
+        cells = self.cell(s)
+        d = self.zones.lookup(slots, cells[:, None], cells[None, :]).astype(float)
+        np.fill_diagonal(d, np.inf)
+        return d
+
+    def _build_zone(self, ra: int, rb: int) -> None:
+        near = _close_cells(self._centres[ra], self._centres[rb], self.zone_radius) < self.zone_radius
+        box = _crop(near)
+        if box is None:
+            self._zone_slot[ra, rb] = 0
+            return
+        q = max(round(self.zone_step / self.resolution), 1)  # cells between two path samples
+        m = round(self.zone_window / self.zone_step) + 1  # samples per path
+        w = q * (m - 1)
+        a0, a1, b0, b1 = max(box[0] - w, 0), box[1], max(box[2] - w, 0), box[3]
+        near = near[a0:a1, b0:b1]
+        rows, cols = near.shape
+        # hit[u, jb]: cell u of route a within the radius of one of b's samples jb, jb + q, ..., jb + w
+        tb = -(-cols // q)
+        padded = np.zeros((rows, tb * q), dtype=np.int64)
+        padded[:, :cols] = near
+        counts = np.concatenate([np.zeros((rows, 1, q), dtype=np.int64),
+                                 np.cumsum(padded.reshape(rows, tb, q), axis=1)], axis=1)  # (rows, tb + 1, q)
+        t = np.arange(tb)
+        hit = (counts[:, np.minimum(t + m, tb)] > counts[:, t]).reshape(rows, tb * q)[:, :cols]
+        # first sample ia + q k (k < m) of a's path that hits, per residue class of ia modulo q
+        ta = -(-rows // q)
+        big = np.iinfo(np.int64).max // 2
+        index = np.full((ta * q, cols), big, dtype=np.int64)
+        index[:rows] = np.where(hit, np.arange(rows)[:, None] // q, big)
+        index = index.reshape(ta, q, cols)
+        after = np.minimum.accumulate(index[::-1], axis=0)[::-1].reshape(ta * q, cols)[:rows]
+        k = after - np.arange(rows)[:, None] // q
+        first = np.where(k < m, k * q * self.resolution, np.inf)
+        self._zone_slot[ra, rb] = self.zones.add(first.astype(np.float32), a0, b0)
+
+
+_TABLES: dict[tuple[float, ...], RouteTables] = {}
+
+
+def route_tables(length: float = DEFAULT_LENGTH, width: float = DEFAULT_WIDTH, margin: float = DEFAULT_MARGIN,
+                 resolution: float = 0.5, zone_radius: float = 3.0, zone_window: float = 40.0,
+                 zone_step: float = 2.0) -> RouteTables:
+    """The process-wide :class:`RouteTables` for these settings (grids are shared by every env)."""
+    key = (float(length), float(width), float(margin), float(resolution), float(zone_radius), float(zone_window),
+           float(zone_step))
+    if key not in _TABLES:
+        _TABLES[key] = RouteTables(*key)
+    return _TABLES[key]

@@ -1,0 +1,100 @@
+"""The table-based inspector (route conflict grids) against the 2-D circle tests on paths."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sb3_magaddpg.envs import make_parallel_env
+from sb3_magaddpg.safety.conflict import vehicle_circles
+from sb3_magaddpg.safety.game_prior import conflict_zone_distance
+from sb3_magaddpg.safety.prediction import rollout_constant_accel
+from sb3_magaddpg.safety.routes import RouteTables, route_tables
+
+
+def env_states(steps: int, seed: int, lanes: int = 1):
+    """(wrapper, route scene, path scene) on ``steps`` states of a random-policy heterogeneous episode."""
+    env = make_parallel_env(traffic="heterogeneous", lanes=lanes, safety=True, safety_inspector=False,
+                            safety_method="tables")
+    env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    for _ in range(steps):
+        if not env.agents:
+            env.reset()
+        routes, _ = env.route_scene()
+        paths, _ = env.scene()
+        yield env, routes, paths
+        env.step({a: rng.uniform(-1, 1, 1).astype(np.float32) for a in env.agents})
+
+
+@pytest.mark.parametrize("lanes", [1, 2])
+def test_table_conflicts_equal_the_circle_test_except_at_the_boundary(lanes):
+    checked = conflicts = 0
+    for env, routes, paths in env_states(40, seed=3 + lanes, lanes=lanes):
+        cfg, tables = env.config, routes.tables
+        acc = np.linspace(-5.0, 5.0, 4)
+        s_rel = rollout_constant_accel(paths.speed[:, None], acc[None], cfg.dt, cfg.horizon, cfg.substeps,
+                                       cfg.speed_max)  # (N, 4, K): every vehicle under 4 accelerations
+        circles = vehicle_circles(paths.path_xy, paths.path_s, s_rel, paths.length, paths.step)
+        s = routes.s[:, None, None] + s_rel
+        n = routes.n_vehicles
+        slots = tables.conflict_slots(routes.route[:, None], routes.route[None, :])
+        for i in range(n):
+            for j in range(i + 1, n):
+                flags = tables.in_conflict(slots[i, j], routes.route[i], s[i][:, None], routes.route[j],
+                                           s[j][None])
+                diff = circles[i][:, None, :, :, None] - circles[j][None, :, :, None, :]
+                distance = np.sqrt((diff**2).sum(-1)).min(axis=(-1, -2))  # (4, 4, K)
+                mismatch = flags != (distance < tables.threshold)
+                # only within one grid cell of the conflict distance (there: the paths' 2 m chords)
+                assert np.all(np.abs(distance[mismatch] - tables.threshold) <= tables.resolution)
+                checked += flags.size
+                conflicts += int(flags.sum())
+    assert conflicts > 50 and checked > 10 * conflicts
+
+
+def test_zone_distance_equals_the_path_prior_up_to_one_sample():
+    agree = total = 0
+    for _, routes, paths in env_states(60, seed=8):
+        cav = np.flatnonzero([row < 4 for row in range(routes.n_vehicles)])  # the env's CAVs come first
+        want = conflict_zone_distance(paths.path_xy[cav], paths.path_s[cav], ds=2.0)
+        got = routes.tables.zone_distance(routes.route[cav], routes.s[cav])
+        both = np.isfinite(want) & np.isfinite(got)
+        assert np.all(np.abs(got[both] - want[both]) <= 2.0 + 1e-9)
+        agree += int((np.isclose(got, want) | (np.isinf(got) & np.isinf(want))).sum())
+        total += want.size
+    assert agree >= 0.9 * total
+
+
+def test_table_inspector_decides_as_the_path_inspector_on_env_states():
+    same = total = corrected = 0
+    for env, _, _ in env_states(120, seed=21):
+        live = list(env.agents)
+        actions = np.random.default_rng(len(live) + total).uniform(-1.0, 1.0, len(live))
+        env.method = "tables"
+        tables, _ = env._inspect(live, actions)
+        env.method = "paths"
+        paths, _ = env._inspect(live, actions)
+        same += int((tables.actions == paths.actions).sum())
+        total += len(live)
+        corrected += int(paths.corrected.sum())
+        np.testing.assert_allclose(tables.plans[tables.actions == paths.actions],
+                                   paths.plans[tables.actions == paths.actions], atol=0.1)
+    assert corrected > 10 and same >= 0.95 * total
+
+
+def test_grids_are_built_lazily_and_shared():
+    tables = RouteTables()
+    straight = ((0.0, 0.0, -50.0, 0.0, 1.0, 0.0, 100.0),)  # a straight route northwards through the origin
+    crossing = ((0.0, -50.0, 0.0, 1.0, 0.0, 0.0, 100.0),)  # eastwards
+    a, b = tables.route_id(straight), tables.route_id(crossing)
+    assert tables.route_id(straight) == a and a != b
+    assert tables.conflicts.meta.shape[0] == 1  # nothing built yet
+    slot = tables.conflict_slots(np.array(a), np.array(b))
+    assert slot > 0 and tables.conflict_slots(np.array(b), np.array(a)) > 0
+    # both cars at the crossing (s = 50 m) conflict, 10 m apart they do not
+    assert tables.in_conflict(slot, a, 50.0, b, 50.0) and not tables.in_conflict(slot, a, 40.0, b, 50.0)
+    # just outside / inside the conflict distance 3.7 m along the diagonal: decided exactly
+    assert not tables.in_conflict(slot, a, 50.0 - 1.25 - 2.63, b, 50.0 - 1.25 - 2.63)
+    assert tables.in_conflict(slot, a, 50.0 - 1.25 - 2.6, b, 50.0 - 1.25 - 2.6)
+    assert route_tables() is route_tables()

@@ -82,9 +82,10 @@ def evaluate(argv: list[str]) -> dict[str, Any]:
     args = parser.parse_args(argv)
     if args.episodes < 1:
         parser.error("--episodes must be >= 1")
-    policy = model_policy(load_model(args.model)) if args.model else reference_policy(args.policy, args.seed)
+    model = load_model(args.model) if args.model else None
+    policy = model_policy(model) if model is not None else reference_policy(args.policy, args.seed)
     records = run_evaluation(policy, args.env, episodes=args.episodes, seed=args.seed, safety=args.safety,
-                             progress=not args.no_progress)
+                             progress=not args.no_progress, attention_source=getattr(model, "attention_weights", None))
     env_config = make_parallel_env(**scenario_config(args.env)).unwrapped.config
     extra = {"env_id": args.env, "env_config": env_config, "model": args.model or f"policy:{args.policy}",
              "safety": args.safety, "first_seed": args.seed, "commit": current_commit()}

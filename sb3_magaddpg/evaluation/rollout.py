@@ -91,9 +91,19 @@ def run_episode(policy: Policy, env: Any, episode: int, seed: int) -> EpisodeRec
 
 
 def run_evaluation(policy: Policy, env_id: str, episodes: int = 100, seed: int = EVALUATION_SEED,
-                   safety: bool = False, progress: bool = True, **config: Any) -> list[EpisodeRecord]:
-    """Run ``episodes`` episodes of ``policy`` on scenario seeds ``seed, seed + 1, ...``."""
+                   safety: bool = False, progress: bool = True,
+                   attention_source: Callable[[np.ndarray], np.ndarray] | None = None,
+                   **config: Any) -> list[EpisodeRecord]:
+    """Run ``episodes`` episodes of ``policy`` on scenario seeds ``seed, seed + 1, ...``.
+
+    :param attention_source: with ``safety``, the policy's attention (e.g. ``model.attention_weights``) for
+        the game prior; without it the inspector ranks the CAVs with the stand-in prior
+    """
     env = make_parallel_env(**{**scenario_config(env_id), **config}, safety=safety)
+    if safety and attention_source is not None:
+        from sb3_magaddpg.safety.wrapper import attach_attention_source
+
+        attach_attention_source(env, attention_source)
     records = []
     for k in tqdm(range(episodes), desc=f"evaluating on {env_id}", unit="episode", disable=not progress):
         records.append(run_episode(policy, env, k, seed + k))

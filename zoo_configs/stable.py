@@ -1,9 +1,10 @@
 """A stable alternative to the paper's Table II settings: ``--conf-file zoo_configs/stable.py``.
 
-Table II's learning rate 0.01 with one update every 100 env steps drives the DDPG actors to saturation
-(see docs/algorithms.md for the evidence); these settings differ only in optimisation and exploration:
-lr 1e-3, a larger buffer, an update every 8 env steps (instead of 100), more exploration noise.
-gamma, tau and the network sizes are the paper's.
+Table II's settings drive the DDPG actors to saturation on our intersection (full throttle or
+standstill; see docs/algorithms.md for the evidence). What made the difference is the discount: with
+one decision every 0.5 s, gamma 0.95 looks about 10 s ahead and the arrival reward is too far; gamma 0.99.
+The rest: lr 1e-3, a larger buffer, an update every 8 env steps (instead of 100), more exploration noise.
+tau and the network sizes are the paper's.
 """
 
 from sb3_magaddpg.envs import SCENARIOS
@@ -15,7 +16,7 @@ STABLE = dict(
     learning_rate=1e-3,
     buffer_size=200_000,
     batch_size=128,
-    gamma=0.95,
+    gamma=0.99,  # the paper's 0.95 saturates the actors here (docs/algorithms.md)
     tau=0.01,
     train_freq=8,  # env steps (32 agent transitions) ...
     gradient_steps=1,  # ... then one gradient step

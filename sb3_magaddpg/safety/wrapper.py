@@ -92,7 +92,7 @@ class SafetyWrapper(ParallelEnv):
     def __init__(self, env: ParallelEnv, inspector: bool = True, prior: str = "attention",
                  inspector_config: dict[str, Any] | None = None, path_length: float = 40.0,
                  path_points: int = 21, dis_0: float = 40.0, delta_0: float = 0.05, q_max: int = 5,
-                 method: str = "paths") -> None:
+                 method: str = "tables") -> None:
         if prior not in PRIORS:
             raise ValueError(f"SafetyWrapper: prior must be one of {PRIORS}, got {prior!r}")
         if method not in METHODS:

@@ -1,25 +1,10 @@
-"""MA-GA-DDPG hyperparameters, rl-zoo3 format (``hyperparams[env_id]``), read by ``train_cli.py --algo magaddpg``.
+"""MA-GA-DDPG hyperparameters for ``train_cli.py --algo magaddpg``: the paper's Table II, keyed by env id.
 
-The paper's Table II values are the class defaults (see docs/algorithms.md); they are repeated here so a
-run's saved config.yml states them. ``n_envs`` counts env copies (4 CAVs, i.e. 4 VecEnv slots, each).
+MA-GA-DDPG trains with the safety inspector (``make_vec_env(..., safety=True)``, set by ``sb3_magaddpg.zoo``).
+``zoo_configs/stable.py`` is the alternative that trains (docs/algorithms.md, docs/results.md).
 """
 
 from sb3_magaddpg.envs import SCENARIOS
+from sb3_magaddpg.maddpg.table_ii import TABLE_II
 
-PAPER = dict(
-    policy="MlpPolicy",  # AttentionMADDPGPolicy; the inspector comes with the env (next issue)
-    n_timesteps=480_000,  # agent transitions: about 2000 episodes (Table II) x <= 60 decisions x 4 CAVs
-    n_envs=1,
-    learning_rate=0.01,
-    buffer_size=40_000,  # agent transitions: 10000 per CAV (Algorithm 3's D_i)
-    batch_size=128,
-    gamma=0.95,
-    tau=0.01,
-    train_freq=100,  # "steps per update": one update every 100 env steps...
-    # gradient_steps left to the default: one gradient step per CAV and env copy per update
-    learning_starts=1000,
-    noise_type="normal",  # the exploration process G of Algorithm 3 (not given in the paper)
-    noise_std=0.1,
-)
-
-hyperparams = {env_id: dict(PAPER) for env_id in SCENARIOS}
+hyperparams = {env_id: dict(TABLE_II) for env_id in SCENARIOS}

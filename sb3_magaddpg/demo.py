@@ -1,5 +1,7 @@
 """``python train_cli.py demo``: the main job in miniature: train a default MA-GA-DDPG run, then evaluate it.
 
+The run uses ``zoo_configs/stable.py`` (the settings that train, docs/algorithms.md) with the inspector on.
+
 ``--random`` instead prints the statistics of a random-policy rollout of the scenario.
 """
 
@@ -12,6 +14,8 @@ import numpy as np
 from tqdm import tqdm
 
 from sb3_magaddpg.envs import SCENARIOS, make_parallel_env, scenario_config
+
+STABLE_CONFIG = Path(__file__).resolve().parent.parent / "zoo_configs" / "stable.py"
 
 
 def random_rollout(env_id: str, episodes: int, seed: int) -> dict[str, float]:
@@ -57,10 +61,10 @@ def main(argv: list[str] | None = None) -> None:
 
     out = Path(args.out)
     train(["--algo", "magaddpg", "--env", args.env, "-n", str(args.timesteps), "--seed", str(args.seed),
-           "-f", str(out), "--eval-freq", "-1", "--num-threads", "1"])
+           "-f", str(out), "--eval-freq", "-1", "--num-threads", "1", "--conf-file", str(STABLE_CONFIG)])
     runs = sorted((out / "magaddpg").glob(f"{args.env.replace('/', '-')}_*"), key=lambda p: p.stat().st_mtime)
     model = runs[-1] / f"{args.env.replace('/', '-')}.zip"
-    evaluate(["--model", str(model), "--env", args.env, "--episodes", str(args.episodes),
+    evaluate(["--model", str(model), "--env", args.env, "--episodes", str(args.episodes), "--safety",
               "--out", str(runs[-1] / "evaluation")])
     print(f"model: {model}\nevaluation: {runs[-1] / 'evaluation'}")
 

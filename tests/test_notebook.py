@@ -18,7 +18,8 @@ def _run(directory: Path, monkeypatch: pytest.MonkeyPatch) -> str:
     monkeypatch.setenv("MPLBACKEND", "Agg")
     notebook = nbformat.read(NOTEBOOK, as_version=4)
     NotebookClient(notebook, timeout=120, kernel_name="python3").execute()  # raises on a cell error
-    return "\n".join(out.get("text", "") for cell in notebook.cells if cell.cell_type == "code"
+    # a print may arrive as several stream chunks (kernel flushes differ between machines): concatenate
+    return "".join(out.get("text", "") for cell in notebook.cells if cell.cell_type == "code"
                      for out in cell.get("outputs", []) if out.get("output_type") == "stream")
 
 

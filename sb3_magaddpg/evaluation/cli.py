@@ -43,7 +43,7 @@ def current_commit() -> str:
 
 def load_model(path: str | Path) -> Any:
     """Load a saved MADDPG / AttentionMADDPG / MAGADDPG ``.zip``; a clear ``ValueError`` if it is not one."""
-    from sb3_magaddpg.maddpg import MADDPG, MAGADDPG, AttentionMADDPG
+    from sb3_magaddpg.maddpg import MADDPG, AttentionMADDPG
 
     path = Path(path)
     if not path.is_file():
@@ -54,10 +54,9 @@ def load_model(path: str | Path) -> Any:
     except (zipfile.BadZipFile, KeyError, json.JSONDecodeError) as error:
         raise ValueError(f"{path} is not a Stable-Baselines3 model archive (corrupt or wrong file): {error}") \
             from error
-    policy = str(data.get("policy_class", {}).get(":serialized:", "")) + json.dumps(data.get("policy_class", ""))
-    cls = AttentionMADDPG if "Attention" in policy else MADDPG
-    if "safety_wrapper" in json.dumps(data):
-        cls = MAGADDPG
+    # the archive's policy_class entry names the policy (MADDPGPolicy or AttentionMADDPGPolicy); a
+    # MAGADDPG model evaluates as AttentionMADDPG: the inspector is an env switch (--safety)
+    cls = AttentionMADDPG if "Attention" in json.dumps(data.get("policy_class", "")) else MADDPG
     try:
         return cls.load(path, device="cpu")
     except Exception as error:  # a damaged archive fails in many ways inside SB3

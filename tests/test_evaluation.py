@@ -106,3 +106,15 @@ def test_training_refuses_evaluation_seeds():
 
     with pytest.raises(SystemExit, match="--seed must be"):
         main(["--algo", "maddpg", "--env", "sb3_magaddpg/Intersection-CAVOnly-v0", "--seed", "10000000"])
+
+
+def test_load_model_keeps_the_attention_for_the_prior(tmp_path):
+    from sb3_magaddpg.envs import make_vec_env
+    from sb3_magaddpg.evaluation.cli import load_model
+    from sb3_magaddpg.maddpg import MADDPG, AttentionMADDPG
+
+    venv = make_vec_env("sb3_magaddpg/Intersection-CAVOnly-v0", n_envs=1, seed=0)
+    for cls, has_attention in ((MADDPG, False), (AttentionMADDPG, True)):
+        cls("MlpPolicy", venv, seed=0).save(tmp_path / f"{cls.__name__}.zip")
+        loaded = load_model(tmp_path / f"{cls.__name__}.zip")
+        assert isinstance(loaded, cls) and hasattr(loaded, "attention_weights") == has_attention

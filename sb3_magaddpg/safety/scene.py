@@ -93,29 +93,16 @@ def gather_paths(env: Any, path_length: float = 40.0, points: int = 41) -> dict[
     :return: ``ids, is_cav, path_xy (N, P, 2), path_s (N, P), speed, v0, a, b, time_headway, d0, delta,
         leader_gap, leader_speed`` (see ``vehicle_paths``)
     """
-    road = env.road
-    vehicles = road.vehicles
+    vehicles = env.road.vehicles
     n = len(vehicles)
     distances = np.linspace(0.0, path_length, points)
-    idm = np.zeros((6, n))
-    leader_gap, leader_speed = np.full(n, np.inf), np.zeros(n)
-    for k, vehicle in enumerate(vehicles):
-        if not vehicle.is_cav:
-            idm[:, k] = (vehicle.target_speed, vehicle.COMFORT_ACC_MAX, -vehicle.COMFORT_ACC_MIN,
-                         vehicle.TIME_WANTED, vehicle.DISTANCE_WANTED, vehicle.DELTA)
-            front, _ = road.neighbour_vehicles(vehicle)
-            if front is not None:
-                leader_gap[k] = vehicle.lane_distance_to(front)
-                leader_speed[k] = front.speed
     return {
         "ids": np.array([v.vehicle_id for v in vehicles], dtype=np.int64),
         "is_cav": np.array([v.is_cav for v in vehicles], dtype=bool),
         "path_xy": route_positions(vehicles, distances),
         "path_s": np.broadcast_to(distances, (n, points)).copy(),
         "speed": np.array([max(v.speed, 0.0) for v in vehicles], dtype=float),
-        "v0": idm[0], "a": idm[1], "b": idm[2], "time_headway": idm[3], "d0": idm[4], "delta": idm[5],
-        "leader_gap": leader_gap,
-        "leader_speed": leader_speed,
+        **hv_models(env, np.arange(n)),
     }
 
 

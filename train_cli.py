@@ -4,7 +4,9 @@
 algorithms, e.g. ``python train_cli.py --algo magaddpg --env sb3_magaddpg/Intersection-CAVOnly-v0``;
 ``python train_cli.py train --help`` lists rl-zoo3's flags. ``evaluate`` runs a model on the unseen
 scenario seeds (``python train_cli.py evaluate --help``), ``record`` writes an episode GIF with the attention
-and the inspector's corrections drawn, ``demo`` a random-policy rollout. Subcommands
+and the inspector's corrections drawn, ``demo`` a random-policy rollout, ``aggregate`` the grid's
+``results/<algo>_<scenario>_seed<k>/`` summaries over seeds as markdown tables with bootstrap intervals
+(``python train_cli.py aggregate --help``). Subcommands
 map to functions taking the remaining arguments.
 """
 
@@ -32,6 +34,12 @@ def _record(argv: list[str]) -> None:
     record(argv)
 
 
+def _aggregate(argv: list[str]) -> None:
+    from sb3_magaddpg.evaluation.aggregate import aggregate
+
+    aggregate(argv)
+
+
 def _demo(argv: list[str]) -> None:
     from sb3_magaddpg.demo import main as demo
 
@@ -39,7 +47,7 @@ def _demo(argv: list[str]) -> None:
 
 
 SUBCOMMANDS: dict[str, Callable[[list[str]], None]] = {"train": _train, "evaluate": _evaluate, "record": _record,
-                                                       "demo": _demo}
+                                                       "demo": _demo, "aggregate": _aggregate}
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -1,0 +1,360 @@
+"""``python train_cli.py aggregate ...``: the experiment grid's summaries over training seeds, as markdown tables.
+
+The grid names its evaluation folders ``results/<algo>_<scenario>_seed<k>/`` (``algo`` in :data:`ALGOS`,
+``scenario`` in :data:`SCENARIOS`); each holds the ``summary.json`` of ``train_cli.py evaluate``. The rule-based
+references ``results/fcfs_<scenario>/`` and ``results/idm_<scenario>/`` (any case, e.g. ``fcfs_CAVOnly``) are
+extra columns with one run each (deterministic policies: no seed interval). Other folders are not part of the
+grid and are ignored.
+
+A cell is the mean over seeds of one metric with a 95 % percentile bootstrap interval of that mean
+(:func:`bootstrap_ci`), e.g. ``0.86 [0.80, 0.91] (n=3)``; with one seed, the value alone, ``0.86 (n=1, no
+interval)``; ``-``: not run. The paper's value stands in a column beside ours where the paper gives one
+(:data:`PAPER`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import re
+import sys
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ALGOS: dict[str, str] = {"maddpg": "MADDPG", "attention_maddpg": "Attention-MADDPG", "magaddpg": "MA-GA-DDPG"}
+REFERENCES: dict[str, str] = {"fcfs": "FCFS (rule-based)", "idm": "IDM (rule-based)"}
+SCENARIOS: dict[str, str] = {
+    "cavonly": "CAV only",
+    "homogeneous": "Homogeneous HVs",
+    "heterogeneous": "Heterogeneous HVs",
+    "twolane": "Two-lane (heterogeneous HVs)",
+    "threelane": "Three-lane (heterogeneous HVs)",
+}
+ONE_LANE = ("cavonly", "homogeneous", "heterogeneous")
+
+_SCENARIO_PATTERN = "|".join(SCENARIOS)
+GRID_NAME = re.compile(rf"^({'|'.join(ALGOS)})_({_SCENARIO_PATTERN})_seed(\d+)$", re.IGNORECASE)
+REFERENCE_NAME = re.compile(rf"^({'|'.join(REFERENCES)})_({_SCENARIO_PATTERN})$", re.IGNORECASE)
+
+
+def _pet_kind(kind: str) -> Callable[[dict[str, Any]], Any]:
+    return lambda summary: (summary.get("pet") or {}).get(kind, {}).get("mean_s")
+
+
+def _key(name: str) -> Callable[[dict[str, Any]], Any]:
+    return lambda summary: summary.get(name)
+
+
+METRICS: dict[str, tuple[str, Callable[[dict[str, Any]], Any]]] = {
+    "success_rate": ("success rate (all 4 CAVs arrive, no collision)", _key("success_rate")),
+    "collision_rate": ("collision rate (episodes with a crashed CAV)", _key("collision_rate")),
+    "cav_cav_collision_rate": ("CAV-CAV collision rate", _key("cav_cav_collision_rate")),
+    "cav_hv_collision_rate": ("CAV-HV collision rate", _key("cav_hv_collision_rate")),
+    "cav_crash_rate": ("crashed CAVs / all CAVs", _key("cav_crash_rate")),
+    "arrival_rate": ("arrived CAVs / all CAVs", _key("arrival_rate")),
+    "pet_mean_s": ("mean PET [s], all pairs", _key("pet_mean_s")),
+    "pet_cav_cav_mean_s": ("mean PET [s], CAV-CAV pairs", _pet_kind("cav_cav")),
+    "pet_cav_hv_mean_s": ("mean PET [s], CAV-HV pairs", _pet_kind("cav_hv")),
+    "mean_speed": ("mean CAV speed [m/s]", _key("mean_speed")),
+    "mean_abs_acceleration": ("mean |acceleration| of the CAVs [m/s²]", _key("mean_abs_acceleration")),
+    "travel_time_mean_s": ("mean travel time of the arrived CAVs [s]", _key("travel_time_mean_s")),
+    "corrections_per_episode": ("safety-inspector corrections per episode", _key("corrections_per_episode")),
+}
+DEFAULT_METRICS = ("success_rate", "collision_rate", "cav_cav_collision_rate", "cav_hv_collision_rate",
+                   "pet_mean_s", "mean_speed", "travel_time_mean_s")
+
+# the paper's values, keyed (metric, algo, scenario); success over "100 random scenarios" names no traffic
+# mode: it stands against every one-lane scenario (the two- and three-lane numbers are given apart)
+PAPER: dict[tuple[str, str, str], float] = {
+    **{("success_rate", algo, scenario): value for algo, value in
+       (("maddpg", 0.44), ("attention_maddpg", 0.72), ("magaddpg", 0.86)) for scenario in ONE_LANE},
+    ("success_rate", "magaddpg", "twolane"): 0.845,
+    ("success_rate", "magaddpg", "threelane"): 0.82,
+    **{("pet_mean_s", algo, "homogeneous"): value for algo, value in
+       (("maddpg", 1.30), ("attention_maddpg", 1.80), ("magaddpg", 3.61))},
+    **{("pet_mean_s", algo, "heterogeneous"): value for algo, value in
+       (("maddpg", 1.72), ("attention_maddpg", 1.96), ("magaddpg", 3.59))},
+}
+PAPER_NOTES: dict[str, str] = {
+    "success_rate": "Paper: success on 100 random scenarios (traffic mode not named; shown against each one-lane "
+                    "scenario), and MA-GA-DDPG two-lane / three-lane 84.5 % / 82.0 %.",
+    "pet_mean_s": "Paper: mean PET with homogeneous and with heterogeneous HVs.",
+}
+
+
+@dataclass(frozen=True)
+class Run:
+    """One evaluated run: its folder, column (algorithm or reference), scenario, seed and ``summary.json``."""
+
+    path: Path
+    column: str
+    scenario: str
+    seed: int | None
+    summary: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One table cell: the mean over the runs with a value, its interval (``None`` with one value), counts."""
+
+    mean: float | None
+    low: float | None
+    high: float | None
+    n: int
+    runs: int
+
+
+def bootstrap_ci(values: Sequence[float], confidence: float = 0.95, resamples: int = 10000,
+                 rng: np.random.Generator | int | None = None) -> tuple[float, float | None, float | None]:
+    """Percentile bootstrap interval of the mean of ``values`` (one value per training seed).
+
+    :param values: the per-seed values (at least one, all finite)
+    :param confidence: the interval's level, in (0, 1)
+    :param resamples: bootstrap resamples (at least 1)
+    :param rng: a generator or a seed (the interval is deterministic given it)
+    :return: ``(mean, low, high)``; with a single value ``(value, None, None)``: one seed has no interval
+    """
+    data = np.asarray(values, dtype=float)
+    if data.ndim != 1 or data.size == 0:
+        raise ValueError("bootstrap_ci needs a non-empty list of values")
+    if not np.all(np.isfinite(data)):
+        raise ValueError(f"bootstrap_ci needs finite values, got {data.tolist()}")
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence must be in (0, 1), got {confidence}")
+    if resamples < 1:
+        raise ValueError(f"resamples must be at least 1, got {resamples}")
+    mean = float(data.mean())
+    if data.size == 1:
+        return mean, None, None
+    generator = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
+    means = data[generator.integers(0, data.size, size=(resamples, data.size))].mean(axis=1)
+    alpha = (1.0 - confidence) / 2.0
+    low, high = np.quantile(means, [alpha, 1.0 - alpha])
+    # float rounding of a constant sample's means must not put the mean outside its own interval
+    return mean, min(float(low), mean), max(float(high), mean)
+
+
+def parse_run_name(name: str) -> tuple[str, str, int] | None:
+    """``(algo, scenario, seed)`` of a grid folder name ``<algo>_<scenario>_seed<k>``; ``None`` for other names."""
+    match = GRID_NAME.match(name)
+    if match is None:
+        return None
+    return match.group(1).lower(), match.group(2).lower(), int(match.group(3))
+
+
+def parse_reference_name(name: str) -> tuple[str, str] | None:
+    """``(policy, scenario)`` of a reference folder ``fcfs_<scenario>`` / ``idm_<scenario>`` (any case), or ``None``."""
+    match = REFERENCE_NAME.match(name)
+    return None if match is None else (match.group(1).lower(), match.group(2).lower())
+
+
+def read_summary(path: Path) -> dict[str, Any]:
+    """The ``summary.json`` at ``path``; a ``ValueError`` naming the file if it is not a JSON object."""
+    try:
+        summary = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise ValueError(f"corrupt summary file {path}: {error}") from error
+    if not isinstance(summary, dict):
+        raise ValueError(f"corrupt summary file {path}: not a JSON object")
+    return summary
+
+
+def collect_runs(results: str | Path, pattern: str = "*",
+                 notes: list[str] | None = None) -> dict[tuple[str, str], list[Run]]:
+    """The grid's and the references' runs below ``results``, keyed ``(algo or reference, scenario)``.
+
+    :param results: the results folder (its direct sub-folders are the runs)
+    :param pattern: a glob on the folder names (``*``: all)
+    :param notes: if given, receives a line per skipped folder (a grid name without ``summary.json``)
+    :return: the runs of each key, sorted by seed; folders of other names are left out
+    """
+    root = Path(results)
+    if not root.is_dir():
+        raise ValueError(f"results directory not found: {root}")
+    table: dict[tuple[str, str], list[Run]] = {}
+    for folder in sorted(p for p in root.glob(pattern) if p.is_dir()):
+        grid, reference = parse_run_name(folder.name), parse_reference_name(folder.name)
+        if grid is None and reference is None:
+            continue
+        if grid is not None:
+            column, scenario, seed = grid
+        else:
+            (column, scenario), seed = reference, None  # type: ignore[misc]
+        if not (folder / "summary.json").is_file():
+            if notes is not None:
+                notes.append(f"skipped {folder}: no summary.json (not evaluated yet?)")
+            continue
+        runs = table.setdefault((column, scenario), [])
+        if grid is not None and any(run.seed == seed for run in runs):
+            raise ValueError(f"two run folders for {column} / {scenario} / seed {seed}: "
+                             f"{next(run.path for run in runs if run.seed == seed)} and {folder}")
+        runs.append(Run(folder, column, scenario, seed, read_summary(folder / "summary.json")))
+    for runs in table.values():
+        runs.sort(key=lambda run: (run.seed if run.seed is not None else -1, run.path.name))
+    return table
+
+
+def metric_value(run: Run, metric: str) -> float | None:
+    """The run's value of ``metric`` (``None`` if its summary has none, e.g. no PET pair); checks the name."""
+    if metric not in METRICS:
+        raise ValueError(f"unknown metric {metric!r}; known: {', '.join(METRICS)}")
+    value = METRICS[metric][1](run.summary)
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ValueError(f"corrupt summary file {run.path / 'summary.json'}: {metric} is {value!r}, not a number")
+    return float(value)
+
+
+def build_cell(runs: Sequence[Run], metric: str, confidence: float = 0.95, resamples: int = 10000,
+               seed: int = 0) -> Cell:
+    """The cell of ``runs`` for ``metric``: bootstrap over the runs that have a value (a fresh ``seed`` per cell)."""
+    values = [v for v in (metric_value(run, metric) for run in runs) if v is not None]
+    if not values:
+        return Cell(None, None, None, 0, len(runs))
+    mean, low, high = bootstrap_ci(values, confidence, resamples, np.random.default_rng(seed))
+    return Cell(mean, low, high, len(values), len(runs))
+
+
+def build_table(runs: dict[tuple[str, str], list[Run]], metric: str, confidence: float = 0.95,
+                resamples: int = 10000, seed: int = 0) -> dict[tuple[str, str], Cell]:
+    """One metric's cells, keyed ``(algo or reference, scenario)`` as :func:`collect_runs`."""
+    return {key: build_cell(group, metric, confidence, resamples, seed) for key, group in runs.items()}
+
+
+def format_cell(cell: Cell | None) -> str:
+    """``0.86 [0.80, 0.91] (n=3)``; ``0.86 (n=1, no interval)``; ``(n=2/3)`` if a run has no value; ``-``: not run."""
+    if cell is None or cell.runs == 0:
+        return "-"
+    count = f"n={cell.n}" if cell.n == cell.runs else f"n={cell.n}/{cell.runs}"
+    if cell.mean is None:
+        return f"no value ({count})"
+    if cell.low is None or cell.high is None:
+        return f"{cell.mean:.2f} ({count}, no interval)"
+    return f"{cell.mean:.2f} [{cell.low:.2f}, {cell.high:.2f}] ({count})"
+
+
+def format_paper(value: float | None) -> str:
+    """A paper value with the digits it was given with (``0.86``, ``0.845``); ``-`` where the paper has none."""
+    if value is None:
+        return "-"
+    text = f"{value:.2f}"
+    return text if abs(float(text) - value) < 1e-9 else f"{value:.3f}"
+
+
+def _columns(runs: dict[tuple[str, str], list[Run]]) -> list[str]:
+    present = {column for column, _ in runs}
+    return [*ALGOS, *(reference for reference in REFERENCES if reference in present)]
+
+
+def markdown_table(runs: dict[tuple[str, str], list[Run]], metric: str, confidence: float = 0.95,
+                   resamples: int = 10000, seed: int = 0) -> str:
+    """One metric as a markdown table: rows = scenarios, columns = algorithms (+ paper) and references."""
+    cells = build_table(runs, metric, confidence, resamples, seed)
+    header, keys = ["scenario"], []
+    for column in _columns(runs):
+        header.append(ALGOS.get(column) or f"{REFERENCES[column]}, n=1")
+        keys.append((column, False))
+        if any(key[0] == metric and key[1] == column for key in PAPER):
+            header.append(f"{ALGOS[column]} (paper)")
+            keys.append((column, True))
+    lines = [f"### {metric}: {METRICS[metric][0]}", "", "| " + " | ".join(header) + " |",
+             "|" + "---|" * len(header)]
+    for scenario, label in SCENARIOS.items():
+        row = [label]
+        for column, paper in keys:
+            row.append(format_paper(PAPER.get((metric, column, scenario))) if paper
+                       else format_cell(cells.get((column, scenario))))
+        lines.append("| " + " | ".join(row) + " |")
+    if metric in PAPER_NOTES:
+        lines += ["", PAPER_NOTES[metric]]
+    return "\n".join(lines)
+
+
+def sources_footer(runs: dict[tuple[str, str], list[Run]]) -> str:
+    """Per cell, the commits its summaries came from (with the seeds of each) and the safety switch."""
+    lines = ["## Sources", "", "Commits of the evaluations (`commit` of each `summary.json`), per cell:", ""]
+    order = {column: i for i, column in enumerate([*ALGOS, *REFERENCES])}
+    scenarios = list(SCENARIOS)
+    for column, scenario in sorted(runs, key=lambda key: (order[key[0]], scenarios.index(key[1]))):
+        by_commit: dict[str, list[str]] = {}
+        for run in runs[(column, scenario)]:
+            label = f"seed {run.seed}" if run.seed is not None else run.path.name
+            by_commit.setdefault(str(run.summary.get("commit", "unknown")), []).append(label)
+        commits = "; ".join(f"`{commit}` ({', '.join(labels)})" for commit, labels in by_commit.items())
+        safety = sorted({str(bool(run.summary.get("safety", False))).lower() for run in runs[(column, scenario)]})
+        name = ALGOS.get(column) or REFERENCES[column]
+        lines.append(f"- {name} / {SCENARIOS[scenario]}: {commits}; safety {'/'.join(safety)}")
+    return "\n".join(lines)
+
+
+def render(runs: dict[tuple[str, str], list[Run]], metrics: Sequence[str], command: str, commit: str,
+           confidence: float = 0.95, resamples: int = 10000, seed: int = 0) -> str:
+    """The whole markdown file: a table per metric, then the sources (commits per cell) and the command."""
+    for metric in metrics:
+        if metric not in METRICS:
+            raise ValueError(f"unknown metric {metric!r}; known: {', '.join(METRICS)}")
+    intro = (f"# Results over training seeds\n\nGenerated by `{command}` on commit `{commit}`; do not edit by hand.\n\n"
+             f"A cell is the mean over training seeds (one evaluation of 100 unseen scenarios per seed) with the "
+             f"{confidence:.0%} percentile bootstrap interval of that mean ({resamples} resamples, seed {seed}); "
+             "`(n=1, no interval)`: one seed; `n=k/m`: k of m runs have a value (e.g. no PET pair); `-`: not run. "
+             "The rule-based references are deterministic: one run, no seed interval.")
+    tables = [markdown_table(runs, metric, confidence, resamples, seed) for metric in metrics]
+    regenerate = f"Regenerate with:\n\n```\n{command}\n```"
+    return "\n\n".join([intro, *tables, sources_footer(runs), regenerate]) + "\n"
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="train_cli.py aggregate", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--results", default="results", help="folder of the run folders (default: results)")
+    parser.add_argument("--out", default="docs/results_tables.md", help="markdown file to write")
+    parser.add_argument("--metrics", default=",".join(DEFAULT_METRICS),
+                        help=f"comma-separated, from: {', '.join(METRICS)}")
+    parser.add_argument("--resamples", type=int, default=10000, help="bootstrap resamples per cell")
+    parser.add_argument("--seed", type=int, default=0, help="bootstrap seed (each cell starts from it)")
+    parser.add_argument("--confidence", type=float, default=0.95, help="interval level")
+    parser.add_argument("--glob", default="*", help="only run folders whose name matches this glob")
+    return parser
+
+
+def aggregate(argv: list[str]) -> str:
+    """``train_cli.py aggregate``: write the tables to ``--out``, print them; return the markdown."""
+    args = _parser().parse_args(argv)
+    metrics = [m.strip() for m in args.metrics.split(",") if m.strip()]
+    if not metrics:
+        raise ValueError(f"no metric given; known: {', '.join(METRICS)}")
+    unknown = [m for m in metrics if m not in METRICS]
+    if unknown:
+        raise ValueError(f"unknown metric{'s' if len(unknown) > 1 else ''} {', '.join(map(repr, unknown))}; "
+                         f"known: {', '.join(METRICS)}")
+    if args.resamples < 1:
+        raise ValueError(f"--resamples must be at least 1, got {args.resamples}")
+    notes: list[str] = []
+    runs = collect_runs(args.results, args.glob, notes)
+    for note in notes:
+        print(note, file=sys.stderr)
+    if not any(column in ALGOS for column, _ in runs):
+        raise ValueError(f"no grid runs found in {args.results} (glob {args.glob!r}): expected folders "
+                         f"<algo>_<scenario>_seed<k>/summary.json, algo in {', '.join(ALGOS)}, scenario in "
+                         f"{', '.join(SCENARIOS)}")
+    command = (f"python train_cli.py aggregate --results {args.results} --out {args.out} --metrics {','.join(metrics)} "
+               f"--resamples {args.resamples} --seed {args.seed}")
+    if args.confidence != 0.95:
+        command += f" --confidence {args.confidence}"
+    if args.glob != "*":
+        command += f" --glob '{args.glob}'"
+    from sb3_magaddpg.evaluation.cli import current_commit
+
+    text = render(runs, metrics, command, current_commit(), args.confidence, args.resamples, args.seed)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(text)
+    print(text)
+    print(f"wrote {out}", file=sys.stderr)
+    return text

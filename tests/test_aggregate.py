@@ -1,0 +1,259 @@
+"""train_cli.py aggregate: bootstrap intervals over seeds, run-name parsing, tables, the command end to end."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+import train_cli
+from sb3_magaddpg.evaluation.aggregate import (
+    METRICS,
+    PAPER,
+    Cell,
+    bootstrap_ci,
+    build_table,
+    collect_runs,
+    format_cell,
+    format_paper,
+    markdown_table,
+    parse_reference_name,
+    parse_run_name,
+)
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def write_run(results: Path, name: str, commit: str = "abc123", **values: Any) -> Path:
+    """A run folder with a small summary.json (the keys aggregate reads, and a PET block)."""
+    summary = {"episodes": 100, "success_rate": 0.5, "collision_rate": 0.5, "pet_mean_s": 2.0, "mean_speed": 6.0,
+               "pet": {"all": {"count": 4, "mean_s": 2.0}, "cav_cav": {"count": 3, "mean_s": 1.5},
+                       "cav_hv": {"count": 1, "mean_s": 3.5}},
+               "commit": commit, "safety": False, **values}
+    folder = results / name
+    folder.mkdir(parents=True)
+    (folder / "summary.json").write_text(json.dumps(summary))
+    return folder
+
+
+# --- bootstrap ---------------------------------------------------------------------------------------------
+
+def test_constant_values_give_a_zero_width_interval_at_the_value() -> None:
+    assert bootstrap_ci([0.7, 0.7, 0.7, 0.7], rng=0) == (pytest.approx(0.7), pytest.approx(0.7), pytest.approx(0.7))
+    mean, low, high = bootstrap_ci([0.1] * 5, rng=1)
+    assert low <= mean <= high and high - low == pytest.approx(0.0, abs=1e-12)
+
+
+def test_interval_contains_the_mean_and_lies_within_the_values() -> None:
+    values = [0.44, 0.80, 0.62, 0.91, 0.55]
+    mean, low, high = bootstrap_ci(values, resamples=5000, rng=3)
+    assert mean == pytest.approx(np.mean(values))
+    assert min(values) <= low < mean < high <= max(values)
+    # a wider level gives a wider interval
+    _, low99, high99 = bootstrap_ci(values, confidence=0.99, resamples=5000, rng=3)
+    assert low99 <= low and high99 >= high and (high99 - low99) > (high - low)
+
+
+def test_bootstrap_is_deterministic_given_a_seed_or_generator() -> None:
+    values = [1.0, 2.0, 4.0, 8.0]
+    assert bootstrap_ci(values, rng=42) == bootstrap_ci(values, rng=42)
+    assert bootstrap_ci(values, rng=np.random.default_rng(7)) == bootstrap_ci(values, rng=np.random.default_rng(7))
+    assert bootstrap_ci(values, resamples=200, rng=1) != bootstrap_ci(values, resamples=200, rng=2)
+
+
+def test_one_seed_is_the_value_without_an_interval() -> None:
+    assert bootstrap_ci([0.86], rng=0) == (0.86, None, None)
+
+
+def test_bad_inputs_are_refused() -> None:
+    with pytest.raises(ValueError, match="non-empty"):
+        bootstrap_ci([])
+    with pytest.raises(ValueError, match="finite"):
+        bootstrap_ci([1.0, float("nan")])
+    with pytest.raises(ValueError, match="confidence"):
+        bootstrap_ci([1.0, 2.0], confidence=1.5)
+    with pytest.raises(ValueError, match="resamples"):
+        bootstrap_ci([1.0, 2.0], resamples=0)
+
+
+def test_coverage_on_normal_samples_is_close_to_the_level() -> None:
+    # the percentile bootstrap of the mean under-covers a little on small samples (about 0.92 at n = 20)
+    rng = np.random.default_rng(2024)
+    trials, hits = 300, 0
+    for _ in range(trials):
+        sample = rng.normal(loc=3.0, scale=2.0, size=20)
+        _, low, high = bootstrap_ci(sample, resamples=1000, rng=rng)
+        hits += low <= 3.0 <= high
+    assert 0.88 <= hits / trials <= 0.98
+
+
+# --- names -----------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize(("name", "expected"), [
+    ("maddpg_cavonly_seed0", ("maddpg", "cavonly", 0)),
+    ("attention_maddpg_heterogeneous_seed12", ("attention_maddpg", "heterogeneous", 12)),
+    ("magaddpg_threelane_seed3", ("magaddpg", "threelane", 3)),
+    ("MAGADDPG_TwoLane_seed1", ("magaddpg", "twolane", 1)),
+])
+def test_grid_names_parse(name: str, expected: tuple[str, str, int]) -> None:
+    assert parse_run_name(name) == expected
+
+
+@pytest.mark.parametrize("name", [
+    "seeds_attention_cavonly_seed4",  # an older run: not the grid's prefix
+    "g99_maddpg_het", "maddpg_het_seed0", "maddpg_cavonly", "maddpg_cavonly_seed", "maddpg_cavonly_seedx",
+    "ppo_cavonly_seed0", "maddpg_cavonly_seed0_old", "fcfs_CAVOnly", "",
+])
+def test_other_names_are_not_grid_runs(name: str) -> None:
+    assert parse_run_name(name) is None
+
+
+def test_reference_names_parse_in_any_case() -> None:
+    assert parse_reference_name("fcfs_CAVOnly") == ("fcfs", "cavonly")
+    assert parse_reference_name("IDM_heterogeneous") == ("idm", "heterogeneous")
+    assert parse_reference_name("fcfs_het") is None
+    assert parse_reference_name("random_cavonly") is None
+    assert parse_reference_name("fcfs_cavonly_seed0") is None
+
+
+# --- tables ----------------------------------------------------------------------------------------------
+
+def test_collect_groups_grid_and_reference_runs_and_ignores_the_rest(tmp_path: Path) -> None:
+    for seed, success in enumerate((0.8, 0.9, 1.0)):
+        write_run(tmp_path, f"magaddpg_heterogeneous_seed{seed}", success_rate=success)
+    write_run(tmp_path, "maddpg_cavonly_seed4", success_rate=0.3)
+    write_run(tmp_path, "fcfs_Heterogeneous", success_rate=0.37)
+    write_run(tmp_path, "g99_magaddpg_het", success_rate=0.0)  # older run
+    (tmp_path / "maddpg_cavonly_seed5").mkdir()  # being evaluated: no summary yet
+    (tmp_path / "notes.txt").write_text("not a run")
+    notes: list[str] = []
+    runs = collect_runs(tmp_path, notes=notes)
+    assert set(runs) == {("magaddpg", "heterogeneous"), ("maddpg", "cavonly"), ("fcfs", "heterogeneous")}
+    assert [run.seed for run in runs[("magaddpg", "heterogeneous")]] == [0, 1, 2]
+    assert runs[("fcfs", "heterogeneous")][0].seed is None
+    assert len(notes) == 1 and "maddpg_cavonly_seed5" in notes[0]
+    # a glob selects folders by name
+    assert set(collect_runs(tmp_path, "magaddpg_*")) == {("magaddpg", "heterogeneous")}
+
+    cells = build_table(runs, "success_rate", resamples=2000, seed=0)
+    grid = cells[("magaddpg", "heterogeneous")]
+    assert (grid.n, grid.runs) == (3, 3) and grid.mean == pytest.approx(0.9)
+    assert 0.8 <= grid.low < 0.9 < grid.high <= 1.0
+    assert cells[("maddpg", "cavonly")] == Cell(0.3, None, None, 1, 1)
+    assert cells[("fcfs", "heterogeneous")].mean == pytest.approx(0.37)
+    # PET per kind comes out of the summary's pet block
+    assert build_table(runs, "pet_cav_hv_mean_s")[("maddpg", "cavonly")].mean == pytest.approx(3.5)
+
+
+def test_missing_values_are_counted_and_cells_formatted(tmp_path: Path) -> None:
+    write_run(tmp_path, "maddpg_twolane_seed0", pet_mean_s=None)
+    write_run(tmp_path, "maddpg_twolane_seed1", pet_mean_s=1.25)
+    write_run(tmp_path, "maddpg_twolane_seed2", pet_mean_s=None)
+    cell = build_table(collect_runs(tmp_path), "pet_mean_s")[("maddpg", "twolane")]
+    assert (cell.n, cell.runs, cell.mean, cell.low) == (1, 3, 1.25, None)
+    assert format_cell(cell) == "1.25 (n=1/3, no interval)"
+    assert format_cell(Cell(0.86, 0.8, 0.912, 3, 3)) == "0.86 [0.80, 0.91] (n=3)"
+    assert format_cell(Cell(None, None, None, 0, 2)) == "no value (n=0/2)"
+    assert format_cell(None) == "-"
+    assert format_paper(0.86) == "0.86" and format_paper(0.845) == "0.845" and format_paper(None) == "-"
+
+
+def test_markdown_table_puts_the_paper_beside_ours(tmp_path: Path) -> None:
+    for seed in range(3):
+        write_run(tmp_path, f"magaddpg_homogeneous_seed{seed}", pet_mean_s=3.0 + seed)
+    write_run(tmp_path, "magaddpg_twolane_seed0", success_rate=0.8)
+    write_run(tmp_path, "fcfs_CAVOnly", success_rate=1.0)
+    runs = collect_runs(tmp_path)
+    pet = markdown_table(runs, "pet_mean_s", resamples=1000)
+    lines = pet.splitlines()
+    header = next(line for line in lines if line.startswith("| scenario"))
+    columns = [c.strip() for c in header.strip("|").split("|")]
+    assert columns == ["scenario", "MADDPG", "MADDPG (paper)", "Attention-MADDPG", "Attention-MADDPG (paper)",
+                       "MA-GA-DDPG", "MA-GA-DDPG (paper)", "FCFS (rule-based), n=1"]
+    homogeneous = [c.strip() for c in next(line for line in lines if "Homogeneous" in line).strip("|").split("|")]
+    assert homogeneous[1:3] == ["-", "1.30"]
+    assert homogeneous[5].startswith("4.00 [") and homogeneous[5].endswith("(n=3)") and homogeneous[6] == "3.61"
+    success = markdown_table(runs, "success_rate", resamples=1000).splitlines()
+    twolane = [c.strip() for c in next(line for line in success if "Two-lane" in line).strip("|").split("|")]
+    assert twolane[5:7] == ["0.80 (n=1, no interval)", "0.845"] and twolane[2] == "-"
+    cavonly = [c.strip() for c in next(line for line in success if "CAV only" in line).strip("|").split("|")]
+    assert cavonly[2] == "0.44" and cavonly[4] == "0.72" and cavonly[7] == "1.00 (n=1, no interval)"
+    # a metric the paper does not report has no paper columns; no reference run, no reference column
+    speed = markdown_table({k: v for k, v in runs.items() if k[0] != "fcfs"}, "mean_speed")
+    assert "(paper)" not in speed and "FCFS" not in speed
+    assert all(metric in METRICS for metric, _, _ in PAPER)
+
+
+def test_corrupt_summaries_and_duplicate_seeds_name_the_file(tmp_path: Path) -> None:
+    bad = tmp_path / "maddpg_cavonly_seed0"
+    bad.mkdir()
+    (bad / "summary.json").write_text("{not json")
+    with pytest.raises(ValueError, match=r"corrupt summary file .*maddpg_cavonly_seed0"):
+        collect_runs(tmp_path)
+    (bad / "summary.json").write_text("[1, 2]")
+    with pytest.raises(ValueError, match="not a JSON object"):
+        collect_runs(tmp_path)
+    (bad / "summary.json").write_text(json.dumps({"success_rate": "high"}))
+    runs = collect_runs(tmp_path)
+    with pytest.raises(ValueError, match=r"maddpg_cavonly_seed0.*success_rate is 'high'"):
+        build_table(runs, "success_rate")
+    write_run(tmp_path / "other", "MADDPG_CAVONLY_seed0")
+    write_run(tmp_path / "other", "maddpg_cavonly_seed0")
+    with pytest.raises(ValueError, match="two run folders"):
+        collect_runs(tmp_path / "other")
+
+
+# --- command ---------------------------------------------------------------------------------------------
+
+def test_command_writes_and_prints_the_tables_with_sources(tmp_path: Path) -> None:
+    results, out = tmp_path / "results", tmp_path / "docs" / "tables.md"
+    for seed, (success, commit) in enumerate(((0.80, "c0"), (0.86, "c0"), (0.92, "c1"))):
+        write_run(results, f"magaddpg_heterogeneous_seed{seed}", commit=commit, success_rate=success, safety=True)
+    write_run(results, "maddpg_heterogeneous_seed0", commit="c2", success_rate=0.40)
+    write_run(results, "fcfs_Heterogeneous", commit="c3", success_rate=0.37)
+    write_run(results, "issue5_magaddpg_het_safety", success_rate=0.0)
+    argv = ["aggregate", "--results", str(results), "--out", str(out), "--metrics", "success_rate,pet_mean_s",
+            "--resamples", "2000", "--seed", "5"]
+    result = subprocess.run([sys.executable, str(ROOT / "train_cli.py"), *argv], capture_output=True, text=True,
+                            cwd=ROOT, timeout=300)
+    assert result.returncode == 0, result.stderr[-3000:]
+    text = out.read_text()
+    assert result.stdout.strip() == text.strip()
+    assert "### success_rate" in text and "### pet_mean_s" in text and "### mean_speed" not in text
+    cells = build_table(collect_runs(results), "success_rate", resamples=2000, seed=5)
+    assert format_cell(cells[("magaddpg", "heterogeneous")]) in text
+    assert "0.86 [" in text and "(n=3)" in text and "0.40 (n=1, no interval)" in text and "0.37 (n=1" in text
+    assert "issue5" not in text
+    assert "- MA-GA-DDPG / Heterogeneous HVs: `c0` (seed 0, seed 1); `c1` (seed 2); safety true" in text
+    assert "- FCFS (rule-based) / Heterogeneous HVs: `c3` (fcfs_Heterogeneous)" in text
+    command = " ".join(["python", "train_cli.py", *argv])
+    assert f"```\n{command}\n```" in text and f"Generated by `{command}` on commit `" in text
+    # rerunning the command gives the same file (deterministic bootstrap)
+    train_cli.main(argv)
+    assert out.read_text() == text
+
+
+def test_command_errors_are_clear(tmp_path: Path) -> None:
+    out = str(tmp_path / "tables.md")
+    with pytest.raises(SystemExit, match="results directory not found"):
+        train_cli.main(["aggregate", "--results", str(tmp_path / "nothing"), "--out", out])
+    results = tmp_path / "results"
+    write_run(results, "g99_maddpg_het")
+    write_run(results, "fcfs_CAVOnly")
+    with pytest.raises(SystemExit, match="no grid runs found"):
+        train_cli.main(["aggregate", "--results", str(results), "--out", out])
+    write_run(results, "maddpg_cavonly_seed0")
+    with pytest.raises(SystemExit, match=r"unknown metric 'succes_rate'; known: success_rate, collision_rate"):
+        train_cli.main(["aggregate", "--results", str(results), "--out", out, "--metrics", "succes_rate"])
+    (results / "maddpg_cavonly_seed1").mkdir()
+    (results / "maddpg_cavonly_seed1" / "summary.json").write_text("")
+    with pytest.raises(SystemExit, match=r"corrupt summary file .*maddpg_cavonly_seed1.summary\.json"):
+        train_cli.main(["aggregate", "--results", str(results), "--out", out])
+    assert not Path(out).exists()
+    with pytest.raises(SystemExit, match="no grid runs found"):
+        train_cli.main(["aggregate", "--results", str(results), "--out", out, "--glob", "fcfs_*"])

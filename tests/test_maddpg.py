@@ -146,3 +146,49 @@ def test_time_outs_bootstrap_and_terminations_do_not() -> None:
     t, ego = data.observations[:, 0, 1], data.observations[:, 0, 0]
     assert th.all(data.dones[(ego == 1) & (t == 2)] == 0)  # agent 1 truncated at its 3rd step
     assert th.all(data.dones[(ego == 0) & (t == 1)] == 1)  # agent 0 terminated at its 2nd step
+
+
+@pytest.mark.parametrize("algo", [MADDPG, AttentionMADDPG])
+def test_pre_activation_is_the_actor_before_its_tanh(algo: type[MADDPG]) -> None:
+    model = small(algo)
+    obs = th.randn(5, 6, 7)
+    obs[..., 0] = 1.0
+    with th.no_grad():
+        assert th.allclose(th.tanh(model.pre_activation(obs)), model.actor(obs), atol=1e-6)
+
+
+def test_actor_reg_pulls_the_actor_away_from_its_bounds() -> None:
+    """A huge penalty dominates the critic's gradient: the actor's pre-activations shrink towards 0."""
+    obs = th.randn(64, 6, 7)
+    obs[..., 0] = 1.0
+    sizes = {}
+    for reg in (0.0, 100.0):
+        model = small(MADDPG, actor_reg=reg, learning_rate=1e-2)
+        with th.no_grad():  # start the actor at its bound, as a saturated one
+            model.actor.mu[-2].bias.fill_(5.0)
+            model.actor_target.mu[-2].bias.fill_(5.0)
+        model.learn(400)
+        with th.no_grad():
+            sizes[reg] = model.pre_activation(obs).abs().mean().item()
+    assert sizes[100.0] < 1.0 < sizes[0.0]
+
+
+def test_actor_reg_is_checked_and_saved(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="actor_reg"):
+        small(MADDPG, actor_reg=-1.0)
+    with pytest.raises(ValueError, match="actor_reg"):
+        small(MADDPG, actor_reg=float("nan"))
+    model = small(MADDPG, actor_reg=1e-3)
+    model.save(tmp_path / "m.zip")
+    assert MADDPG.load(tmp_path / "m.zip").actor_reg == 1e-3
+
+
+def test_attention_policy_with_a_flattening_critic(tmp_path: Path) -> None:
+    model = small(AttentionMADDPG, policy_kwargs={"critic_features": "flatten"})
+    assert model.critic.qf0[0].in_features == 2 * (6 * 7) + 2  # joint observation flattened + actions
+    assert model.actor.features_extractor.__class__.__name__ == "EgoAttentionExtractor"
+    model.learn(64)
+    model.save(tmp_path / "m.zip")
+    assert AttentionMADDPG.load(tmp_path / "m.zip").policy.critic_features == "flatten"
+    with pytest.raises(ValueError, match="critic_features"):
+        small(AttentionMADDPG, policy_kwargs={"critic_features": "mlp"})

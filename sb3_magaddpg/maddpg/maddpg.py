@@ -64,6 +64,9 @@ class MADDPG(DDPG):
         VecEnv stack, as set by :func:`sb3_magaddpg.envs.vec_env.parallel_env_to_vec_env`)
     :param gradient_steps: gradient steps after each rollout; ``None`` is one per VecEnv slot, ``-1`` as many
         as agent transitions collected
+    :param actor_reg: weight of the actor's pre-activation penalty ``mean(u^2)``, ``a = tanh(u)`` (the MADDPG
+        reference code adds it with weight 1e-3); it keeps ``u`` where tanh still has a gradient, so the actor
+        cannot lock at full throttle or at a standstill. 0 turns it off (the paper does not mention it).
     The other parameters are :class:`~stable_baselines3.DDPG`'s.
     """
 
@@ -87,6 +90,7 @@ class MADDPG(DDPG):
         replay_buffer_class: type[ReplayBuffer] | None = None,
         replay_buffer_kwargs: dict[str, Any] | None = None,
         n_agents: int | None = None,
+        actor_reg: float = 0.0,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
         verbose: int = 0,
@@ -115,6 +119,9 @@ class MADDPG(DDPG):
             device=device,
             _init_setup_model=False,
         )
+        if not np.isfinite(actor_reg) or actor_reg < 0:
+            raise ValueError(f"actor_reg must be a finite number >= 0, got {actor_reg}")
+        self.actor_reg = float(actor_reg)
         self.n_agents = n_agents if n_agents is not None else find_n_agents(self.env)
         if self.env is not None:
             if self.n_agents is None:
@@ -157,11 +164,18 @@ class MADDPG(DDPG):
         batch, n_agents = obs.shape[:2]
         return self.actor_target(obs.reshape(batch * n_agents, *obs.shape[2:])).reshape(batch, n_agents, -1)
 
+    def pre_activation(self, obs: th.Tensor) -> th.Tensor:
+        """The actor's output before its final tanh: ``actor(obs) == tanh(pre_activation(obs))``."""
+        if not isinstance(self.actor.mu[-1], th.nn.Tanh):
+            raise TypeError(f"the actor's last layer is {type(self.actor.mu[-1]).__name__}, expected Tanh")
+        features = self.actor.extract_features(obs, self.actor.features_extractor)
+        return self.actor.mu[:-1](features)
+
     def train(self, gradient_steps: int, batch_size: int = 128) -> None:
         self.policy.set_training_mode(True)
         self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
 
-        actor_losses, critic_losses = [], []
+        actor_losses, critic_losses, saturation = [], [], []
         for _ in range(gradient_steps):
             self._n_updates += 1
             data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
@@ -183,10 +197,14 @@ class MADDPG(DDPG):
             self.critic.optimizer.step()
 
             # actor: grad of Q(x, a_1..pi(o_i)..a_N) w.r.t. the ego's action (ego is agent 0)
-            ego_action = self.actor(data.observations[:, 0]).unsqueeze(1)
+            pre_activation = self.pre_activation(data.observations[:, 0])
+            ego_action = th.tanh(pre_activation).unsqueeze(1)
             joint_actions = th.cat([ego_action, data.actions[:, 1:]], dim=1)
             actor_loss = -self.critic.q1_forward(data.observations, joint_actions).mean()
+            if self.actor_reg > 0:
+                actor_loss = actor_loss + self.actor_reg * pre_activation.pow(2).mean()
             actor_losses.append(actor_loss.item())
+            saturation.append(pre_activation.detach().abs().mean().item())
             self.actor.optimizer.zero_grad()
             actor_loss.backward()
             self.actor.optimizer.step()
@@ -200,6 +218,8 @@ class MADDPG(DDPG):
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("train/actor_loss", np.mean(actor_losses))
         self.logger.record("train/critic_loss", np.mean(critic_losses))
+        # mean |u| of a = tanh(u): above ~3 the actor sits at a bound and its gradient vanishes
+        self.logger.record("train/actor_pre_activation", np.mean(saturation))
 
     def learn(
         self: SelfMADDPG,

@@ -13,7 +13,7 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.policies import ContinuousCritic
-from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, FlattenExtractor
 from stable_baselines3.common.type_aliases import PyTorchObs
 from stable_baselines3.td3.policies import TD3Policy
 
@@ -75,6 +75,9 @@ class CentralizedCritic(ContinuousCritic):
         return super().q1_forward(obs, actions.flatten(1))
 
 
+CRITIC_FEATURES = ("attention", "flatten")
+
+
 class MADDPGPolicy(TD3Policy):
     """TD3/DDPG policy with a shared actor and a :class:`CentralizedCritic` over ``n_agents`` agents.
 
@@ -104,10 +107,25 @@ class AttentionMADDPGPolicy(MADDPGPolicy):
 
     Defaults: the extractor's MLP decoder is the actor's hidden network (``pi=[]``: a linear + tanh
     output layer follows it), the critic has a ``[64, 64]`` MLP over the N agents' features and actions.
+
+    :param critic_features: ``"attention"`` (default): the critic reads each agent's observation through its
+        own ego-attention extractor; ``"flatten"``: through a flattening (as MADDPG's MLP critic). The paper
+        specifies the attention network for the actor only.
     """
 
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
+    def __init__(self, *args: Any, critic_features: str = "attention", **kwargs: Any) -> None:
+        if critic_features not in CRITIC_FEATURES:
+            raise ValueError(f"critic_features={critic_features!r}; expected one of {', '.join(CRITIC_FEATURES)}")
+        self.critic_features = critic_features
         kwargs.setdefault("features_extractor_class", EgoAttentionExtractor)
         if kwargs.get("net_arch") is None and len(args) < 4:
             kwargs["net_arch"] = {"pi": [], "qf": [64, 64]}
         super().__init__(*args, **kwargs)
+
+    def make_critic(self, features_extractor: BaseFeaturesExtractor | None = None) -> CentralizedCritic:
+        if self.critic_features == "flatten" and features_extractor is None:
+            features_extractor = FlattenExtractor(self.observation_space)
+        return super().make_critic(features_extractor)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        return {**super()._get_constructor_parameters(), "critic_features": self.critic_features}

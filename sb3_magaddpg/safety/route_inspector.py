@@ -99,22 +99,22 @@ def inspect_routes(
     if cav_index.shape[0] != n_cav or sorted(order.tolist()) != list(range(n_cav)):
         raise ValueError("inspect: cav_index and order must have one entry per action, order a permutation")
     grid = np.asarray(config.candidates, dtype=float)
-    candidates = np.concatenate(
-        [np.clip(actions, -1.0, 1.0)[:, None], np.broadcast_to(grid, (n_cav, grid.size))], 1
-    )
+    n_c, n_k = grid.size + 1, config.horizon * config.substeps
+    candidates = np.empty((n_cav, n_c))
+    candidates[:, 0] = np.clip(actions, -1.0, 1.0)
+    candidates[:, 1:] = grid
     s_rel = rollout_constant_accel(
         scene.speed[cav_index][:, None], config.to_acceleration(candidates), config.dt, config.horizon,
         config.substeps, config.speed_max,
     )  # (N_cav, C, K)
-    s0_cav = scene.s[cav_index]
-    s_cav = s0_cav[:, None, None] + s_rel
-    n_c = candidates.shape[1]
+    route_cav = scene.route[cav_index]
+    s_cav = scene.s[cav_index][:, None, None] + s_rel
 
     is_hv = np.ones(n, dtype=bool)
     is_hv[cav_index] = False
     hv_index = np.flatnonzero(is_hv)
     others = np.concatenate([cav_index, hv_index])
-    slots = tables.conflict_slots(scene.route[cav_index][:, None], scene.route[others][None, :])
+    slots = tables.conflict_slots(route_cav[:, None], scene.route[others][None, :])
     if config.cull:
         # the grid's True cells lie in a box: a pair whose cell ranges over the horizon miss it cannot conflict
         horizon_s = config.horizon * config.dt
@@ -123,16 +123,15 @@ def inspect_routes(
             speed_hv * horizon_s + 0.5 * config.idm_accel_bound * horizon_s**2,
             np.maximum(config.speed_max, speed_hv) * horizon_s,
         )
-        reach = np.concatenate([s_rel[:, :, -1].max(axis=1), hv_reach])
         s0 = scene.s[others]
+        lo, hi = tables.cell(np.stack([s0, s0 + np.concatenate([s_rel[:, :, -1].max(axis=1), hv_reach])]))
         box = tables.bounds(slots)
-        lo_a, hi_a = tables.cell(s0_cav)[:, None], tables.cell(s0_cav + reach[:n_cav])[:, None]
-        lo_b, hi_b = tables.cell(s0)[None, :], tables.cell(s0 + reach)[None, :]
-        near = ((slots > 0) & (lo_a < box[..., 1]) & (hi_a >= box[..., 0])
-                & (lo_b < box[..., 3]) & (hi_b >= box[..., 2]))
+        near = ((slots > 0) & (lo[:n_cav, None] < box[..., 1]) & (hi[:n_cav, None] >= box[..., 0])
+                & (lo < box[..., 3]) & (hi >= box[..., 2]))
     else:
         near = np.ones((n_cav, others.size), dtype=bool)
-    near_cav = near[:, :n_cav] & ~np.eye(n_cav, dtype=bool)
+    near_cav = near[:, :n_cav].copy()
+    np.fill_diagonal(near_cav, False)
     seen = near[:, n_cav:]
     if visible is not None:
         seen = seen & np.asarray(visible, bool)[:, hv_index]
@@ -140,33 +139,39 @@ def inspect_routes(
     hv_slots = slots[:, n_cav:][:, keep]
     hv_index, seen = hv_index[keep], seen[:, keep]
 
-    ci_hv = np.zeros((n_cav, n_c), dtype=int)
+    # every predicted trajectory is a row of one bank: CAV i under candidate c is row i * C + c, the HVs follow
+    bank_s, bank_route = s_cav.reshape(n_cav * n_c, n_k), np.repeat(route_cav, n_c)
     if hv_index.size:
         idm, gap, lead = scene.hv_model(hv_index)
         s_hv = scene.s[hv_index][:, None] + rollout_idm(
             scene.speed[hv_index], idm, gap, lead, config.dt, config.horizon, config.substeps, config.speed_max,
             config.idm_accel_bound,
         )
-        pi, pj = np.nonzero(seen)
-        flags = tables.in_conflict(hv_slots[pi, pj][:, None, None], scene.route[cav_index][pi][:, None, None],
-                                   s_cav[pi], scene.route[hv_index][pj][:, None, None], s_hv[pj][:, None, :])
-        np.add.at(ci_hv, pi, _per_step(flags, config.substeps).sum(axis=2))
+        bank_s, bank_route = np.concatenate([bank_s, s_hv]), np.concatenate([bank_route, scene.route[hv_index]])
+    cells = tables.cell(bank_s)
 
+    # the pairs to look up: (CAV candidate, seen HV) and (CAV candidate, usual plan of a near CAV)
     cautious = np.argmin(candidates, axis=1)
-    usual = np.stack([np.zeros(n_cav, dtype=int), cautious], axis=1)
+    usual = np.stack([np.zeros(n_cav, dtype=int), cautious], axis=1)  # (N_cav, 2): policy action, full braking
+    hv_i, hv_j = np.nonzero(seen)
+    cav_i, cav_j = np.nonzero(near_cav)
+    n_hv_pairs, n_cav_pairs = hv_i.size * n_c, cav_i.size * n_c * 2
+    rows_a = np.concatenate([((hv_i * n_c)[:, None] + np.arange(n_c)).ravel(),
+                             np.repeat((cav_i * n_c)[:, None] + np.arange(n_c), 2, axis=1).ravel()])
+    rows_b = np.concatenate([np.repeat(n_cav * n_c + hv_j, n_c),
+                             np.tile((cav_j * n_c)[:, None] + usual[cav_j], (1, n_c)).ravel()])
+    pair_slots = np.concatenate([np.repeat(hv_slots[hv_i, hv_j], n_c), np.repeat(slots[cav_i, cav_j], 2 * n_c)])
+    points = np.zeros(rows_a.size, dtype=int)
+    if rows_a.size:
+        flags = tables.trajectory_conflicts(bank_route, bank_s, cells, pair_slots, rows_a, rows_b)
+        points = _per_step(flags, config.substeps).sum(axis=-1)
+    ci_hv = np.zeros((n_cav, n_c), dtype=int)
+    np.add.at(ci_hv, hv_i, points[:n_hv_pairs].reshape(-1, n_c))
     table = np.zeros((n_cav, n_c, n_cav, 2), dtype=int)
+    table[cav_i, :, cav_j] = points[n_hv_pairs : n_hv_pairs + n_cav_pairs].reshape(-1, n_c, 2)
     cav_slots = slots[:, :n_cav]
-    if near_cav.any():
-        pi, pj = np.nonzero(near_cav)
-        plans_j = s_cav[pj[:, None], usual[pj]]  # (pairs, 2, K)
-        route_cav = scene.route[cav_index]
-        flags = tables.in_conflict(cav_slots[pi, pj][:, None, None, None], route_cav[pi][:, None, None, None],
-                                   s_cav[pi][:, :, None, :], route_cav[pj][:, None, None, None],
-                                   plans_j[:, None])  # (pairs, C, 2, K)
-        table[pi, :, pj] = _per_step(flags, config.substeps).sum(axis=-1)
 
     def extra(i: int, j: int, c: int) -> np.ndarray:
-        route_cav = scene.route[cav_index]
         flags = tables.in_conflict(cav_slots[i, j], route_cav[i], s_cav[i], route_cav[j], s_cav[j, c][None])
         return _per_step(flags, config.substeps).sum(axis=-1)
 
@@ -176,5 +181,5 @@ def inspect_routes(
     executed = np.where(corrected, candidates[np.arange(n_cav), chosen], actions)
     steps = slice(config.substeps - 1, None, config.substeps)
     s_plan = s_cav[np.arange(n_cav), chosen][:, steps]
-    plans = tables.positions(scene.route[cav_index], s_plan)
+    plans = tables.positions(route_cav, s_plan)
     return InspectionResult(executed, corrected, rank, ci_before, ci_after, plans)

@@ -85,17 +85,27 @@ class _FlatStore:
         self._dirty = True
         return len(self._rows) - 1
 
+    @property
+    def box(self) -> np.ndarray:
+        """(grids, 4) int: the cell ranges ``[a0, a1), [b0, b1)`` of each stored grid (empty for id 0)."""
+        if self._dirty:
+            self._refresh()
+        return self._box
+
     def _refresh(self) -> None:
         self.flat = np.concatenate(self._parts)
         self._meta = np.array(self._rows, dtype=np.int64)
+        lo_a, lo_b, rows, cols = self._meta[:, 1:].T
+        self._box = np.stack([lo_a, lo_a + rows, lo_b, lo_b + cols], axis=1)
         self._dirty = False
 
     def lookup(self, ids: np.ndarray, ia: np.ndarray, ib: np.ndarray) -> np.ndarray:
         """Values at cells ``(ia, ib)`` of grids ``ids`` (broadcast together); id 0 and outside = fill."""
-        base, lo_a, lo_b, rows, cols = np.moveaxis(self.meta[ids], -1, 0)
-        la, lb = ia - lo_a, ib - lo_b
-        inside = (la >= 0) & (la < rows) & (lb >= 0) & (lb < cols)
-        return self.flat[np.where(inside, base + la * cols + lb, 0)]
+        meta = self.meta[ids]
+        cols = meta[..., 4]
+        la, lb = ia - meta[..., 1], ib - meta[..., 2]
+        inside = (np.minimum(la, lb) >= 0) & (la < meta[..., 3]) & (lb < cols)
+        return self.flat[np.where(inside, meta[..., 0] + la * cols + lb, 0)]
 
 
 def _crop(mask: np.ndarray) -> tuple[int, int, int, int] | None:
@@ -161,6 +171,8 @@ class RouteTables:
         self._centres: list[np.ndarray] = []
         self._points = np.zeros((0, 2))  # every route's cell centres end to end
         self._base = np.zeros(0, dtype=np.int64)
+        self._last = np.zeros(0, dtype=np.int64)  # per route: its last cell but one (cells - 2)
+        self._quarter = np.array([length / 4.0, -length / 4.0])  # the footprint circles' offsets
         self._circles: list[np.ndarray] = []
         self.band = resolution + 1e-6  # |change of the distance| when both arc lengths move by <= resolution / 2
         self.conflicts = _FlatStore(0, np.int8)
@@ -182,6 +194,7 @@ class RouteTables:
             self.cells.append(n)
             self._centres.append(route_xy(rows, s)[:, None, :])
             self._base = np.append(self._base, self._points.shape[0])
+            self._last = np.append(self._last, n - 2)
             self._points = np.concatenate([self._points, self._centres[-1][:, 0]])
             self._circles.append(route_xy(rows, s[:, None] + np.array([quarter, -quarter])))
             size = len(self.rows)
@@ -201,9 +214,8 @@ class RouteTables:
         route = np.asarray(route, dtype=np.int64)
         s = np.asarray(s, dtype=float)
         shape = (-1,) + (1,) * (s.ndim - 1)
-        last = (np.asarray(self.cells, dtype=np.int64)[route] - 2).reshape(shape)
         u = (s - S_MIN) / self.resolution
-        k = np.clip(np.floor(u), 0, last).astype(np.int64)
+        k = np.minimum(np.maximum(np.floor(u), 0), self._last[route].reshape(shape)).astype(np.int64)
         index = self._base[route].reshape(shape) + k
         p0, p1 = self._points[index], self._points[index + 1]
         return p0 + (u - k)[..., None] * (p1 - p0)
@@ -245,17 +257,38 @@ class RouteTables:
         if check.any():
             shape = value.shape
             pick = [np.broadcast_to(x, shape)[check] for x in (route_a, s_a, route_b, s_b)]
-            quarter = np.array([self.length / 4.0, -self.length / 4.0])
-            pa = self.positions(pick[0], pick[1][:, None] + quarter)  # (m, 2, 2)
-            pb = self.positions(pick[2], pick[3][:, None] + quarter)
-            diff = pa[:, :, None, :] - pb[:, None, :, :]
-            flags[check] = np.einsum("mijk,mijk->mij", diff, diff).min(axis=(1, 2)) < self.threshold**2
+            flags[check] = self._exact(*pick)
         return flags
+
+    def trajectory_conflicts(self, route: np.ndarray, s: np.ndarray, cells: np.ndarray, slots: np.ndarray,
+                             rows_a: np.ndarray, rows_b: np.ndarray) -> np.ndarray:
+        """Conflict flags (Q, K) of trajectory ``rows_a[q]`` against ``rows_b[q]``, sample by sample.
+
+        The trajectories are rows of ``s`` (R, K) (arc lengths at the K time samples) on routes
+        ``route`` (R,), ``cells = cell(s)``; ``slots`` (Q,) the pairs' grids (``conflict_slots``).
+        Equal to ``in_conflict(slots[q], route[a], s[a], route[b], s[b])`` row by row, for many
+        pairs in one lookup.
+        """
+        value = self.conflicts.lookup(slots[:, None], cells[rows_a], cells[rows_b])
+        flags = value == 1
+        check = value == 2
+        if check.any():
+            q, k = np.nonzero(check)
+            a, b = rows_a[q], rows_b[q]
+            flags[q, k] = self._exact(route[a], s[a, k], route[b], s[b, k])
+        return flags
+
+    def _exact(self, route_a: np.ndarray, s_a: np.ndarray, route_b: np.ndarray, s_b: np.ndarray) -> np.ndarray:
+        """The two-circle test (m,) on positions interpolated between cells, for m pairs of vehicles."""
+        m = s_a.shape[0]
+        points = self.positions(np.concatenate([route_a, route_b]),
+                                np.concatenate([s_a, s_b])[:, None] + self._quarter)  # (2m, 2, 2)
+        diff = points[:m, :, None, :] - points[m:, None, :, :]
+        return np.einsum("mijk,mijk->mij", diff, diff).min(axis=(1, 2)) < self.threshold**2
 
     def bounds(self, slots: np.ndarray) -> np.ndarray:
         """(..., 4) cell ranges ``[a0, a1), [b0, b1)`` of the True cells of grids ``slots`` (empty for 0)."""
-        meta = self.conflicts.meta[slots]
-        return np.stack([meta[..., 1], meta[..., 1] + meta[..., 3], meta[..., 2], meta[..., 2] + meta[..., 4]], -1)
+        return self.conflicts.box[slots]
 
     # -- the stand-in prior's conflict zones --------------------------------------------------------
     def zone_distance(self, route: np.ndarray, s: np.ndarray) -> np.ndarray:

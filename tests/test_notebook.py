@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import gzip
+import shutil
 from pathlib import Path
 
 import nbformat
@@ -44,10 +46,30 @@ def test_notebook_on_small_artifacts(tmp_path: Path, monkeypatch: pytest.MonkeyP
                   {"env_id": "sb3_magaddpg/Intersection-Heterogeneous-v0", "model": "policy:random"})
     _training_log(tmp_path)
     text = _run(tmp_path, monkeypatch)
-    assert "1 TensorBoard event files, 1 evaluation summaries" in text
+    assert "1 TensorBoard event files, 0 exported curve files, 1 evaluation summaries" in text
     assert "rollout/mean_reward" in text and "rollout/episode_reward" in text
     assert "eval/random_heterogeneous" in text  # success table row and profiles
     assert "profiles: {'eval/random_heterogeneous'" in text
+
+
+def test_notebook_on_grid_artifacts(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """experiments/grid.py's files: exported curves of two seeds (drawn as one mean), gzipped trajectories."""
+    records = run_evaluation(random_policy(0), "sb3_magaddpg/Intersection-CAVOnly-v0", episodes=1, progress=False)
+    cell = tmp_path / "maddpg_cavonly_seed0"
+    write_outputs(cell, records, {"env_id": "sb3_magaddpg/Intersection-CAVOnly-v0", "model": "policy:random"})
+    with (cell / "trajectories.csv").open("rb") as src, gzip.open(cell / "trajectories.csv.gz", "wb") as dst:
+        shutil.copyfileobj(src, dst)
+    (cell / "trajectories.csv").unlink()
+    for seed in (0, 1):
+        out = tmp_path / f"maddpg_cavonly_seed{seed}"
+        out.mkdir(exist_ok=True)
+        rows = [f"rollout/mean_reward,{step},{0.1 * step / 1000 + seed}" for step in range(0, 5000, 500)]
+        (out / "training_curves.csv").write_text("tag,step,value\n" + "\n".join(rows) + "\n")
+    text = _run(tmp_path, monkeypatch)
+    assert "0 TensorBoard event files, 2 exported curve files, 1 evaluation summaries" in text
+    assert "curves: {'maddpg_cavonly_seed0': ['rollout/mean_reward'], 'maddpg_cavonly_seed1'" in text
+    assert "seed groups: {'maddpg_cavonly': 2}" in text  # one mean curve with its band
+    assert "profiles: {'maddpg_cavonly_seed0'" in text
 
 
 def test_notebook_on_an_empty_folder(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

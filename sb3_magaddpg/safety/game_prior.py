@@ -152,10 +152,20 @@ def level_rank(
     :param tie_break: optional (N_cav,) secondary score, higher first
     :return: (N_cav,) indices into ``cav_ids``, highest priority first; ``rank[order] = arange(N_cav)``
     """
-    cav_ids = np.asarray(cav_ids)
-    score = priority.lookup(cav_ids)
-    second = np.zeros(cav_ids.shape[0]) if tie_break is None else np.asarray(tie_break, dtype=float)
-    return np.lexsort((np.arange(cav_ids.shape[0]), -second, -score))
+    return score_order(priority.lookup(np.asarray(cav_ids)), tie_break)
+
+
+def score_order(score: np.ndarray, tie_break: np.ndarray | None = None) -> np.ndarray:
+    """:func:`level_rank` on scores given per CAV: indices by descending ``score``, then ``tie_break``, then index.
+
+    :param score: (N_cav,) the CAVs' scores (e.g. :func:`fcfs_score`)
+    :param tie_break: optional (N_cav,) secondary score, higher first
+    :return: (N_cav,) indices, highest priority first
+    """
+    score = np.asarray(score, dtype=float)
+    if tie_break is None:
+        return np.argsort(-score, kind="stable")
+    return np.lexsort((np.arange(score.shape[0]), -np.asarray(tie_break, dtype=float), -score))
 
 
 def game_prior(
@@ -252,9 +262,14 @@ def first_come_first_served(
 
     ``ttc_i = min_j zone_distance[i, j] / max(v_i, speed_floor)``; 0 without conflict zone.
     """
-    ttc = np.asarray(zone_distance, dtype=float).min(axis=1) / np.maximum(np.asarray(speed, dtype=float),
-                                                                          speed_floor)
-    score = np.where(np.isfinite(ttc), 1.0 / (1.0 + ttc), 0.0)
+    score = fcfs_score(zone_distance, speed, speed_floor)
     cav_ids = np.asarray(cav_ids)
     idx = np.argsort(cav_ids, kind="stable")
     return PriorityScore(cav_ids[idx], score[idx])
+
+
+def fcfs_score(zone_distance: np.ndarray, speed: np.ndarray, speed_floor: float = 1.0) -> np.ndarray:
+    """:func:`first_come_first_served`'s score ``1 / (1 + ttc)`` per CAV, in the order of ``speed`` (N_cav,)."""
+    ttc = np.asarray(zone_distance, dtype=float).min(axis=1) / np.maximum(np.asarray(speed, dtype=float),
+                                                                          speed_floor)
+    return np.where(np.isfinite(ttc), 1.0 / (1.0 + ttc), 0.0)

@@ -141,14 +141,18 @@ def rollout_constant_accel(
     :return: (*broadcast shape, horizon * substeps) arc length at the end of every sub-step
     """
     h = dt / substeps
-    v, a = np.broadcast_arrays(np.asarray(speed, dtype=float), np.asarray(accel, dtype=float))
+    v, a = np.asarray(speed, dtype=float), np.asarray(accel, dtype=float)
     # Closed form of the Euler loop: with a constant acceleration the clipped speed after the first
     # sub-step is clip(v_1 + a h m, 0, speed_max) m sub-steps later (the clip is absorbing), and
-    # s_k = h * (v_0 + ... + v_{k-1}).
-    v1 = np.clip(v + a * h, 0.0, speed_max)
-    ramp = h * np.arange(horizon * substeps - 1, dtype=float)
-    later = np.clip(v1[..., None] + a[..., None] * ramp, 0.0, speed_max)
-    return h * np.cumsum(np.concatenate([v[..., None], later], axis=-1), axis=-1)
+    # s_k = h * (v_0 + ... + v_{k-1}). (np.minimum / np.maximum: np.clip's overhead on small arrays.)
+    v1 = np.minimum(np.maximum(v + a * h, 0.0), speed_max)
+    speeds = np.empty((*v1.shape, horizon * substeps))
+    speeds[..., 0] = v
+    later = speeds[..., 1:]
+    np.multiply(a[..., None], h * np.arange(horizon * substeps - 1, dtype=float), out=later)
+    later += v1[..., None]
+    np.minimum(np.maximum(later, 0.0, out=later), speed_max, out=later)
+    return h * np.cumsum(speeds, axis=-1)
 
 
 def idm_acceleration(

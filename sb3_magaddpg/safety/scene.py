@@ -22,6 +22,8 @@ from sb3_magaddpg.envs.traffic import positions_along_route, route_ahead
 from sb3_magaddpg.safety.routes import RouteTables
 
 _STRAIGHT, _CIRCULAR = 0.0, 1.0
+_MODEL_KEYS = ("v0", "a", "b", "time_headway", "d0", "delta", "leader_gap", "leader_speed")
+_NO_MODEL = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, np.inf, 0.0)  # a CAV row of hv_models: zeros, no leader
 
 
 def _lane_row(lane: AbstractLane) -> tuple[float, ...] | None:
@@ -147,22 +149,18 @@ def gather_routes(env: Any, tables: RouteTables, models: bool = True) -> dict[st
         columns, ``leader_gap``, ``leader_speed``; None if a route cannot be tabulated (use
         :func:`gather_paths`)
     """
-    vehicles = env.road.vehicles
-    n = len(vehicles)
-    route, s, speed = [0] * n, [0.0] * n, [0.0] * n
-    for k, vehicle in enumerate(vehicles):
+    rows = []
+    for vehicle in env.road.vehicles:
         rid, offset = vehicle_route(vehicle, tables)
         if rid < 0:
             return None
-        x, y = vehicle.position
-        route[k], s[k] = rid, offset + local_xy(vehicle.lane, float(x), float(y))[0]
-        speed[k] = max(vehicle.speed, 0.0)
+        x, y = vehicle.position.tolist()
+        rows.append((vehicle.vehicle_id, vehicle.is_cav, vehicle.crashed, rid, offset + local_xy(vehicle.lane, x, y)[0],
+                     max(vehicle.speed, 0.0)))
+    columns = np.array(rows, dtype=float).reshape(-1, 6).T
     out = {
-        "ids": np.array([v.vehicle_id for v in vehicles], dtype=np.int64),
-        "is_cav": np.array([v.is_cav for v in vehicles], dtype=bool),
-        "crashed": np.array([v.crashed for v in vehicles], dtype=bool),
-        "route": np.array(route, dtype=np.int64), "s": np.array(s, dtype=float),
-        "speed": np.array(speed, dtype=float),
+        "ids": columns[0].astype(np.int64), "is_cav": columns[1] != 0, "crashed": columns[2] != 0,
+        "route": columns[3].astype(np.int64), "s": columns[4], "speed": columns[5],
     }
     if models:
         out.update(hv_models(env, np.flatnonzero(~out["is_cav"])))
@@ -176,18 +174,18 @@ def hv_models(env: Any, rows: np.ndarray) -> dict[str, np.ndarray]:
     leader_gap, leader_speed``, each (len(rows),).
     """
     road = env.road
-    n = len(rows)
-    idm = np.zeros((6, n))
-    leader_gap, leader_speed = np.full(n, np.inf), np.zeros(n)
-    for k, row in enumerate(np.asarray(rows, dtype=int).tolist()):
+    values = []
+    for row in np.asarray(rows, dtype=int).tolist():
         vehicle = road.vehicles[row]
         if vehicle.is_cav:
+            values.append(_NO_MODEL)
             continue
-        idm[:, k] = (vehicle.target_speed, vehicle.COMFORT_ACC_MAX, -vehicle.COMFORT_ACC_MIN,
-                     vehicle.TIME_WANTED, vehicle.DISTANCE_WANTED, vehicle.DELTA)
         front, _ = road.neighbour_vehicles(vehicle)
-        if front is not None:
-            leader_gap[k] = vehicle.lane_distance_to(front)
-            leader_speed[k] = front.speed
-    return {"v0": idm[0], "a": idm[1], "b": idm[2], "time_headway": idm[3], "d0": idm[4], "delta": idm[5],
-            "leader_gap": leader_gap, "leader_speed": leader_speed}
+        gap, lead = np.inf, 0.0
+        if front is not None:  # vehicle.lane_distance_to(front) (the same floats, without numpy's overhead)
+            lane = vehicle.lane
+            gap = local_xy(lane, *front.position.tolist())[0] - local_xy(lane, *vehicle.position.tolist())[0]
+            lead = front.speed
+        values.append((vehicle.target_speed, vehicle.COMFORT_ACC_MAX, -vehicle.COMFORT_ACC_MIN, vehicle.TIME_WANTED,
+                       vehicle.DISTANCE_WANTED, vehicle.DELTA, gap, lead))
+    return dict(zip(_MODEL_KEYS, np.array(values, dtype=float).reshape(-1, 8).T, strict=True))

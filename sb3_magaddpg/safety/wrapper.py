@@ -32,13 +32,7 @@ import gymnasium
 import numpy as np
 from pettingzoo import ParallelEnv
 
-from sb3_magaddpg.safety.game_prior import (
-    PriorityScore,
-    first_come_first_served,
-    game_prior,
-    level_rank,
-    time_to_conflict_prior,
-)
+from sb3_magaddpg.safety.game_prior import conflict_zone_distance, fcfs_score, game_prior, score_order
 from sb3_magaddpg.safety.inspector import InspectionResult, InspectorConfig, Scene, inspect
 from sb3_magaddpg.safety.prediction import IDMParams
 from sb3_magaddpg.safety.route_inspector import RouteScene, inspect_routes
@@ -258,26 +252,26 @@ class SafetyWrapper(ParallelEnv):
         observations = env.observe()
         ids = observations.row_ids[agent_rows]
         visible = (raw["ids"][None, :, None] == ids[:, None, :]).any(axis=2)  # N_i: the HVs CAV i observes
-        stand_in = self._stand_in(scene, cav_ids, cav_index)
+        stand_in = self._stand_in(scene, cav_index)
         if self.prior == "attention" and self._attention_fn is not None:
             attention = np.asarray(self._attention_fn(observations.matrices), dtype=float)[agent_rows]
             order = game_prior(attention, ids, observations.row_distances[agent_rows], cav_ids, self.dis_0,
-                               self.delta_0, self.q_max, tie_break=stand_in.lookup(cav_ids)).order
+                               self.delta_0, self.q_max, tie_break=stand_in).order
             used = "attention"
         else:
-            order, used = level_rank(cav_ids, stand_in), "stand_in"
+            order, used = score_order(stand_in), "stand_in"  # = level_rank(cav_ids, time-to-conflict prior)
         if isinstance(scene, RouteScene):
             return inspect_routes(actions, cav_index, order, scene, self.config, visible=visible), used
         return inspect(actions, cav_index, order, scene, self.config, visible=visible), used
 
     @staticmethod
-    def _stand_in(scene: Scene | RouteScene, cav_ids: np.ndarray, cav_index: np.ndarray) -> PriorityScore:
-        """The time-to-conflict prior (on 2 m path samples, or on the route tables' cells)."""
+    def _stand_in(scene: Scene | RouteScene, cav_index: np.ndarray) -> np.ndarray:
+        """The time-to-conflict prior's score per CAV (on 2 m path samples, or on the route tables' cells)."""
         if isinstance(scene, RouteScene):
             zone = scene.tables.zone_distance(scene.route[cav_index], scene.s[cav_index])
-            return first_come_first_served(cav_ids, zone, scene.speed[cav_index])
-        return time_to_conflict_prior(cav_ids, scene.path_xy[cav_index], scene.path_s[cav_index],
-                                      scene.speed[cav_index], ds=2.0)
+        else:
+            zone = conflict_zone_distance(scene.path_xy[cav_index], scene.path_s[cav_index], ds=2.0)
+        return fcfs_score(zone, scene.speed[cav_index])
 
 
 def safety_wrappers(env: Any) -> list[SafetyWrapper]:

@@ -42,7 +42,8 @@ def test_centralized_critic_input_shapes() -> None:
     assert critic(obs, actions)[0].shape == (5, 1)
     assert critic.q1_forward(obs, actions).shape == (5, 1)
     assert model.actor(obs[:, 0]).shape == (5, 1)  # the shared actor reads one agent's observation
-    attention = small(AttentionMADDPG).critic
+    assert small(AttentionMADDPG).critic.qf0[0].in_features == 2 * (6 * 7) + 2  # default: MADDPG's critic
+    attention = small(AttentionMADDPG, policy_kwargs={"critic_features": "attention"}).critic
     assert attention.qf0[0].in_features == 2 * 64 + 2  # per-agent attention features + actions
 
 
@@ -184,7 +185,7 @@ def test_actor_reg_is_checked_and_saved(tmp_path: Path) -> None:
 
 
 def test_attention_policy_with_a_flattening_critic(tmp_path: Path) -> None:
-    model = small(AttentionMADDPG, policy_kwargs={"critic_features": "flatten"})
+    model = small(AttentionMADDPG)
     assert model.critic.qf0[0].in_features == 2 * (6 * 7) + 2  # joint observation flattened + actions
     assert model.actor.features_extractor.__class__.__name__ == "EgoAttentionExtractor"
     model.learn(64)

@@ -3,7 +3,9 @@
 Table II's settings drive the DDPG actors to saturation on our intersection (full throttle or
 standstill; see docs/algorithms.md for the evidence). What made the difference is the discount: with
 one decision every 0.5 s, gamma 0.95 looks about 10 s ahead and the arrival reward is too far; gamma 0.99.
-The rest: lr 1e-3, a larger buffer, an update every 8 env steps (instead of 100), more exploration noise.
+The rest: lr 1e-3, a larger buffer, an update every 8 env steps (instead of 100), more exploration noise,
+and the MADDPG reference code's actor penalty ``1e-3 * mean(u^2)`` on the pre-tanh output (``actor_reg``):
+without it the attention actor locked at a bound (full throttle or a standstill) over three seeds.
 tau and the network sizes are the paper's.
 """
 
@@ -23,6 +25,7 @@ STABLE = dict(
     learning_starts=5000,
     noise_type="normal",
     noise_std=0.3,
+    actor_reg=1e-3,  # keeps the actor off its tanh bounds (docs/algorithms.md, "Saturation")
 )
 
 hyperparams = {env_id: dict(STABLE) for env_id in SCENARIOS}

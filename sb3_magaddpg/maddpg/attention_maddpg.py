@@ -19,11 +19,15 @@ AttentionFn = Callable[[np.ndarray], np.ndarray]
 
 
 class AttentionMADDPG(MADDPG):
-    """MADDPG whose shared actor (and the critic's per-agent features) is the ego-attention network.
+    """MADDPG whose shared actor is the ego-attention network.
 
     Same algorithm and defaults as :class:`MADDPG`; the default policy is
     :class:`~sb3_magaddpg.maddpg.policies.AttentionMADDPGPolicy` (encoder 64x64, 2 heads, feature size
-    128, decoder 64x64). Observations must be ``(n_vehicles, n_features)`` matrices, ego row first,
+    128, decoder 64x64) with ``critic_features="flatten"``: the centralized critic reads the flattened
+    observations, as MADDPG's, so the three algorithms differ in the actor only (the paper gives the
+    attention network for the actor; ``policy_kwargs=dict(critic_features="attention")`` gives the critic
+    one too: three times the compute per gradient step, and it learned more slowly, docs/algorithms.md).
+    Observations must be ``(n_vehicles, n_features)`` matrices, ego row first,
     presence in column 0. :meth:`attention_weights` gives the live actor's attention for observations.
     """
 
@@ -31,6 +35,14 @@ class AttentionMADDPG(MADDPG):
         "MlpPolicy": AttentionMADDPGPolicy,
         "AttentionPolicy": AttentionMADDPGPolicy,
     }
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        policy = args[0] if args else kwargs.get("policy")
+        policy = self.policy_aliases.get(policy, policy) if isinstance(policy, str) else policy
+        if isinstance(policy, type) and issubclass(policy, AttentionMADDPGPolicy):
+            # new models record their critic explicitly; load() then restores what the saved model had
+            kwargs["policy_kwargs"] = {"critic_features": "flatten", **(kwargs.get("policy_kwargs") or {})}
+        super().__init__(*args, **kwargs)
 
     @property
     def attention_extractor(self) -> EgoAttentionExtractor:

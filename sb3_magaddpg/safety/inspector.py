@@ -344,8 +344,8 @@ def inspect(
             circ_cav[i], rad_cav[i], circ_cav[j, c][None], rad_cav[j][None], config.substeps, config.margin
         ).sum(axis=(1, 2))
 
-    chosen, ci_before, ci_after, rank = decide(candidates, order, ci_hv, near_cav, usual, table, extra,
-                                               config.lower_ranked)
+    chosen, ci_before, ci_after, rank = decide(candidates, order, near_cav, usual,
+                                               CandidateConflicts(ci_hv, table, extra), config.lower_ranked)
     corrected = chosen != 0
     executed = np.where(corrected, candidates[np.arange(n_cav), chosen], actions)
     steps = slice(config.substeps - 1, None, config.substeps)
@@ -354,51 +354,72 @@ def inspect(
     return InspectionResult(executed, corrected, rank, ci_before, ci_after, plans)
 
 
+class CandidateConflicts:
+    """Conflict points of the CAVs' candidates, as :func:`decide` reads them (all computed up front).
+
+    :param ci_hv: (N_cav, C) conflict points with the HVs (and static vehicles) per candidate
+    :param table: (N_cav, C, N_cav, 2) conflict points of CAV i's candidates with CAV j's two usual plans
+    :param extra: ``extra(i, j, c)`` -> (C,) conflict points of i's candidates with j driving candidate c
+
+    A subclass may compute :meth:`full` on demand: :func:`decide` asks for it only for the CAVs whose
+    policy action (candidate 0, :meth:`first`) has conflict points.
+    """
+
+    def __init__(self, ci_hv: np.ndarray, table: np.ndarray, extra: Callable[[int, int, int], np.ndarray]) -> None:
+        self.ci_hv, self.table, self.extra = ci_hv, table, extra
+
+    def first(self, i: int) -> tuple[int, list[list[int]]]:
+        """Candidate 0 of CAV i: its conflict points with the HVs, and (N_cav, 2) with the CAVs' usual plans."""
+        return int(self.ci_hv[i, 0]), self.table[i, 0].tolist()
+
+    def full(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        """Every candidate of CAV i: (C,) conflict points with the HVs, (C, N_cav, 2) with the usual plans."""
+        return self.ci_hv[i], self.table[i]
+
+
 def decide(
-    candidates: np.ndarray, order: np.ndarray, ci_hv: np.ndarray, near_cav: np.ndarray, usual: np.ndarray,
-    table: np.ndarray, extra: Callable[[int, int, int], np.ndarray], lower_ranked: LowerRanked,
+    candidates: np.ndarray, order: np.ndarray, near_cav: np.ndarray, usual: np.ndarray,
+    conflicts: CandidateConflicts, lower_ranked: LowerRanked,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Algorithm 2's loop in rank order, from precomputed conflict points (shared by both inspectors).
 
+    CI_i is summed for the policy's action first; the other candidates are read only where it is > 0.
+
     :param candidates: (N_cav, C) candidates, column 0 = the policy's action
     :param order: (N_cav,) priority order
-    :param ci_hv: (N_cav, C) conflict points with the HVs (and static vehicles) per candidate
     :param near_cav: (N_cav, N_cav) bool, the CAV pairs that may conflict
     :param usual: (N_cav, 2) the candidate indices of the two tabulated plans of each CAV (policy, braking)
-    :param table: (N_cav, C, N_cav, 2) conflict points of CAV i's candidates with CAV j's usual plans
-    :param extra: ``extra(i, j, c)`` -> (C,) conflict points of i's candidates with j driving candidate c
+    :param conflicts: the conflict points of each CAV's candidates with the HVs and the other CAVs' plans
     :param lower_ranked: the lower-ranked CAVs' assumed plans
     :return: chosen candidate (N_cav,), ci_before, ci_after, rank
     """
     n_cav = candidates.shape[0]
-    cautious = usual[:, 1]
-
-    def cav_conflicts(i: int, j: int, c: int) -> np.ndarray | int:
-        if not near_cav[i, j]:
-            return 0
-        if c == usual[j, 0]:
-            return table[i, :, j, 0]
-        if c == usual[j, 1]:
-            return table[i, :, j, 1]
-        return extra(i, j, c)
-
-    chosen = np.zeros(n_cav, dtype=int)  # executed candidate per CAV (0 = policy action)
-    ci_before = np.zeros(n_cav, dtype=int)
-    ci_after = np.zeros(n_cav, dtype=int)
-    rank = np.empty(n_cav, dtype=int)
-    rank[order] = np.arange(n_cav)
-    for r, i in enumerate(order):
-        others = [(j, chosen[j]) for j in order[:r]]
+    usual_list = usual.tolist()
+    near = near_cav.tolist()
+    order_list = [int(i) for i in order]
+    chosen = [0] * n_cav  # executed candidate per CAV (0 = policy action)
+    ci_before, ci_after = [0] * n_cav, [0] * n_cav
+    for r, i in enumerate(order_list):
+        others = [(j, chosen[j]) for j in order_list[:r]]
         if lower_ranked == "yield":
-            others += [(j, cautious[j]) for j in order[r + 1 :]]
+            others += [(j, usual_list[j][1]) for j in order_list[r + 1 :]]
         elif lower_ranked == "proposed":
-            others += [(j, 0) for j in order[r + 1 :]]
-        ci = ci_hv[i].copy()
-        for j, c in others:
-            ci += cav_conflicts(i, j, c)
-        ci_before[i] = ci[0]
-        if ci[0] > 0:
+            others += [(j, 0) for j in order_list[r + 1 :]]
+        # (j, c, tabulated slot or -1): CAV j driving candidate c, the pairs the cull kept
+        plans = [(j, c, 0 if c == usual_list[j][0] else 1 if c == usual_list[j][1] else -1)
+                 for j, c in others if near[i][j]]
+        ci0, table0 = conflicts.first(i)
+        for j, c, slot in plans:
+            ci0 += table0[j][slot] if slot >= 0 else int(conflicts.extra(i, j, c)[0])
+        ci_before[i] = ci_after[i] = ci0
+        if ci0 > 0:
+            ci_hv, table = conflicts.full(i)
+            ci = ci_hv.copy()
+            for j, c, slot in plans:
+                ci += table[:, j, slot] if slot >= 0 else conflicts.extra(i, j, c)
             sed = safety_enhancement_degree(ci[0], ci)
             chosen[i] = best_candidate(candidates[i], sed, candidates[i, 0])
-        ci_after[i] = ci[chosen[i]]
-    return chosen, ci_before, ci_after, rank
+            ci_after[i] = int(ci[chosen[i]])
+    rank = np.empty(n_cav, dtype=int)
+    rank[order] = np.arange(n_cav)
+    return np.array(chosen, dtype=int), np.array(ci_before, dtype=int), np.array(ci_after, dtype=int), rank

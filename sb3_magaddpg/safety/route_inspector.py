@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sb3_magaddpg.safety.conflict import _per_step
-from sb3_magaddpg.safety.inspector import InspectionResult, InspectorConfig, decide
+from sb3_magaddpg.safety.inspector import CandidateConflicts, InspectionResult, InspectorConfig, decide
 from sb3_magaddpg.safety.prediction import IDMParams, rollout_constant_accel, rollout_idm
 from sb3_magaddpg.safety.routes import RouteTables
 
@@ -150,32 +150,19 @@ def inspect_routes(
         bank_s, bank_route = np.concatenate([bank_s, s_hv]), np.concatenate([bank_route, scene.route[hv_index]])
     cells = tables.cell(bank_s)
 
-    # the pairs to look up: (CAV candidate, seen HV) and (CAV candidate, usual plan of a near CAV)
     cautious = np.argmin(candidates, axis=1)
     usual = np.stack([np.zeros(n_cav, dtype=int), cautious], axis=1)  # (N_cav, 2): policy action, full braking
     hv_i, hv_j = np.nonzero(seen)
     cav_i, cav_j = np.nonzero(near_cav)
-    n_hv_pairs, n_cav_pairs = hv_i.size * n_c, cav_i.size * n_c * 2
-    rows_a = np.concatenate([((hv_i * n_c)[:, None] + np.arange(n_c)).ravel(),
-                             np.repeat((cav_i * n_c)[:, None] + np.arange(n_c), 2, axis=1).ravel()])
-    rows_b = np.concatenate([np.repeat(n_cav * n_c + hv_j, n_c),
-                             np.tile((cav_j * n_c)[:, None] + usual[cav_j], (1, n_c)).ravel()])
-    pair_slots = np.concatenate([np.repeat(hv_slots[hv_i, hv_j], n_c), np.repeat(slots[cav_i, cav_j], 2 * n_c)])
-    points = np.zeros(rows_a.size, dtype=int)
-    if rows_a.size:
-        flags = tables.trajectory_conflicts(bank_route, bank_s, cells, pair_slots, rows_a, rows_b)
-        points = _per_step(flags, config.substeps).sum(axis=-1)
-    ci_hv = np.zeros((n_cav, n_c), dtype=int)
-    np.add.at(ci_hv, hv_i, points[:n_hv_pairs].reshape(-1, n_c))
-    table = np.zeros((n_cav, n_c, n_cav, 2), dtype=int)
-    table[cav_i, :, cav_j] = points[n_hv_pairs : n_hv_pairs + n_cav_pairs].reshape(-1, n_c, 2)
+    lookups = _PairLookups(tables, bank_route, bank_s, cells, config.substeps, n_c, hv_i, n_cav * n_c + hv_j,
+                           hv_slots[hv_i, hv_j], cav_i, (cav_j * n_c)[:, None] + usual[cav_j], slots[cav_i, cav_j])
     cav_slots = slots[:, :n_cav]
 
     def extra(i: int, j: int, c: int) -> np.ndarray:
         flags = tables.in_conflict(cav_slots[i, j], route_cav[i], s_cav[i], route_cav[j], s_cav[j, c][None])
         return _per_step(flags, config.substeps).sum(axis=-1)
 
-    chosen, ci_before, ci_after, rank = decide(candidates, order, ci_hv, near_cav, usual, table, extra,
+    chosen, ci_before, ci_after, rank = decide(candidates, order, near_cav, usual, lookups.conflicts(n_cav, extra),
                                                config.lower_ranked)
     corrected = chosen != 0
     executed = np.where(corrected, candidates[np.arange(n_cav), chosen], actions)
@@ -183,3 +170,68 @@ def inspect_routes(
     s_plan = s_cav[np.arange(n_cav), chosen][:, steps]
     plans = tables.positions(route_cav, s_plan)
     return InspectionResult(executed, corrected, rank, ci_before, ci_after, plans)
+
+
+class _PairLookups:
+    """The conflict points of CAV candidates with the HVs and CAV plans they may meet, read from the route grids.
+
+    Trajectories are rows of one bank (``bank_route`` (R,), ``bank_s`` (R, K), ``cells = cell(bank_s)``): CAV
+    i under candidate c is row ``i * C + c``. The pairs: CAV ``hv_i[p]`` and the HV of row ``hv_rows[p]``
+    (grid ``hv_slots[p]``), CAV ``cav_i[p]`` and the two usual plans ``plan_rows[p]`` (2,) of another CAV
+    (grid ``cav_slots[p]``).
+    """
+
+    def __init__(self, tables: RouteTables, bank_route: np.ndarray, bank_s: np.ndarray, cells: np.ndarray,
+                 substeps: int, n_c: int, hv_i: np.ndarray, hv_rows: np.ndarray, hv_slots: np.ndarray,
+                 cav_i: np.ndarray, plan_rows: np.ndarray, cav_slots: np.ndarray) -> None:
+        self.tables, self.bank_route, self.bank_s, self.cells = tables, bank_route, bank_s, cells
+        self.substeps, self.n_c = substeps, n_c
+        self.hv_i, self.hv_rows, self.hv_slots = hv_i, hv_rows, hv_slots
+        self.cav_i, self.plan_rows, self.cav_slots = cav_i, plan_rows, cav_slots
+
+    def points(self, rows_a: np.ndarray, rows_b: np.ndarray, slots: np.ndarray) -> np.ndarray:
+        """Conflict points (Q,) (policy steps with a conflict) of trajectory pairs ``(rows_a[q], rows_b[q])``."""
+        if rows_a.size == 0:
+            return np.zeros(0, dtype=int)
+        flags = self.tables.trajectory_conflicts(self.bank_route, self.bank_s, self.cells, slots, rows_a, rows_b)
+        return _per_step(flags, self.substeps).sum(axis=-1)
+
+    def conflicts(self, n_cav: int, extra: Callable[[int, int, int], np.ndarray]) -> CandidateConflicts:
+        """Every CAV's policy action looked up now, the other candidates of a CAV when :func:`decide` asks."""
+        n_hv = self.hv_i.size
+        points = self.points(np.concatenate([self.hv_i, np.repeat(self.cav_i, 2)]) * self.n_c,
+                             np.concatenate([self.hv_rows, self.plan_rows.ravel()]),
+                             np.concatenate([self.hv_slots, np.repeat(self.cav_slots, 2)]))
+        ci_hv = np.zeros((n_cav, 1), dtype=int)
+        np.add.at(ci_hv[:, 0], self.hv_i, points[:n_hv])
+        table = np.zeros((n_cav, 1, n_cav, 2), dtype=int)
+        table[self.cav_i, 0, self.plan_rows[:, 0] // self.n_c] = points[n_hv:].reshape(-1, 2)
+        return _LazyConflicts(ci_hv, table, extra, self)
+
+    def full(self, i: int, n_cav: int) -> tuple[np.ndarray, np.ndarray]:
+        """(C,) conflict points of CAV i's candidates with its HVs and (C, N_cav, 2) with the CAVs' usual plans."""
+        n_c = self.n_c
+        mine_hv, mine_cav = self.hv_i == i, self.cav_i == i
+        hv_rows, plan_rows = self.hv_rows[mine_hv], self.plan_rows[mine_cav]  # (H,), (J, 2)
+        rows = i * n_c + np.arange(n_c)
+        n_hv, n_plans = hv_rows.size, plan_rows.shape[0]
+        points = self.points(
+            np.concatenate([np.tile(rows, n_hv), np.tile(np.repeat(rows, 2), n_plans)]),
+            np.concatenate([np.repeat(hv_rows, n_c), np.repeat(plan_rows, n_c, axis=0).ravel()]),
+            np.concatenate([np.repeat(self.hv_slots[mine_hv], n_c), np.repeat(self.cav_slots[mine_cav], 2 * n_c)]),
+        )
+        table = np.zeros((n_c, n_cav, 2), dtype=int)
+        table[:, plan_rows[:, 0] // n_c] = points[n_hv * n_c :].reshape(n_plans, n_c, 2).transpose(1, 0, 2)
+        return points[: n_hv * n_c].reshape(n_hv, n_c).sum(axis=0), table
+
+
+class _LazyConflicts(CandidateConflicts):
+    """:class:`CandidateConflicts` with the policy actions looked up and the other candidates on demand."""
+
+    def __init__(self, ci_hv: np.ndarray, table: np.ndarray, extra: Callable[[int, int, int], np.ndarray],
+                 lookups: _PairLookups) -> None:
+        super().__init__(ci_hv, table, extra)
+        self.lookups = lookups
+
+    def full(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        return self.lookups.full(i, self.ci_hv.shape[0])

@@ -247,11 +247,12 @@ def _rollout_idm_floats(
     speed_max: float, accel_bound: float,
 ) -> np.ndarray:
     """:func:`rollout_idm` on Python floats, one HV at a time: the same formula and operation order."""
-    out = np.empty((len(speed), samples))
     n = len(speed)
-    columns = zip(*(np.broadcast_to(np.asarray(x, dtype=float), (n,)).tolist()
-                    for x in (speed, leader_gap, leader_speed, *idm)), strict=True)
-    for row, (v, gap0, v_lead, v0, a, b, headway, d0, delta) in enumerate(columns):
+    table = np.empty((9, n))
+    for k, x in enumerate((speed, leader_gap, leader_speed, *idm)):
+        table[k] = x  # broadcast
+    traces = []
+    for v, gap0, v_lead, v0, a, b, headway, d0, delta in zip(*table.tolist(), strict=True):
         v = max(v, 0.0)
         has_leader = math.isfinite(gap0)
         v_lead, gap0 = (v_lead, gap0) if has_leader else (0.0, 0.0)
@@ -281,5 +282,5 @@ def _rollout_idm_floats(
             elif v > speed_max:
                 v = speed_max
             trace.append(s)
-        out[row] = trace
-    return out
+        traces.append(trace)
+    return np.array(traces, dtype=float).reshape(n, samples)

@@ -173,6 +173,11 @@ def hv_models(env: Any, rows: np.ndarray) -> dict[str, np.ndarray]:
     As :func:`gather_paths` (zeros and no leader for CAV rows): ``v0, a, b, time_headway, d0, delta,
     leader_gap, leader_speed``, each (len(rows),).
     """
+    return dict(zip(_MODEL_KEYS, hv_model_table(env, rows), strict=True))
+
+
+def hv_model_table(env: Any, rows: np.ndarray) -> np.ndarray:
+    """:func:`hv_models` as one (8, len(rows)) array, its keys in order."""
     road = env.road
     values = []
     for row in np.asarray(rows, dtype=int).tolist():
@@ -188,4 +193,4 @@ def hv_models(env: Any, rows: np.ndarray) -> dict[str, np.ndarray]:
             lead = front.speed
         values.append((vehicle.target_speed, vehicle.COMFORT_ACC_MAX, -vehicle.COMFORT_ACC_MIN, vehicle.TIME_WANTED,
                        vehicle.DISTANCE_WANTED, vehicle.DELTA, gap, lead))
-    return dict(zip(_MODEL_KEYS, np.array(values, dtype=float).reshape(-1, 8).T, strict=True))
+    return np.array(values, dtype=float).reshape(-1, 8).T

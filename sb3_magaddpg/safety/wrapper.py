@@ -37,7 +37,7 @@ from sb3_magaddpg.safety.inspector import InspectionResult, InspectorConfig, Sce
 from sb3_magaddpg.safety.prediction import IDMParams
 from sb3_magaddpg.safety.route_inspector import RouteScene, inspect_routes
 from sb3_magaddpg.safety.routes import route_tables
-from sb3_magaddpg.safety.scene import gather_paths, gather_routes, hv_models
+from sb3_magaddpg.safety.scene import gather_paths, gather_routes, hv_model_table
 
 AttentionFn = Callable[[np.ndarray], np.ndarray]
 PRIORS = ("attention", "stand_in")
@@ -231,13 +231,14 @@ class SafetyWrapper(ParallelEnv):
         if raw is None:
             return None
         static = raw["crashed"] & raw["is_cav"]
+        static_any = bool(static.any())
         speed = np.where(static, 0.0, raw["speed"])
 
         def model(rows: np.ndarray) -> tuple[IDMParams, np.ndarray, np.ndarray]:
-            values = hv_models(env, rows)
-            idm = np.stack([values[key] for key in ("v0", "a", "b", "time_headway", "d0", "delta")])
-            idm[:, static[rows]] = np.array(_STATIC_IDM)[:, None]
-            return IDMParams(*idm), values["leader_gap"], values["leader_speed"]
+            table = hv_model_table(env, rows)  # v0, a, b, time_headway, d0, delta, leader_gap, leader_speed
+            if static_any:
+                table[:6, static[rows]] = np.array(_STATIC_IDM)[:, None]
+            return IDMParams(*table[:6]), table[6], table[7]
 
         return RouteScene(raw["route"], raw["s"], speed, tables, ids=raw["ids"], model=model), raw
 

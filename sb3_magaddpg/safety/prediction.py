@@ -152,7 +152,9 @@ def rollout_constant_accel(
     np.multiply(a[..., None], h * np.arange(horizon * substeps - 1, dtype=float), out=later)
     later += v1[..., None]
     np.minimum(np.maximum(later, 0.0, out=later), speed_max, out=later)
-    return h * np.cumsum(speeds, axis=-1)
+    out = np.add.accumulate(speeds, axis=-1)  # = np.cumsum
+    out *= h
+    return out
 
 
 def idm_acceleration(

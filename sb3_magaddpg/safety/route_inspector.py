@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sb3_magaddpg.safety.conflict import _per_step
+from sb3_magaddpg.safety.conflict import step_counts
 from sb3_magaddpg.safety.inspector import CandidateConflicts, InspectionResult, InspectorConfig, decide
 from sb3_magaddpg.safety.prediction import IDMParams, rollout_constant_accel, rollout_idm
 from sb3_magaddpg.safety.routes import RouteTables
@@ -101,7 +101,7 @@ def inspect_routes(
     grid = np.asarray(config.candidates, dtype=float)
     n_c, n_k = grid.size + 1, config.horizon * config.substeps
     candidates = np.empty((n_cav, n_c))
-    candidates[:, 0] = np.clip(actions, -1.0, 1.0)
+    candidates[:, 0] = np.minimum(np.maximum(actions, -1.0), 1.0)  # = np.clip, without its overhead
     candidates[:, 1:] = grid
     s_rel = rollout_constant_accel(
         scene.speed[cav_index][:, None], config.to_acceleration(candidates), config.dt, config.horizon,
@@ -112,7 +112,7 @@ def inspect_routes(
 
     is_hv = np.ones(n, dtype=bool)
     is_hv[cav_index] = False
-    hv_index = np.flatnonzero(is_hv)
+    hv_index = is_hv.nonzero()[0]
     others = np.concatenate([cav_index, hv_index])
     slots = tables.conflict_slots(route_cav[:, None], scene.route[others][None, :])
     if config.cull:
@@ -131,7 +131,7 @@ def inspect_routes(
     else:
         near = np.ones((n_cav, others.size), dtype=bool)
     near_cav = near[:, :n_cav].copy()
-    np.fill_diagonal(near_cav, False)
+    near_cav[np.arange(n_cav), np.arange(n_cav)] = False
     seen = near[:, n_cav:]
     if visible is not None:
         seen = seen & np.asarray(visible, bool)[:, hv_index]
@@ -140,7 +140,7 @@ def inspect_routes(
     hv_index, seen = hv_index[keep], seen[:, keep]
 
     # every predicted trajectory is a row of one bank: CAV i under candidate c is row i * C + c, the HVs follow
-    bank_s, bank_route = s_cav.reshape(n_cav * n_c, n_k), np.repeat(route_cav, n_c)
+    bank_s, bank_route = s_cav.reshape(n_cav * n_c, n_k), route_cav.repeat(n_c)
     if hv_index.size:
         idm, gap, lead = scene.hv_model(hv_index)
         s_hv = scene.s[hv_index][:, None] + rollout_idm(
@@ -151,16 +151,17 @@ def inspect_routes(
     cells = tables.cell(bank_s)
 
     cautious = np.argmin(candidates, axis=1)
-    usual = np.stack([np.zeros(n_cav, dtype=int), cautious], axis=1)  # (N_cav, 2): policy action, full braking
-    hv_i, hv_j = np.nonzero(seen)
-    cav_i, cav_j = np.nonzero(near_cav)
+    usual = np.zeros((n_cav, 2), dtype=int)  # (N_cav, 2): policy action, full braking
+    usual[:, 1] = cautious
+    hv_i, hv_j = seen.nonzero()
+    cav_i, cav_j = near_cav.nonzero()
     lookups = _PairLookups(tables, bank_route, bank_s, cells, config.substeps, n_c, hv_i, n_cav * n_c + hv_j,
                            hv_slots[hv_i, hv_j], cav_i, (cav_j * n_c)[:, None] + usual[cav_j], slots[cav_i, cav_j])
     cav_slots = slots[:, :n_cav]
 
     def extra(i: int, j: int, c: int) -> np.ndarray:
         flags = tables.in_conflict(cav_slots[i, j], route_cav[i], s_cav[i], route_cav[j], s_cav[j, c][None])
-        return _per_step(flags, config.substeps).sum(axis=-1)
+        return step_counts(flags, config.substeps)
 
     chosen, ci_before, ci_after, rank = decide(candidates, order, near_cav, usual, lookups.conflicts(n_cav, extra),
                                                config.lower_ranked)
@@ -194,16 +195,15 @@ class _PairLookups:
         if rows_a.size == 0:
             return np.zeros(0, dtype=int)
         flags = self.tables.trajectory_conflicts(self.bank_route, self.bank_s, self.cells, slots, rows_a, rows_b)
-        return _per_step(flags, self.substeps).sum(axis=-1)
+        return step_counts(flags, self.substeps)
 
     def conflicts(self, n_cav: int, extra: Callable[[int, int, int], np.ndarray]) -> CandidateConflicts:
         """Every CAV's policy action looked up now, the other candidates of a CAV when :func:`decide` asks."""
         n_hv = self.hv_i.size
-        points = self.points(np.concatenate([self.hv_i, np.repeat(self.cav_i, 2)]) * self.n_c,
+        points = self.points(np.concatenate([self.hv_i, self.cav_i.repeat(2)]) * self.n_c,
                              np.concatenate([self.hv_rows, self.plan_rows.ravel()]),
-                             np.concatenate([self.hv_slots, np.repeat(self.cav_slots, 2)]))
-        ci_hv = np.zeros((n_cav, 1), dtype=int)
-        np.add.at(ci_hv[:, 0], self.hv_i, points[:n_hv])
+                             np.concatenate([self.hv_slots, self.cav_slots.repeat(2)]))
+        ci_hv = np.bincount(self.hv_i, weights=points[:n_hv], minlength=n_cav).astype(int)[:, None]
         table = np.zeros((n_cav, 1, n_cav, 2), dtype=int)
         table[self.cav_i, 0, self.plan_rows[:, 0] // self.n_c] = points[n_hv:].reshape(-1, 2)
         return _LazyConflicts(ci_hv, table, extra, self)

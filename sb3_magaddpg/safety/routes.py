@@ -105,7 +105,7 @@ class _FlatStore:
         cols = meta[..., 4]
         la, lb = ia - meta[..., 1], ib - meta[..., 2]
         inside = (np.minimum(la, lb) >= 0) & (la < meta[..., 3]) & (lb < cols)
-        return self.flat[np.where(inside, meta[..., 0] + la * cols + lb, 0)]
+        return self.flat[(meta[..., 0] + la * cols + lb) * inside]  # outside: index 0, the fill value
 
 
 def _crop(mask: np.ndarray) -> tuple[int, int, int, int] | None:
@@ -170,6 +170,7 @@ class RouteTables:
         self.cells: list[int] = []
         self._centres: list[np.ndarray] = []
         self._points = np.zeros((0, 2))  # every route's cell centres end to end
+        self._steps = np.zeros((0, 2))  # from each centre to the next
         self._base = np.zeros(0, dtype=np.int64)
         self._last = np.zeros(0, dtype=np.int64)  # per route: its last cell but one (cells - 2)
         self._quarter = np.array([length / 4.0, -length / 4.0])  # the footprint circles' offsets
@@ -196,6 +197,7 @@ class RouteTables:
             self._base = np.append(self._base, self._points.shape[0])
             self._last = np.append(self._last, n - 2)
             self._points = np.concatenate([self._points, self._centres[-1][:, 0]])
+            self._steps = np.diff(self._points, axis=0, append=self._points[-1:])  # point k + 1 - point k
             self._circles.append(route_xy(rows, s[:, None] + np.array([quarter, -quarter])))
             size = len(self.rows)
             for name in ("_conflict_slot", "_zone_slot"):
@@ -217,8 +219,8 @@ class RouteTables:
         u = (s - S_MIN) / self.resolution
         k = np.minimum(np.maximum(np.floor(u), 0), self._last[route].reshape(shape)).astype(np.int64)
         index = self._base[route].reshape(shape) + k
-        p0, p1 = self._points[index], self._points[index + 1]
-        return p0 + (u - k)[..., None] * (p1 - p0)
+        p0 = self._points[index]
+        return p0 + (u - k)[..., None] * self._steps[index]
 
     # -- conflict grids -----------------------------------------------------------------------------
     def conflict_slots(self, route_a: np.ndarray, route_b: np.ndarray) -> np.ndarray:
@@ -272,8 +274,8 @@ class RouteTables:
         value = self.conflicts.lookup(slots[:, None], cells[rows_a], cells[rows_b])
         flags = value == 1
         check = value == 2
-        if check.any():
-            q, k = np.nonzero(check)
+        if np.count_nonzero(check):
+            q, k = check.nonzero()
             a, b = rows_a[q], rows_b[q]
             flags[q, k] = self._exact(route[a], s[a, k], route[b], s[b, k])
         return flags

@@ -12,7 +12,10 @@ One cell is ``<algo>_<scenario>_seed<k>``. For each cell, in order:
    only (the others stay in ``runs/``), and ``run.json`` (the commands, the commit, wall time).
 
 Cells whose ``results/<cell>/summary.json`` exists are skipped (``--force`` redoes them), so an interrupted
-grid resumes. ``--jobs 2`` runs two cells at once (one per core; each trains with one torch thread).
+grid resumes; a cell whose training finished (a model of ``num_timesteps >= budget``) resumes at its evaluation.
+``--jobs 2`` runs two cells at once (one per core; each trains with one torch thread). A cell in progress holds
+``runs/grid/<cell>/RUNNING`` (the pid of its owner): grid processes started side by side share the cells, each
+waiting for cells another live process holds.
 
     python experiments/grid.py --algos maddpg attention_maddpg magaddpg --scenarios heterogeneous --seeds 0 1 2
     python experiments/grid.py --dry-run ...     # print the commands only
@@ -28,7 +31,9 @@ import os
 import shutil
 import subprocess
 import sys
+import threading
 import time
+import zipfile
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -106,6 +111,47 @@ def trained_model(cell: Cell) -> Path:
     return found[-1]
 
 
+def finished_model(cell: Cell) -> Path | None:
+    """The trained model of ``cell`` if its training ran the whole budget, else ``None``."""
+    try:
+        path = trained_model(cell)
+        with zipfile.ZipFile(path) as archive:
+            steps = json.loads(archive.read("data")).get("num_timesteps", 0)
+    except (FileNotFoundError, zipfile.BadZipFile, KeyError, json.JSONDecodeError):
+        return None
+    return path if steps >= cell.budget else None
+
+
+def lock_owner(cell: Cell) -> int | None:
+    """The live process holding ``cell`` (its ``RUNNING`` file), or ``None``; a dead owner's lock is removed."""
+    lock = cell.run_dir / "RUNNING"
+    try:
+        pid = int(lock.read_text().strip() or 0)
+        os.kill(pid, 0)
+    except (FileNotFoundError, ValueError):
+        return None
+    except ProcessLookupError:
+        lock.unlink(missing_ok=True)
+        return None
+    except PermissionError:  # alive, another user's
+        pass
+    return pid
+
+
+def acquire(cell: Cell) -> bool:
+    """Take ``cell`` for this process (create its ``RUNNING`` file); ``False`` if another live process has it."""
+    cell.run_dir.mkdir(parents=True, exist_ok=True)
+    if lock_owner(cell) is not None:
+        return False
+    try:
+        fd = os.open(cell.run_dir / "RUNNING", os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+    except FileExistsError:
+        return False
+    os.write(fd, str(os.getpid()).encode())
+    os.close(fd)
+    return True
+
+
 def export_curves(tb_dir: Path, out: Path) -> int:
     """Write the scalars of the TensorBoard logs under ``tb_dir`` to ``out`` (tag, step, value); the row count."""
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
@@ -142,8 +188,12 @@ def run_cell(cell: Cell, episodes: int) -> dict:
                     "hyperparams": cell.hyperparams, "started": time.strftime("%Y-%m-%d %H:%M:%S")}
     start = time.perf_counter()
     train, evaluate = cell.train_command(), cell.evaluate_command(episodes)
-    run(train, log)
-    record["train_seconds"] = round(time.perf_counter() - start)
+    if finished_model(cell) is None:
+        run(train, log)
+        record["train_seconds"] = round(time.perf_counter() - start)
+    else:
+        record["train_seconds"] = None  # trained before (an interrupted grid): evaluation only
+
     cell.model_path.parent.mkdir(exist_ok=True)
     shutil.copyfile(trained_model(cell), cell.model_path)
     run(evaluate, log)
@@ -190,21 +240,40 @@ def main(argv: list[str] | None = None) -> None:
             print(" ".join(cell.train_command()[1:]), "&&", " ".join(cell.evaluate_command(args.episodes)[1:]))
         return
     start = time.perf_counter()
+    pending, guard = list(todo), threading.Lock()
 
-    def job(cell: Cell) -> None:
-        print(f"[{time.strftime('%H:%M:%S')}] start {cell.name}", flush=True)
-        try:
-            record = run_cell(cell, args.episodes)
-        except (RuntimeError, FileNotFoundError) as error:
-            print(f"[{time.strftime('%H:%M:%S')}] FAILED {cell.name}: {error}", flush=True)
-            return
-        summary = json.loads((cell.results_dir / "summary.json").read_text())
-        print(f"[{time.strftime('%H:%M:%S')}] done {cell.name} in {record['seconds']} s: success "
-              f"{summary['success_rate']:.2f}, collision {summary['collision_rate']:.2f} "
-              f"(grid {time.perf_counter() - start:.0f} s so far)", flush=True)
+    def next_cell() -> Cell | None:
+        """The first pending cell this process can take; waits while other processes hold the rest."""
+        while True:
+            with guard:
+                for cell in list(pending):
+                    if not args.force and (cell.results_dir / "summary.json").exists():
+                        pending.remove(cell)  # another process filed it meanwhile
+                    elif acquire(cell):
+                        pending.remove(cell)
+                        return cell
+                if not pending:
+                    return None
+            time.sleep(30)  # every pending cell is held by another live process
+
+    def worker() -> None:
+        while (cell := next_cell()) is not None:
+            print(f"[{time.strftime('%H:%M:%S')}] start {cell.name}", flush=True)
+            try:
+                record = run_cell(cell, args.episodes)
+            except (RuntimeError, FileNotFoundError) as error:
+                print(f"[{time.strftime('%H:%M:%S')}] FAILED {cell.name}: {error}", flush=True)
+                continue
+            finally:
+                (cell.run_dir / "RUNNING").unlink(missing_ok=True)
+            summary = json.loads((cell.results_dir / "summary.json").read_text())
+            print(f"[{time.strftime('%H:%M:%S')}] done {cell.name} in {record['seconds']} s: success "
+                  f"{summary['success_rate']:.2f}, collision {summary['collision_rate']:.2f} "
+                  f"(grid {time.perf_counter() - start:.0f} s so far)", flush=True)
 
     with ThreadPoolExecutor(max_workers=args.jobs) as pool:
-        list(pool.map(job, todo))
+        for future in [pool.submit(worker) for _ in range(args.jobs)]:
+            future.result()
 
 
 if __name__ == "__main__":

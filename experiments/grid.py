@@ -38,6 +38,8 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from sb3_magaddpg.evaluation.cli import current_commit
+
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIO_IDS = {
     "cavonly": "sb3_magaddpg/Intersection-CAVOnly-v0",
@@ -92,14 +94,6 @@ class Cell:
         command = [sys.executable, "train_cli.py", "evaluate", "--model", str(self.model_path), "--env",
                    self.env_id, "--episodes", str(episodes), "--out", str(self.run_dir / "eval"), "--no-progress"]
         return command + (["--safety"] if self.algo == "magaddpg" else [])
-
-
-def git_commit() -> str:
-    """The commit the grid runs on (``-dirty`` when tracked files differ from it)."""
-    head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
-    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
-                           capture_output=True, text=True).stdout.strip()
-    return (head or "unknown") + ("-dirty" if dirty else "")
 
 
 def trained_model(cell: Cell) -> Path:
@@ -184,7 +178,7 @@ def run_cell(cell: Cell, episodes: int) -> dict:
     """Train, evaluate and file one cell; returns its ``run.json`` record."""
     cell.run_dir.mkdir(parents=True, exist_ok=True)
     log = cell.run_dir / "grid.log"
-    record: dict = {"cell": cell.name, "commit": git_commit(), "budget": cell.budget, "config": cell.config,
+    record: dict = {"cell": cell.name, "commit": current_commit(), "budget": cell.budget, "config": cell.config,
                     "hyperparams": cell.hyperparams, "started": time.strftime("%Y-%m-%d %H:%M:%S")}
     start = time.perf_counter()
     train, evaluate = cell.train_command(), cell.evaluate_command(episodes)

@@ -29,12 +29,19 @@ def reference_policy(name: str, seed: int = 0) -> Policy:
     return REFERENCE_POLICIES[name](seed)
 
 
+CODE_PATHS = ("sb3_magaddpg", "train_cli.py", "zoo_configs", "experiments", "pyproject.toml")
+
+
 def current_commit() -> str:
-    """The git commit of the code that runs (``unknown`` outside a git checkout)."""
+    """The git commit of the code that runs (``unknown`` outside a git checkout).
+
+    ``-dirty`` is appended when the code (``CODE_PATHS``) differs from the commit; edits to docs do not count.
+    """
     try:
         root = Path(__file__).resolve().parents[2]
         out = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, check=True)
-        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no", "--",
+                                *CODE_PATHS],
                                capture_output=True, text=True, check=True).stdout.strip()
         return out.stdout.strip() + ("-dirty" if dirty else "")
     except (OSError, subprocess.CalledProcessError):

@@ -126,8 +126,9 @@ def inspect_routes(
         s0 = scene.s[others]
         lo, hi = tables.cell(np.stack([s0, s0 + np.concatenate([s_rel[:, :, -1].max(axis=1), hv_reach])]))
         box = tables.bounds(slots)
-        near = ((slots > 0) & (lo[:n_cav, None] < box[..., 1]) & (hi[:n_cav, None] >= box[..., 0])
-                & (lo < box[..., 3]) & (hi >= box[..., 2]))
+        # (grid 0, never conflicting, has the empty box [0, 0): cells are >= 0 on the road)
+        near = (lo[:n_cav, None] < box[..., 1]) & (hi[:n_cav, None] >= box[..., 0]) & (lo < box[..., 3]) & (
+            hi >= box[..., 2])
     else:
         near = np.ones((n_cav, others.size), dtype=bool)
     near_cav = near[:, :n_cav].copy()

@@ -104,7 +104,8 @@ class _FlatStore:
         meta = self.meta[ids]
         cols = meta[..., 4]
         la, lb = ia - meta[..., 1], ib - meta[..., 2]
-        inside = (np.minimum(la, lb) >= 0) & (la < meta[..., 3]) & (lb < cols)
+        # 0 <= la < rows and 0 <= lb < cols in one comparison each: a negative offset is a huge unsigned one
+        inside = (la.view(np.uint64) < meta[..., 3].view(np.uint64)) & (lb.view(np.uint64) < cols.view(np.uint64))
         return self.flat[(meta[..., 0] + la * cols + lb) * inside]  # outside: index 0, the fill value
 
 
@@ -308,7 +309,8 @@ class RouteTables:
             slots = self._zone_slot[route[:, None], route[None, :]]
         cells = self.cell(s)
         d = self.zones.lookup(slots, cells[:, None], cells[None, :]).astype(float)
-        np.fill_diagonal(d, np.inf)
+        diagonal = np.arange(d.shape[0])
+        d[diagonal, diagonal] = np.inf
         return d
 
     def _build_zone(self, ra: int, rb: int) -> None:

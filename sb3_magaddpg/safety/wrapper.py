@@ -232,7 +232,7 @@ class SafetyWrapper(ParallelEnv):
             return None
         static = raw["crashed"] & raw["is_cav"]
         static_any = bool(static.any())
-        speed = np.where(static, 0.0, raw["speed"])
+        speed = np.where(static, 0.0, raw["speed"]) if static_any else raw["speed"]
 
         def model(rows: np.ndarray) -> tuple[IDMParams, np.ndarray, np.ndarray]:
             table = hv_model_table(env, rows)  # v0, a, b, time_headway, d0, delta, leader_gap, leader_speed

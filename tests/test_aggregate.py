@@ -13,6 +13,8 @@ import pytest
 
 import train_cli
 from sb3_magaddpg.evaluation.aggregate import (
+    BEGIN,
+    END,
     METRICS,
     PAPER,
     Cell,
@@ -257,3 +259,21 @@ def test_command_errors_are_clear(tmp_path: Path) -> None:
     assert not Path(out).exists()
     with pytest.raises(SystemExit, match="no grid runs found"):
         train_cli.main(["aggregate", "--results", str(results), "--out", out, "--glob", "fcfs_*"])
+
+
+def test_tables_replace_only_the_marked_part_of_a_document(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    results, out = tmp_path / "results", tmp_path / "results.md"
+    write_run(results, "maddpg_cavonly_seed0", success_rate=0.25)
+    out.write_text(f"# Ours\n\nprose before\n\n{BEGIN}\nold tables\n{END}\n\nprose after\n")
+    argv = ["aggregate", "--results", str(results), "--out", str(out), "--metrics", "success_rate"]
+    train_cli.main(argv)
+    text = out.read_text()
+    assert text.startswith("# Ours\n\nprose before\n\n") and text.endswith(f"{END}\n\nprose after\n")
+    assert "old tables" not in text and "0.25 (n=1, no interval)" in text
+    assert "# Results over training seeds" not in text  # the document keeps its own title
+    train_cli.main(argv)
+    assert out.read_text() == text  # idempotent
+    out.write_text(f"{BEGIN}\nno end marker\n")
+    with pytest.raises(SystemExit, match="without a following"):
+        train_cli.main(argv)
+    capsys.readouterr()

@@ -309,11 +309,29 @@ def render(runs: dict[tuple[str, str], list[Run]], metrics: Sequence[str], comma
     return "\n\n".join([intro, *tables, sources_footer(runs), regenerate]) + "\n"
 
 
+BEGIN, END = "<!-- aggregate:begin -->", "<!-- aggregate:end -->"
+
+
+def embed(document: str, generated: str, path: Path | str = "the document") -> str:
+    """``document`` with the text between its ``BEGIN`` and ``END`` markers replaced by ``generated``.
+
+    This keeps hand-written prose around generated tables (docs/results.md); the generated part loses its
+    top-level title, the document has its own.
+    """
+    head, begin, rest = document.partition(BEGIN)
+    if END not in rest:
+        raise ValueError(f"{path}: {BEGIN} without a following {END}")
+    _, end, tail = rest.partition(END)
+    body = generated.split("\n", 1)[1].lstrip("\n") if generated.startswith("# ") else generated
+    return f"{head}{begin}\n{body}{end}{tail}"
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="train_cli.py aggregate", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--results", default="results", help="folder of the run folders (default: results)")
-    parser.add_argument("--out", default="docs/results_tables.md", help="markdown file to write")
+    parser.add_argument("--out", default="docs/results_tables.md",
+                        help=f"markdown file to write; if it holds {BEGIN} ... {END}, only that part is replaced")
     parser.add_argument("--metrics", default=",".join(DEFAULT_METRICS),
                         help=f"comma-separated, from: {', '.join(METRICS)}")
     parser.add_argument("--resamples", type=int, default=10000, help="bootstrap resamples per cell")
@@ -354,6 +372,9 @@ def aggregate(argv: list[str]) -> str:
     text = render(runs, metrics, command, current_commit(), args.confidence, args.resamples, args.seed)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
+    existing = out.read_text() if out.is_file() else ""
+    if BEGIN in existing:
+        text = embed(existing, text, out)
     out.write_text(text)
     print(text)
     print(f"wrote {out}", file=sys.stderr)

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 from sb3_magaddpg.envs import make_parallel_env
-from sb3_magaddpg.safety.conflict import _per_step, best_candidate, step_counts
-from sb3_magaddpg.safety.game_prior import first_come_first_served, level_rank, score_order
+from sb3_magaddpg.safety.conflict import _per_step, best_candidate
+from sb3_magaddpg.safety.game_prior import PriorityScore, first_come_first_served, level_rank, score_order
 from sb3_magaddpg.safety.inspector import InspectorConfig
 from sb3_magaddpg.safety.prediction import IDMParams, rollout_constant_accel, rollout_idm
 from sb3_magaddpg.safety.routes import RouteTables
@@ -125,16 +125,13 @@ def test_optimised_table_inspector_equals_the_reference_on_random_policy_steps(l
     assert corrected > 10 and conflicts > 20  # the steps exercise the corrections
 
 
-def test_step_counts_and_score_order_equal_their_plain_forms():
+def test_score_order_equals_level_rank():
     rng = np.random.default_rng(0)
-    for shape in [(60, 25), (3, 10, 2, 25), (0, 25), (4, 10, 25)]:
-        for density in (0.0, 0.05, 0.5, 1.0):
-            flags = rng.random(shape) < density
-            np.testing.assert_array_equal(step_counts(flags, 5), _per_step(flags, 5).sum(axis=-1))
     for _ in range(50):
         n = int(rng.integers(1, 6))
         ids = rng.permutation(20)[:n]
         score = rng.choice([0.0, 0.25, 0.5, 1.0], n)
-        order = level_rank(ids, first_come_first_served(ids, np.where(score > 0, 1 / np.maximum(score, 1e-9) - 1,
-                                                                         np.inf)[:, None], np.ones(n)))
-        np.testing.assert_array_equal(score_order(score), order)
+        tie_break = rng.choice([0.0, 1.0], n)
+        priority = PriorityScore(np.sort(ids), score[np.argsort(ids)])
+        np.testing.assert_array_equal(score_order(score), level_rank(ids, priority))
+        np.testing.assert_array_equal(score_order(score, tie_break), level_rank(ids, priority, tie_break))

@@ -62,20 +62,6 @@ def _per_step(flags: np.ndarray, substeps: int) -> np.ndarray:
     return flags.reshape(*flags.shape[:-1], flags.shape[-1] // substeps, substeps).any(axis=-1)
 
 
-def step_counts(flags: np.ndarray, substeps: int) -> np.ndarray:
-    """``_per_step(flags, substeps).sum(axis=-1)``: the conflict points (steps with a flagged sample) per row.
-
-    Computed from the flagged samples only (few, usually), without reductions over the short step axes.
-    """
-    flags = np.asarray(flags, dtype=bool)
-    lead, samples = flags.shape[:-1], flags.shape[-1]
-    steps = samples // substeps
-    rows, k = flags.reshape(-1, samples).nonzero()
-    marked = np.zeros(flags.size // substeps, dtype=bool)
-    marked[rows * steps + k // substeps] = True
-    return np.bincount(marked.nonzero()[0] // steps, minlength=flags.size // samples).reshape(lead)
-
-
 def pair_conflicts(
     ego_circles: np.ndarray,
     ego_radius: float,

@@ -396,7 +396,7 @@ def decide(
     n_cav = candidates.shape[0]
     usual_list = usual.tolist()
     near = near_cav.tolist()
-    order_list = [int(i) for i in order]
+    order_list = np.asarray(order).tolist()
     chosen = [0] * n_cav  # executed candidate per CAV (0 = policy action)
     ci_before, ci_after = [0] * n_cav, [0] * n_cav
     for r, i in enumerate(order_list):

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sb3_magaddpg.safety.conflict import step_counts
+from sb3_magaddpg.safety.conflict import _per_step
 from sb3_magaddpg.safety.inspector import CandidateConflicts, InspectionResult, InspectorConfig, decide
 from sb3_magaddpg.safety.prediction import IDMParams, rollout_constant_accel, rollout_idm
 from sb3_magaddpg.safety.routes import RouteTables
@@ -162,7 +162,7 @@ def inspect_routes(
 
     def extra(i: int, j: int, c: int) -> np.ndarray:
         flags = tables.in_conflict(cav_slots[i, j], route_cav[i], s_cav[i], route_cav[j], s_cav[j, c][None])
-        return step_counts(flags, config.substeps)
+        return _per_step(flags, config.substeps).sum(axis=-1)
 
     chosen, ci_before, ci_after, rank = decide(candidates, order, near_cav, usual, lookups.conflicts(n_cav, extra),
                                                config.lower_ranked)
@@ -196,7 +196,7 @@ class _PairLookups:
         if rows_a.size == 0:
             return np.zeros(0, dtype=int)
         flags = self.tables.trajectory_conflicts(self.bank_route, self.bank_s, self.cells, slots, rows_a, rows_b)
-        return step_counts(flags, self.substeps)
+        return _per_step(flags, self.substeps).sum(axis=-1)
 
     def conflicts(self, n_cav: int, extra: Callable[[int, int, int], np.ndarray]) -> CandidateConflicts:
         """Every CAV's policy action looked up now, the other candidates of a CAV when :func:`decide` asks."""

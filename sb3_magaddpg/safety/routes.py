@@ -61,11 +61,15 @@ def route_xy(rows: Sequence[LaneRow], s: np.ndarray) -> np.ndarray:
 
 
 class _FlatStore:
-    """2-D arrays stored cropped, end to end in one flat array, read with one fancy index for many grids."""
+    """2-D arrays stored cropped, end to end in one flat array, read with one fancy index for many grids.
+
+    The flat array is a buffer grown by doubling (adding a grid copies only that grid); past the stored
+    grids it holds the fill value, never read.
+    """
 
     def __init__(self, fill: float | bool, dtype: type) -> None:
         self.fill, self.dtype = fill, dtype
-        self._parts: list[np.ndarray] = [np.array([fill], dtype=dtype)]  # index 0: the fill value
+        self.flat = np.full(1024, fill, dtype=dtype)  # index 0: the fill value
         self._rows: list[tuple[int, int, int, int, int]] = [(0, 0, 0, 0, 0)]  # base, lo_a, lo_b, rows, cols
         self._size = 1
         self._refresh()
@@ -79,9 +83,15 @@ class _FlatStore:
 
     def add(self, grid: np.ndarray, lo_a: int, lo_b: int) -> int:
         """Store ``grid`` (cells ``lo_a..``, ``lo_b..`` of the full grid); return its id."""
+        values = np.ascontiguousarray(grid, dtype=self.dtype).ravel()
+        end = self._size + values.size
+        if end > self.flat.size:
+            grown = np.full(max(end, 2 * self.flat.size), self.fill, dtype=self.dtype)
+            grown[: self._size] = self.flat[: self._size]
+            self.flat = grown
+        self.flat[self._size : end] = values
         self._rows.append((self._size, lo_a, lo_b, *grid.shape))
-        self._parts.append(np.ascontiguousarray(grid, dtype=self.dtype).ravel())
-        self._size += grid.size
+        self._size = end
         self._dirty = True
         return len(self._rows) - 1
 
@@ -93,7 +103,6 @@ class _FlatStore:
         return self._box
 
     def _refresh(self) -> None:
-        self.flat = np.concatenate(self._parts)
         self._meta = np.array(self._rows, dtype=np.int64)
         lo_a, lo_b, rows, cols = self._meta[:, 1:].T
         self._box = np.stack([lo_a, lo_a + rows, lo_b, lo_b + cols], axis=1)

@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+import sb3_magaddpg.safety.routes as routes_module
 from sb3_magaddpg.envs import make_parallel_env
 from sb3_magaddpg.safety.conflict import _per_step, best_candidate
 from sb3_magaddpg.safety.game_prior import PriorityScore, first_come_first_served, level_rank, score_order
@@ -135,3 +136,22 @@ def test_score_order_equals_level_rank():
         priority = PriorityScore(np.sort(ids), score[np.argsort(ids)])
         np.testing.assert_array_equal(score_order(score), level_rank(ids, priority))
         np.testing.assert_array_equal(score_order(score, tie_break), level_rank(ids, priority, tie_break))
+
+
+def test_zone_distance_on_python_ints_equals_the_array_lookup(monkeypatch):
+    env = make_parallel_env(traffic="heterogeneous", lanes=2, safety=True, safety_inspector=False)
+    env.reset(seed=4)
+    rng = np.random.default_rng(4)
+    compared = 0
+    for _ in range(80):
+        if not env.agents:
+            env.reset()
+        scene, _ = env.route_scene()
+        for n in range(1, min(scene.n_vehicles, routes_module.ZONE_SCALAR_LIMIT) + 1):
+            small = scene.tables.zone_distance(scene.route[:n], scene.s[:n])
+            with monkeypatch.context() as patch:
+                patch.setattr(routes_module, "ZONE_SCALAR_LIMIT", 0)
+                np.testing.assert_array_equal(small, scene.tables.zone_distance(scene.route[:n], scene.s[:n]))
+            compared += int(np.isfinite(small).sum())
+        env.step({a: rng.uniform(-1, 1, 1).astype(np.float32) for a in env.agents})
+    assert compared > 50

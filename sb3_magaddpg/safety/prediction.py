@@ -27,6 +27,7 @@ Array contract (N vehicles, P polyline points):
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import NamedTuple
 
@@ -149,12 +150,20 @@ def rollout_constant_accel(
     speeds = np.empty((*v1.shape, horizon * substeps))
     speeds[..., 0] = v
     later = speeds[..., 1:]
-    np.multiply(a[..., None], h * np.arange(horizon * substeps - 1, dtype=float), out=later)
+    np.multiply(a[..., None], _ramp(h, horizon * substeps - 1), out=later)
     later += v1[..., None]
     np.minimum(np.maximum(later, 0.0, out=later), speed_max, out=later)
-    out = np.add.accumulate(speeds, axis=-1)  # = np.cumsum
-    out *= h
-    return out
+    np.add.accumulate(speeds, axis=-1, out=speeds)  # = np.cumsum
+    speeds *= h
+    return speeds
+
+
+@functools.lru_cache(maxsize=16)
+def _ramp(h: float, n: int) -> np.ndarray:
+    """``h * arange(n)``, the sub-step times (read-only, shared)."""
+    ramp = h * np.arange(n, dtype=float)
+    ramp.flags.writeable = False
+    return ramp
 
 
 def idm_acceleration(

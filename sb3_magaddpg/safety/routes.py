@@ -34,6 +34,7 @@ from sb3_magaddpg.safety.conflict import DEFAULT_LENGTH, DEFAULT_MARGIN, DEFAULT
 S_MIN = -25.0  # [m] first cell of every route (HVs may reverse a little past their first lane's start)
 EXTRA = 60.0  # [m] cells past the route's end (the prediction look-ahead plus slack)
 BLOCK = 64  # cells per block of the block-wise grid construction
+ZONE_SCALAR_LIMIT = 5  # up to this many vehicles, zone_distance looks up on Python ints (numpy's per-call overhead)
 LaneRow = tuple[float, ...]  # (kind, x0 | cx, y0 | cy, ux | radius, uy | direction, start_phase, length)
 _STRAIGHT, _CIRCULAR = 0.0, 1.0
 
@@ -116,6 +117,20 @@ class _FlatStore:
         # 0 <= la < rows and 0 <= lb < cols in one comparison each: a negative offset is a huge unsigned one
         inside = (la.view(np.uint64) < meta[..., 3].view(np.uint64)) & (lb.view(np.uint64) < cols.view(np.uint64))
         return self.flat[(meta[..., 0] + la * cols + lb) * inside]  # outside: index 0, the fill value
+
+
+    def lookup_table(self, ids: list[list[int]], ia: list[int], ib: list[int]) -> list[list[float | bool]]:
+        """``lookup(ids, ia[:, None], ib[None, :])`` on Python ints, for a few cells (no numpy per-call overhead)."""
+        flat, rows = self.flat, self._rows
+        out = []
+        for grids, a in zip(ids, ia, strict=True):
+            line = []
+            for grid, b in zip(grids, ib, strict=True):
+                base, lo_a, lo_b, n_rows, n_cols = rows[grid]
+                la, lb = a - lo_a, b - lo_b
+                line.append(flat.item(base + la * n_cols + lb if 0 <= la < n_rows and 0 <= lb < n_cols else 0))
+            out.append(line)
+        return out
 
 
 def _crop(mask: np.ndarray) -> tuple[int, int, int, int] | None:
@@ -316,8 +331,12 @@ class RouteTables:
             for ra, rb in {(int(route[i]), int(route[j])) for i, j in zip(*np.nonzero(slots < 0), strict=True)}:
                 self._build_zone(ra, rb)
             slots = self._zone_slot[route[:, None], route[None, :]]
-        cells = self.cell(s)
-        d = self.zones.lookup(slots, cells[:, None], cells[None, :]).astype(float)
+        if route.shape[0] <= ZONE_SCALAR_LIMIT:
+            cells = [round((x - S_MIN) / self.resolution) for x in np.asarray(s, dtype=float).tolist()]  # = cell()
+            d = np.array(self.zones.lookup_table(slots.tolist(), cells, cells), dtype=float)
+        else:
+            cells = self.cell(s)
+            d = self.zones.lookup(slots, cells[:, None], cells[None, :]).astype(float)
         diagonal = np.arange(d.shape[0])
         d[diagonal, diagonal] = np.inf
         return d

@@ -4,10 +4,15 @@ Same procedure, prediction and decision rule as :func:`~sb3_magaddpg.safety.insp
 (closed-form CAV rollouts, IDM for the HVs, the ``may_conflict``-style cull, ``decide``), but every
 vehicle is a route id and an arc length along its route (:class:`RouteScene`), and whether two
 vehicles conflict at a sample is read from the precomputed grid of their two routes
-(:class:`~sb3_magaddpg.safety.routes.RouteTables`): one fancy index for all (pair, candidate,
-sample) at once instead of interpolating paths and computing 2-D circle distances. The result equals
-the path inspector's except where a pair is within the grid resolution (0.5 m) of the conflict
-distance (``tests/test_inspector_tables.py``).
+(:class:`~sb3_magaddpg.safety.routes.RouteTables`) instead of interpolating paths and computing 2-D
+circle distances. The result equals the path inspector's except where a pair is within the grid
+resolution (0.5 m) of the conflict distance (``tests/test_inspector_tables.py``).
+
+Per step the work is a few array passes: every predicted trajectory (each CAV under each candidate,
+each HV kept by the cull) is a row of one bank; the pairs left by the cull are looked up in one pass
+for every CAV's policy action (candidate 0), and the other candidates of a CAV only when ``decide``
+finds conflict points under its policy action (the only CAVs whose other candidates it reads). The
+result equals the all-pairs, all-candidates computation (``tests/test_inspector_reference.py``).
 """
 
 from __future__ import annotations

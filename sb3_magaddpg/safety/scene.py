@@ -8,6 +8,10 @@ routes are closed-form lane formulas on (N, P) arrays (``StraightLane``: ``start
 start_phase``, i.e. highway-env's ``lane.position(s, 0)``). Lanes of another type fall back to the
 env's per-vehicle ``positions_along_route``. The result equals ``vehicle_paths`` to float rounding
 (``tests/test_inspector_fast.py``).
+
+:func:`gather_routes` (the table method's scene) reads one row of floats per vehicle (route id and
+offset cached on the vehicle, its lane coordinate on floats); :func:`hv_model_table` the IDM
+parameters and leaders of the HVs the inspector predicts only.
 """
 
 from __future__ import annotations

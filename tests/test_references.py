@@ -70,7 +70,7 @@ def test_fcfs_later_cav_waits_while_the_earlier_is_in_the_box() -> None:
     _place(cavs[1], 85.0, 8.0)  # W: 15 m out, arrives second, its left turn crosses S's
     _place(cavs[2], 10.0, 0.0)  # N, E: far back, stopped
     _place(cavs[3], 10.0, 0.0)
-    joint.road._invalidate()
+    joint.road.invalidate()
     joint._observations = None
     policy = fcfs_policy()
     phases = []

@@ -127,6 +127,7 @@ class CAVIntersectionEnv(AbstractEnv):
         vehicle.vehicle_id = self._next_id
         self._next_id += 1
         self.road.vehicles.append(vehicle)
+        self.road.invalidate()
 
     def _hv_style(self) -> str:
         if self.config["traffic"] == "homogeneous":
@@ -157,6 +158,7 @@ class CAVIntersectionEnv(AbstractEnv):
     def _traffic_update(self) -> None:
         """HVs that left the junction are removed; new HVs arrive (Poisson, ``hv_arrival_rate``)."""
         self.road.vehicles = [v for v in self.road.vehicles if v.is_cav or not self._has_left(v)]
+        self.road.invalidate()
         if self.config["traffic"] == "cav_only":
             return
         arrivals = self.np_random.poisson(self.config["hv_arrival_rate"] / self.config["policy_frequency"])
@@ -263,6 +265,7 @@ class CAVIntersectionEnv(AbstractEnv):
                 self.outcomes[k] = {"crashed": cav.crashed, "arrived": cav.arrived}
                 if cav.arrived:
                     self.road.vehicles.remove(cav)  # it has left the junction
+                    self.road.invalidate()
             agents.append(info)
         terminated = all(self.finished)
         truncated = not terminated and self.time >= self.config["duration"]

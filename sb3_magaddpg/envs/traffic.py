@@ -96,7 +96,8 @@ class IntersectionRoad(Road):
         self._index: dict[int, int] = {}
 
     # -- per-frame cache of positions ------------------------------------------------------------
-    def _invalidate(self) -> None:
+    def invalidate(self) -> None:
+        """Drop the cached positions and lane projections: call it after adding or removing vehicles."""
         self._positions = None
         self._projections = {}
 
@@ -130,7 +131,7 @@ class IntersectionRoad(Road):
         return projection
 
     def act(self) -> None:
-        self._invalidate()
+        self.invalidate()
         for vehicle in self.vehicles:
             vehicle.act()
 
@@ -170,7 +171,7 @@ class IntersectionRoad(Road):
             self.enforce_road_rules()
         for vehicle in self.vehicles:
             vehicle.step(dt)
-        self._invalidate()
+        self.invalidate()
         self._handle_collisions(dt)
 
     def _handle_collisions(self, dt: float) -> None:

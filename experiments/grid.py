@@ -28,6 +28,7 @@ import csv
 import gzip
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -206,6 +207,16 @@ def run_cell(cell: Cell, episodes: int) -> dict:
     return record
 
 
+def parse_cell(name: str, budget: int, config: str, hyperparams: list[str],
+               parser: argparse.ArgumentParser) -> Cell:
+    """``<algo>_<scenario>_seed<k>`` as a :class:`Cell`; a parser error naming the cell if it is not one."""
+    match = re.fullmatch(rf"({'|'.join(ALGOS)})_({'|'.join(SCENARIO_IDS)})_seed(\d+)", name)
+    if match is None:
+        parser.error(f"bad cell {name!r}: expected <algo>_<scenario>_seed<k>, algo in {', '.join(ALGOS)}, "
+                     f"scenario in {', '.join(SCENARIO_IDS)}")
+    return Cell(match[1], match[2], int(match[3]), budget, config, hyperparams)
+
+
 def main(argv: list[str] | None = None) -> None:
     """Run the cells of the grid given on the command line (see the module docstring)."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -213,6 +224,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--scenarios", nargs="+", default=["cavonly", "homogeneous", "heterogeneous"],
                         choices=list(SCENARIO_IDS))
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    parser.add_argument("--cells", nargs="+", metavar="CELL",
+                        help="explicit cells <algo>_<scenario>_seed<k>, run in this order (instead of the product "
+                             "of --algos, --scenarios, --seeds)")
     parser.add_argument("--budget", type=int, default=200_000, help="agent transitions per training run")
     parser.add_argument("--config", default="zoo_configs/stable.py", help="rl-zoo3 --conf-file")
     parser.add_argument("--hyperparams", nargs="*", default=[], help="rl-zoo3 --hyperparams overrides")
@@ -225,8 +239,11 @@ def main(argv: list[str] | None = None) -> None:
     if args.jobs < 1 or args.budget < 1 or args.episodes < 1:
         parser.error("--jobs, --budget and --episodes must be positive")
 
-    cells = [Cell(algo, scenario, seed, args.budget, args.config, args.hyperparams)
-             for seed in args.seeds for scenario in args.scenarios for algo in args.algos]
+    if args.cells:
+        cells = [parse_cell(name, args.budget, args.config, args.hyperparams, parser) for name in args.cells]
+    else:
+        cells = [Cell(algo, scenario, seed, args.budget, args.config, args.hyperparams)
+                 for seed in args.seeds for scenario in args.scenarios for algo in args.algos]
     todo = [c for c in cells if args.force or not (c.results_dir / "summary.json").exists()]
     print(f"{len(cells)} cells, {len(cells) - len(todo)} done already, {len(todo)} to run, {args.jobs} at a time")
     if args.dry_run:

@@ -66,3 +66,15 @@ def test_dry_run_lists_the_cells_to_run(capsys: pytest.CaptureFixture[str], tmp_
     grid.main(["--algos", "maddpg", "--scenarios", "cavonly", "threelane", "--seeds", "7", "--dry-run"])
     out = capsys.readouterr().out
     assert "2 cells" in out and "--seed 7" in out and "Intersection-ThreeLane-v0" in out
+
+
+def test_explicit_cells_keep_their_order_and_bad_names_are_refused(capsys: pytest.CaptureFixture[str],
+                                                                    tmp_path: Path,
+                                                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    grid.main(["--cells", "magaddpg_threelane_seed4", "attention_maddpg_cavonly_seed3", "--dry-run"])
+    lines = capsys.readouterr().out.splitlines()
+    assert "--algo magaddpg" in lines[1] and "--seed 4" in lines[1] and "--algo attention_maddpg" in lines[2]
+    with pytest.raises(SystemExit):
+        grid.main(["--cells", "magaddpg_fourlane_seed0", "--dry-run"])
+    assert "bad cell 'magaddpg_fourlane_seed0'" in capsys.readouterr().err

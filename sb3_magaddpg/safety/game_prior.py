@@ -23,11 +23,14 @@ its first conflict zone with another CAV's path soonest gets the highest priorit
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
 
 from sb3_magaddpg.safety.prediction import path_points, uniform_step
+
+SCALAR_LIMIT = 8  # up to this many CAVs, score_order and fcfs_score run on Python floats (numpy's per-call overhead)
 
 
 class InteractionObjects(NamedTuple):
@@ -163,6 +166,11 @@ def score_order(score: np.ndarray, tie_break: np.ndarray | None = None) -> np.nd
     :return: (N_cav,) indices, highest priority first
     """
     score = np.asarray(score, dtype=float)
+    if score.ndim == 1 and score.shape[0] <= SCALAR_LIMIT:  # a few CAVs: a stable sort of Python floats
+        keys = [-x for x in score.tolist()]
+        if tie_break is not None:
+            keys = list(zip(keys, [-x for x in np.asarray(tie_break, dtype=float).reshape(-1).tolist()], strict=True))
+        return np.array(sorted(range(len(keys)), key=keys.__getitem__), dtype=np.intp)
     if tie_break is None:
         return np.argsort(-score, kind="stable")
     return np.lexsort((np.arange(score.shape[0]), -np.asarray(tie_break, dtype=float), -score))
@@ -269,7 +277,16 @@ def first_come_first_served(
 
 
 def fcfs_score(zone_distance: np.ndarray, speed: np.ndarray, speed_floor: float = 1.0) -> np.ndarray:
-    """:func:`first_come_first_served`'s score ``1 / (1 + ttc)`` per CAV, in the order of ``speed`` (N_cav,)."""
-    ttc = np.asarray(zone_distance, dtype=float).min(axis=1) / np.maximum(np.asarray(speed, dtype=float),
-                                                                          speed_floor)
+    """:func:`first_come_first_served`'s score ``1 / (1 + ttc)`` per CAV, in the order of ``speed`` (N_cav,).
+
+    Up to :data:`SCALAR_LIMIT` CAVs on Python floats (the same operations; zone distances and speeds are
+    never NaN, the speed floor is positive).
+    """
+    zone_distance = np.asarray(zone_distance, dtype=float)
+    small = zone_distance.ndim == 2 and zone_distance.shape[0] <= SCALAR_LIMIT and zone_distance.shape[1] > 0
+    if small and speed_floor > 0:
+        ttc = [min(row) / max(v, speed_floor) for row, v in
+               zip(zone_distance.tolist(), np.asarray(speed, dtype=float).reshape(-1).tolist(), strict=True)]
+        return np.array([1.0 / (1.0 + t) if math.isfinite(t) else 0.0 for t in ttc], dtype=float)
+    ttc = zone_distance.min(axis=1) / np.maximum(np.asarray(speed, dtype=float), speed_floor)
     return np.where(np.isfinite(ttc), 1.0 / (1.0 + ttc), 0.0)

@@ -17,6 +17,7 @@ result equals the all-pairs, all-candidates computation (``tests/test_inspector_
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -103,7 +104,7 @@ def inspect_routes(
     n_cav, n = actions.shape[0], scene.n_vehicles
     if cav_index.shape[0] != n_cav or sorted(order.tolist()) != list(range(n_cav)):
         raise ValueError("inspect: cav_index and order must have one entry per action, order a permutation")
-    grid = np.asarray(config.candidates, dtype=float)
+    grid, lowest = _candidate_grid(config.candidates)
     n_c, n_k = grid.size + 1, config.horizon * config.substeps
     candidates = np.empty((n_cav, n_c))
     candidates[:, 0] = np.minimum(np.maximum(actions, -1.0), 1.0)  # = np.clip, without its overhead
@@ -115,10 +116,10 @@ def inspect_routes(
     route_cav = scene.route[cav_index]
     s_cav = scene.s[cav_index][:, None, None] + s_rel
 
-    is_hv = np.ones(n, dtype=bool)
-    is_hv[cav_index] = False
-    hv_index = is_hv.nonzero()[0]
-    others = np.concatenate([cav_index, hv_index])
+    cav_rows = cav_index.tolist()
+    cav_set = set(cav_rows)
+    hv_rows = [k for k in range(n) if k not in cav_set]
+    hv_index, others = np.array(hv_rows, dtype=int), np.array(cav_rows + hv_rows, dtype=int)
     slots = tables.conflict_slots(route_cav[:, None], scene.route[others][None, :])
     if config.cull:
         # the grid's True cells lie in a box: a pair whose cell ranges over the horizon miss it cannot conflict
@@ -136,8 +137,7 @@ def inspect_routes(
             hi >= box[..., 2])
     else:
         near = np.ones((n_cav, others.size), dtype=bool)
-    near_cav = near[:, :n_cav].copy()
-    near_cav[np.arange(n_cav), np.arange(n_cav)] = False
+    near_cav = near[:, :n_cav] & _off_diagonal(n_cav)
     seen = near[:, n_cav:]
     if visible is not None:
         seen = seen & np.asarray(visible, bool)[:, hv_index]
@@ -156,9 +156,9 @@ def inspect_routes(
         bank_s, bank_route = np.concatenate([bank_s, s_hv]), np.concatenate([bank_route, scene.route[hv_index]])
     cells = tables.cell(bank_s)
 
-    cautious = np.argmin(candidates, axis=1)
-    usual = np.zeros((n_cav, 2), dtype=int)  # (N_cav, 2): policy action, full braking
-    usual[:, 1] = cautious
+    # (N_cav, 2): policy action, full braking (= argmin(candidates, axis=1): the first lowest candidate)
+    usual = np.array([(0, 0 if not c > lowest[0] else lowest[1]) for c in candidates[:, 0].tolist()],
+                     dtype=int).reshape(n_cav, 2)
     hv_i, hv_j = seen.nonzero()
     cav_i, cav_j = near_cav.nonzero()
     lookups = _PairLookups(tables, bank_route, bank_s, cells, config.substeps, n_c, hv_i, n_cav * n_c + hv_j,
@@ -177,6 +177,26 @@ def inspect_routes(
     s_plan = s_cav[np.arange(n_cav), chosen][:, steps]
     plans = tables.positions(route_cav, s_plan)
     return InspectionResult(executed, corrected, rank, ci_before, ci_after, plans)
+
+
+@functools.lru_cache(maxsize=8)
+def _candidate_grid(candidates: tuple[float, ...]) -> tuple[np.ndarray, tuple[float, int]]:
+    """The candidate grid as an array (read-only, shared), and its lowest value with its column in ``candidates``.
+
+    The column counts the policy action's column 0: ``1 + argmin(grid)``.
+    """
+    grid = np.asarray(candidates, dtype=float)
+    grid.flags.writeable = False
+    k = int(np.argmin(grid))
+    return grid, (float(grid[k]), k + 1)
+
+
+@functools.lru_cache(maxsize=8)
+def _off_diagonal(n: int) -> np.ndarray:
+    """(n, n) bool, False on the diagonal (read-only, shared)."""
+    mask = ~np.eye(n, dtype=bool)
+    mask.flags.writeable = False
+    return mask
 
 
 class _PairLookups:

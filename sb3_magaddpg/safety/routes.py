@@ -333,10 +333,12 @@ class RouteTables:
             slots = self._zone_slot[route[:, None], route[None, :]]
         if route.shape[0] <= ZONE_SCALAR_LIMIT:
             cells = [round((x - S_MIN) / self.resolution) for x in np.asarray(s, dtype=float).tolist()]  # = cell()
-            d = np.array(self.zones.lookup_table(slots.tolist(), cells, cells), dtype=float)
-        else:
-            cells = self.cell(s)
-            d = self.zones.lookup(slots, cells[:, None], cells[None, :]).astype(float)
+            table = self.zones.lookup_table(slots.tolist(), cells, cells)
+            for k, line in enumerate(table):
+                line[k] = math.inf
+            return np.array(table, dtype=float).reshape(route.shape[0], route.shape[0])
+        cells = self.cell(s)
+        d = self.zones.lookup(slots, cells[:, None], cells[None, :]).astype(float)
         diagonal = np.arange(d.shape[0])
         d[diagonal, diagonal] = np.inf
         return d

@@ -246,18 +246,22 @@ class SafetyWrapper(ParallelEnv):
         env = self.unwrapped
         gathered = self.route_scene() if self.method == "tables" else None
         scene, raw = gathered if gathered is not None else self.scene()
-        agent_rows = np.array([self.possible_agents.index(a) for a in live])
-        cav_ids = np.asarray(env.cav_ids)[agent_rows]
-        row_of = {int(vid): k for k, vid in enumerate(raw["ids"].tolist())}
-        cav_index = np.array([row_of[int(vid)] for vid in cav_ids.tolist()])
+        # (a few CAVs and vehicles: the bookkeeping on Python ints)
+        agent_rows = [self.possible_agents.index(a) for a in live]
+        cav_ids = [int(env.cav_ids[row]) for row in agent_rows]
+        vehicle_ids = raw["ids"].tolist()
+        row_of = {vid: k for k, vid in enumerate(vehicle_ids)}
+        cav_index = np.array([row_of[vid] for vid in cav_ids], dtype=int)
         observations = env.observe()
-        ids = observations.row_ids[agent_rows]
-        visible = (raw["ids"][None, :, None] == ids[:, None, :]).any(axis=2)  # N_i: the HVs CAV i observes
+        observed = observations.row_ids.tolist()
+        seen_by = [set(observed[row]) for row in agent_rows]  # N_i: the vehicles CAV i observes
+        visible = np.array([[vid in seen for vid in vehicle_ids] for seen in seen_by],
+                           dtype=bool).reshape(len(live), len(vehicle_ids))
         stand_in = self._stand_in(scene, cav_index)
         if self.prior == "attention" and self._attention_fn is not None:
             attention = np.asarray(self._attention_fn(observations.matrices), dtype=float)[agent_rows]
-            order = game_prior(attention, ids, observations.row_distances[agent_rows], cav_ids, self.dis_0,
-                               self.delta_0, self.q_max, tie_break=stand_in).order
+            order = game_prior(attention, observations.row_ids[agent_rows], observations.row_distances[agent_rows],
+                               np.array(cav_ids), self.dis_0, self.delta_0, self.q_max, tie_break=stand_in).order
             used = "attention"
         else:
             order, used = score_order(stand_in), "stand_in"  # = level_rank(cav_ids, time-to-conflict prior)

@@ -116,37 +116,39 @@ def inspect_routes(
     route_cav = scene.route[cav_index]
     s_cav = scene.s[cav_index][:, None, None] + s_rel
 
+    # the pairs that may conflict (a few CAVs and vehicles: on Python ints and floats)
     cav_rows = cav_index.tolist()
     cav_set = set(cav_rows)
     hv_rows = [k for k in range(n) if k not in cav_set]
-    hv_index, others = np.array(hv_rows, dtype=int), np.array(cav_rows + hv_rows, dtype=int)
-    slots = tables.conflict_slots(route_cav[:, None], scene.route[others][None, :])
+    others = cav_rows + hv_rows
+    slots = tables.conflict_slots(route_cav[:, None], scene.route[others][None, :]).tolist()  # (N_cav, N)
     if config.cull:
         # the grid's True cells lie in a box: a pair whose cell ranges over the horizon miss it cannot conflict
         horizon_s = config.horizon * config.dt
-        speed_hv = scene.speed[hv_index]
-        hv_reach = np.minimum(
-            speed_hv * horizon_s + 0.5 * config.idm_accel_bound * horizon_s**2,
-            np.maximum(config.speed_max, speed_hv) * horizon_s,
-        )
-        s0 = scene.s[others]
-        lo, hi = tables.cell(np.stack([s0, s0 + np.concatenate([s_rel[:, :, -1].max(axis=1), hv_reach])]))
-        box = tables.bounds(slots)
-        # (grid 0, never conflicting, has the empty box [0, 0): cells are >= 0 on the road)
-        near = (lo[:n_cav, None] < box[..., 1]) & (hi[:n_cav, None] >= box[..., 0]) & (lo < box[..., 3]) & (
-            hi >= box[..., 2])
+        hv_reach = [min(v * horizon_s + 0.5 * config.idm_accel_bound * horizon_s**2,
+                        max(config.speed_max, v) * horizon_s) for v in scene.speed[hv_rows].tolist()]
+        s0 = scene.s[others].tolist()
+        lo = tables.cell_list(s0)
+        hi = tables.cell_list([x + r for x, r in zip(s0, s_rel[:, :, -1].max(axis=1).tolist() + hv_reach,
+                                                     strict=True)])
+        near = [[tables.may_meet(slot, lo[i], hi[i], lo[j], hi[j]) for j, slot in enumerate(slots[i])]
+                for i in range(n_cav)]
     else:
-        near = np.ones((n_cav, others.size), dtype=bool)
-    near_cav = near[:, :n_cav] & _off_diagonal(n_cav)
-    seen = near[:, n_cav:]
+        near = [[True] * len(others) for _ in range(n_cav)]
     if visible is not None:
-        seen = seen & np.asarray(visible, bool)[:, hv_index]
-    keep = seen.any(axis=0)
-    hv_slots = slots[:, n_cav:][:, keep]
-    hv_index, seen = hv_index[keep], seen[:, keep]
+        visible_rows = np.asarray(visible, bool)[:, hv_rows].tolist()
+        near = [line[:n_cav] + [x and y for x, y in zip(line[n_cav:], seen, strict=True)]
+                for line, seen in zip(near, visible_rows, strict=True)]
+    kept = [h for h in range(len(hv_rows)) if any(line[n_cav + h] for line in near)]  # the HVs some CAV sees
+    hv_index = np.array([hv_rows[h] for h in kept], dtype=int)
+    n_bank = n_cav * n_c  # every predicted trajectory is a row of one bank: CAV i, candidate c is row i * C + c
+    hv_pairs = [[(n_bank + t, slots[i][n_cav + h]) for t, h in enumerate(kept) if near[i][n_cav + h]]
+                for i in range(n_cav)]  # per CAV: (bank row, grid) of the HVs it may meet
+    cav_pairs = [[(j, slots[i][j]) for j in range(n_cav) if near[i][j] and j != i] for i in range(n_cav)]
+    near_cav = np.array([line[:n_cav] for line in near], dtype=bool).reshape(n_cav, n_cav) & _off_diagonal(n_cav)
 
-    # every predicted trajectory is a row of one bank: CAV i under candidate c is row i * C + c, the HVs follow
-    bank_s, bank_route = s_cav.reshape(n_cav * n_c, n_k), route_cav.repeat(n_c)
+    # the HVs follow the CAVs in the bank
+    bank_s, bank_route = s_cav.reshape(n_bank, n_k), route_cav.repeat(n_c)
     if hv_index.size:
         idm, gap, lead = scene.hv_model(hv_index)
         s_hv = scene.s[hv_index][:, None] + rollout_idm(
@@ -156,20 +158,16 @@ def inspect_routes(
         bank_s, bank_route = np.concatenate([bank_s, s_hv]), np.concatenate([bank_route, scene.route[hv_index]])
     cells = tables.cell(bank_s)
 
-    # (N_cav, 2): policy action, full braking (= argmin(candidates, axis=1): the first lowest candidate)
-    usual = np.array([(0, 0 if not c > lowest[0] else lowest[1]) for c in candidates[:, 0].tolist()],
-                     dtype=int).reshape(n_cav, 2)
-    hv_i, hv_j = seen.nonzero()
-    cav_i, cav_j = near_cav.nonzero()
-    lookups = _PairLookups(tables, bank_route, bank_s, cells, config.substeps, n_c, hv_i, n_cav * n_c + hv_j,
-                           hv_slots[hv_i, hv_j], cav_i, (cav_j * n_c)[:, None] + usual[cav_j], slots[cav_i, cav_j])
-    cav_slots = slots[:, :n_cav]
+    # per CAV: policy action, full braking (= argmin(candidates, axis=1): the first lowest candidate)
+    usual = [(0, 0 if not c > lowest[0] else lowest[1]) for c in candidates[:, 0].tolist()]
+    lookups = _PairLookups(tables, bank_route, bank_s, cells, config.substeps, n_c, usual, hv_pairs, cav_pairs)
 
     def extra(i: int, j: int, c: int) -> np.ndarray:
-        flags = tables.in_conflict(cav_slots[i, j], route_cav[i], s_cav[i], route_cav[j], s_cav[j, c][None])
+        flags = tables.in_conflict(slots[i][j], route_cav[i], s_cav[i], route_cav[j], s_cav[j, c][None])
         return _per_step(flags, config.substeps).sum(axis=-1)
 
-    chosen, ci_before, ci_after, rank = decide(candidates, order, near_cav, usual, lookups.conflicts(n_cav, extra),
+    usual_array = np.array(usual, dtype=int).reshape(n_cav, 2)
+    chosen, ci_before, ci_after, rank = decide(candidates, order, near_cav, usual_array, lookups.conflicts(extra),
                                                config.lower_ranked)
     corrected = chosen != 0
     executed = np.where(corrected, candidates[np.arange(n_cav), chosen], actions)
@@ -203,18 +201,17 @@ class _PairLookups:
     """The conflict points of CAV candidates with the HVs and CAV plans they may meet, read from the route grids.
 
     Trajectories are rows of one bank (``bank_route`` (R,), ``bank_s`` (R, K), ``cells = cell(bank_s)``): CAV
-    i under candidate c is row ``i * C + c``. The pairs: CAV ``hv_i[p]`` and the HV of row ``hv_rows[p]``
-    (grid ``hv_slots[p]``), CAV ``cav_i[p]`` and the two usual plans ``plan_rows[p]`` (2,) of another CAV
-    (grid ``cav_slots[p]``).
+    i under candidate c is row ``i * C + c``. ``usual[j]``: the two usual candidates of CAV j (policy action,
+    full braking). The pairs, per CAV i: ``hv_pairs[i]``, the (bank row, grid) of each HV it may meet;
+    ``cav_pairs[i]``, the (j, grid) of each other CAV j it may meet (under j's two usual plans).
     """
 
     def __init__(self, tables: RouteTables, bank_route: np.ndarray, bank_s: np.ndarray, cells: np.ndarray,
-                 substeps: int, n_c: int, hv_i: np.ndarray, hv_rows: np.ndarray, hv_slots: np.ndarray,
-                 cav_i: np.ndarray, plan_rows: np.ndarray, cav_slots: np.ndarray) -> None:
+                 substeps: int, n_c: int, usual: list[tuple[int, int]], hv_pairs: list[list[tuple[int, int]]],
+                 cav_pairs: list[list[tuple[int, int]]]) -> None:
         self.tables, self.bank_route, self.bank_s, self.cells = tables, bank_route, bank_s, cells
-        self.substeps, self.n_c = substeps, n_c
-        self.hv_i, self.hv_rows, self.hv_slots = hv_i, hv_rows, hv_slots
-        self.cav_i, self.plan_rows, self.cav_slots = cav_i, plan_rows, cav_slots
+        self.substeps, self.n_c, self.usual = substeps, n_c, usual
+        self.hv_pairs, self.cav_pairs = hv_pairs, cav_pairs
 
     def points(self, rows_a: np.ndarray, rows_b: np.ndarray, slots: np.ndarray) -> np.ndarray:
         """Conflict points (Q,) (policy steps with a conflict) of trajectory pairs ``(rows_a[q], rows_b[q])``."""
@@ -223,41 +220,60 @@ class _PairLookups:
         flags = self.tables.trajectory_conflicts(self.bank_route, self.bank_s, self.cells, slots, rows_a, rows_b)
         return _per_step(flags, self.substeps).sum(axis=-1)
 
-    def conflicts(self, n_cav: int, extra: Callable[[int, int, int], np.ndarray]) -> CandidateConflicts:
-        """Every CAV's policy action looked up now, the other candidates of a CAV when :func:`decide` asks."""
-        n_hv = self.hv_i.size
-        points = self.points(np.concatenate([self.hv_i, self.cav_i.repeat(2)]) * self.n_c,
-                             np.concatenate([self.hv_rows, self.plan_rows.ravel()]),
-                             np.concatenate([self.hv_slots, self.cav_slots.repeat(2)]))
-        ci_hv = np.bincount(self.hv_i, weights=points[:n_hv], minlength=n_cav).astype(int)[:, None]
-        table = np.zeros((n_cav, 1, n_cav, 2), dtype=int)
-        table[self.cav_i, 0, self.plan_rows[:, 0] // self.n_c] = points[n_hv:].reshape(-1, 2)
+    def conflicts(self, extra: Callable[[int, int, int], np.ndarray]) -> CandidateConflicts:
+        """Every CAV's policy action looked up now (one pass), its other candidates when :func:`decide` asks."""
+        n_cav, n_c = len(self.usual), self.n_c
+        rows_a, rows_b, slots = [], [], []
+        for i in range(n_cav):
+            for row, slot in self.hv_pairs[i]:
+                rows_a.append(i * n_c)
+                rows_b.append(row)
+                slots.append(slot)
+            for j, slot in self.cav_pairs[i]:
+                rows_a += [i * n_c] * 2
+                rows_b += [j * n_c + c for c in self.usual[j]]
+                slots += [slot] * 2
+        points = iter(self.points(np.array(rows_a, dtype=int), np.array(rows_b, dtype=int),
+                                  np.array(slots, dtype=int)).tolist())
+        ci_hv, table = [0] * n_cav, [[[0, 0] for _ in range(n_cav)] for _ in range(n_cav)]
+        for i in range(n_cav):  # in the order of the pass
+            ci_hv[i] = sum(next(points) for _ in self.hv_pairs[i])
+            for j, _ in self.cav_pairs[i]:
+                table[i][j] = [next(points), next(points)]
         return _LazyConflicts(ci_hv, table, extra, self)
 
-    def full(self, i: int, n_cav: int) -> tuple[np.ndarray, np.ndarray]:
+    def full(self, i: int) -> tuple[np.ndarray, np.ndarray]:
         """(C,) conflict points of CAV i's candidates with its HVs and (C, N_cav, 2) with the CAVs' usual plans."""
-        n_c = self.n_c
-        mine_hv, mine_cav = self.hv_i == i, self.cav_i == i
-        hv_rows, plan_rows = self.hv_rows[mine_hv], self.plan_rows[mine_cav]  # (H,), (J, 2)
+        n_c, n_cav = self.n_c, len(self.usual)
+        hv, cav = self.hv_pairs[i], self.cav_pairs[i]
         rows = i * n_c + np.arange(n_c)
-        n_hv, n_plans = hv_rows.size, plan_rows.shape[0]
+        n_hv, n_plans = len(hv), len(cav)
+        hv_rows = np.array([row for row, _ in hv], dtype=int)
+        plan_rows = np.array([[j * n_c + c for c in self.usual[j]] for j, _ in cav], dtype=int).reshape(n_plans, 2)
         points = self.points(
             np.concatenate([np.tile(rows, n_hv), np.tile(np.repeat(rows, 2), n_plans)]),
             np.concatenate([np.repeat(hv_rows, n_c), np.repeat(plan_rows, n_c, axis=0).ravel()]),
-            np.concatenate([np.repeat(self.hv_slots[mine_hv], n_c), np.repeat(self.cav_slots[mine_cav], 2 * n_c)]),
+            np.concatenate([np.repeat([slot for _, slot in hv], n_c),
+                            np.repeat([slot for _, slot in cav], 2 * n_c)]).astype(int),
         )
         table = np.zeros((n_c, n_cav, 2), dtype=int)
-        table[:, plan_rows[:, 0] // n_c] = points[n_hv * n_c :].reshape(n_plans, n_c, 2).transpose(1, 0, 2)
+        table[:, [j for j, _ in cav]] = points[n_hv * n_c :].reshape(n_plans, n_c, 2).transpose(1, 0, 2)
         return points[: n_hv * n_c].reshape(n_hv, n_c).sum(axis=0), table
 
 
 class _LazyConflicts(CandidateConflicts):
-    """:class:`CandidateConflicts` with the policy actions looked up and the other candidates on demand."""
+    """:class:`CandidateConflicts` with the policy actions looked up (Python ints), the other candidates on demand.
 
-    def __init__(self, ci_hv: np.ndarray, table: np.ndarray, extra: Callable[[int, int, int], np.ndarray],
+    ``ci_hv[i]``: CAV i's policy action's conflict points with its HVs; ``table[i][j]``: with CAV j's two usual plans.
+    """
+
+    def __init__(self, ci_hv: list[int], table: list[list[list[int]]], extra: Callable[[int, int, int], np.ndarray],
                  lookups: _PairLookups) -> None:
-        super().__init__(ci_hv, table, extra)
+        self.ci_hv, self.table, self.extra = ci_hv, table, extra
         self.lookups = lookups
 
+    def first(self, i: int) -> tuple[int, list[list[int]]]:
+        return self.ci_hv[i], self.table[i]
+
     def full(self, i: int) -> tuple[np.ndarray, np.ndarray]:
-        return self.lookups.full(i, self.ci_hv.shape[0])
+        return self.lookups.full(i)

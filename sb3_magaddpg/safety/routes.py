@@ -97,6 +97,11 @@ class _FlatStore:
         return len(self._rows) - 1
 
     @property
+    def rows(self) -> list[tuple[int, int, int, int, int]]:
+        """Per stored grid (id 0 = the fill): base offset, first cell on a, first cell on b, rows, cols (ints)."""
+        return self._rows
+
+    @property
     def box(self) -> np.ndarray:
         """(grids, 4) int: the cell ranges ``[a0, a1), [b0, b1)`` of each stored grid (empty for id 0)."""
         if self._dirty:
@@ -236,6 +241,11 @@ class RouteTables:
         """Cell index of arc lengths ``s`` (nearest cell; clamping is left to the grids' bounds)."""
         return np.rint((np.asarray(s, dtype=float) - S_MIN) / self.resolution).astype(np.int64)
 
+    def cell_list(self, s: list[float]) -> list[int]:
+        """:meth:`cell` on Python floats (``round`` rounds half to even, as ``np.rint``), for a few arc lengths."""
+        resolution = self.resolution
+        return [round((x - S_MIN) / resolution) for x in s]
+
     def positions(self, route: np.ndarray, s: np.ndarray) -> np.ndarray:
         """Positions (N, ..., 2) at arc lengths ``s`` (N, ...) along routes ``route`` (N,), linear between cells."""
         route = np.asarray(route, dtype=np.int64)
@@ -317,6 +327,15 @@ class RouteTables:
         """(..., 4) cell ranges ``[a0, a1), [b0, b1)`` of the True cells of grids ``slots`` (empty for 0)."""
         return self.conflicts.box[slots]
 
+    def may_meet(self, slot: int, a_lo: int, a_hi: int, b_lo: int, b_hi: int) -> bool:
+        """Whether cells ``a_lo..a_hi`` on route a and ``b_lo..b_hi`` on route b reach the box of grid ``slot``.
+
+        On Python ints (for a few pairs); ``False`` proves the pair never conflicts there (grid 0, never
+        conflicting, has the empty box ``[0, 0)``: cells are >= 0 on the road).
+        """
+        _, lo_a, lo_b, rows, cols = self.conflicts.rows[slot]
+        return a_lo < lo_a + rows and a_hi >= lo_a and b_lo < lo_b + cols and b_hi >= lo_b
+
     # -- the stand-in prior's conflict zones --------------------------------------------------------
     def zone_distance(self, route: np.ndarray, s: np.ndarray) -> np.ndarray:
         """(N, N) distance along route i from ``s_i`` to its first conflict zone with route j's path ahead.
@@ -332,7 +351,7 @@ class RouteTables:
                 self._build_zone(ra, rb)
             slots = self._zone_slot[route[:, None], route[None, :]]
         if route.shape[0] <= ZONE_SCALAR_LIMIT:
-            cells = [round((x - S_MIN) / self.resolution) for x in np.asarray(s, dtype=float).tolist()]  # = cell()
+            cells = self.cell_list(np.asarray(s, dtype=float).tolist())
             table = self.zones.lookup_table(slots.tolist(), cells, cells)
             for k, line in enumerate(table):
                 line[k] = math.inf

@@ -98,3 +98,20 @@ def test_grids_are_built_lazily_and_shared():
     assert not tables.in_conflict(slot, a, 50.0 - 1.25 - 2.63, b, 50.0 - 1.25 - 2.63)
     assert tables.in_conflict(slot, a, 50.0 - 1.25 - 2.6, b, 50.0 - 1.25 - 2.6)
     assert route_tables() is route_tables()
+
+
+def test_positions_on_python_floats_equal_the_array_interpolation(monkeypatch):
+    import sb3_magaddpg.safety.routes as routes_module
+
+    tables = RouteTables()
+    arc = ((1.0, 0.0, 0.0, 20.0, 1.0, 0.0, 0.5 * np.pi * 20.0),)  # a quarter circle of radius 20 m
+    straight = ((0.0, 0.0, -50.0, 0.0, 1.0, 0.0, 100.0),)
+    ids = np.array([tables.route_id(arc), tables.route_id(straight)])
+    rng = np.random.default_rng(0)
+    for shape in [(2,), (2, 3), (2, 5, 2)]:
+        route = rng.choice(ids, shape[0])
+        s = rng.uniform(-30.0, 200.0, shape)  # before the first cell, along, and past the routes' ends
+        small = tables.positions(route, s)
+        with monkeypatch.context() as patch:
+            patch.setattr(routes_module, "POSITIONS_SCALAR_LIMIT", 0)
+            np.testing.assert_array_equal(small, tables.positions(route, s))

@@ -35,6 +35,7 @@ S_MIN = -25.0  # [m] first cell of every route (HVs may reverse a little past th
 EXTRA = 60.0  # [m] cells past the route's end (the prediction look-ahead plus slack)
 BLOCK = 64  # cells per block of the block-wise grid construction
 ZONE_SCALAR_LIMIT = 5  # up to this many vehicles, zone_distance looks up on Python ints (numpy's per-call overhead)
+POSITIONS_SCALAR_LIMIT = 24  # up to this many points, positions interpolates on Python floats (the same reason)
 LaneRow = tuple[float, ...]  # (kind, x0 | cx, y0 | cy, ux | radius, uy | direction, start_phase, length)
 _STRAIGHT, _CIRCULAR = 0.0, 1.0
 
@@ -203,6 +204,10 @@ class RouteTables:
         self._steps = np.zeros((0, 2))  # from each centre to the next
         self._base = np.zeros(0, dtype=np.int64)
         self._last = np.zeros(0, dtype=np.int64)  # per route: its last cell but one (cells - 2)
+        self._segments = np.zeros((0, 4))  # per cell centre: the centre and the step to the next, (x, y, dx, dy)
+        self._segment_list: list[list[float]] = []  # (the same, and _base, _last, as Python lists)
+        self._base_list: list[int] = []
+        self._last_list: list[int] = []
         self._quarter = np.array([length / 4.0, -length / 4.0])  # the footprint circles' offsets
         self._circles: list[np.ndarray] = []
         self.band = resolution + 1e-6  # |change of the distance| when both arc lengths move by <= resolution / 2
@@ -228,6 +233,9 @@ class RouteTables:
             self._last = np.append(self._last, n - 2)
             self._points = np.concatenate([self._points, self._centres[-1][:, 0]])
             self._steps = np.diff(self._points, axis=0, append=self._points[-1:])  # point k + 1 - point k
+            self._segments = np.concatenate([self._points, self._steps], axis=1)
+            self._segment_list, self._base_list, self._last_list = (
+                self._segments.tolist(), self._base.tolist(), self._last.tolist())
             self._circles.append(route_xy(rows, s[:, None] + np.array([quarter, -quarter])))
             size = len(self.rows)
             for name in ("_conflict_slot", "_zone_slot"):
@@ -250,12 +258,35 @@ class RouteTables:
         """Positions (N, ..., 2) at arc lengths ``s`` (N, ...) along routes ``route`` (N,), linear between cells."""
         route = np.asarray(route, dtype=np.int64)
         s = np.asarray(s, dtype=float)
+        if 0 < s.size <= POSITIONS_SCALAR_LIMIT and route.shape == s.shape[:1]:
+            try:
+                return self._positions_floats(route, s)
+            except (ValueError, OverflowError):  # a non-finite arc length: numpy's result
+                pass
         shape = (-1,) + (1,) * (s.ndim - 1)
         u = (s - S_MIN) / self.resolution
-        k = np.minimum(np.maximum(np.floor(u), 0), self._last[route].reshape(shape)).astype(np.int64)
-        index = self._base[route].reshape(shape) + k
-        p0 = self._points[index]
-        return p0 + (u - k)[..., None] * self._steps[index]
+        # the segment floor(u), clamped to [0, last]: truncation equals floor for u >= 0, both clamp to 0 below
+        k = np.minimum(np.maximum(u.astype(np.int64), 0), self._last[route].reshape(shape))
+        segment = self._segments[self._base[route].reshape(shape) + k]  # (..., 4): start point, step
+        return segment[..., :2] + (u - k)[..., None] * segment[..., 2:]
+
+    def _positions_floats(self, route: np.ndarray, s: np.ndarray) -> np.ndarray:
+        """:meth:`positions` on Python floats, for a few points: the same operations, point by point."""
+        segments, base, last, resolution = self._segment_list, self._base_list, self._last_list, self.resolution
+        out = []
+        for rid, line in zip(route.tolist(), s.reshape(s.shape[0], -1).tolist(), strict=True):
+            first, final = base[rid], last[rid]
+            for x in line:
+                u = (x - S_MIN) / resolution
+                k = int(u)
+                if k < 0:
+                    k = 0
+                if k > final:
+                    k = final
+                x0, y0, dx, dy = segments[first + k]
+                t = u - k
+                out.append((x0 + t * dx, y0 + t * dy))
+        return np.array(out, dtype=float).reshape(*s.shape, 2)
 
     # -- conflict grids -----------------------------------------------------------------------------
     def conflict_slots(self, route_a: np.ndarray, route_b: np.ndarray) -> np.ndarray:
@@ -311,15 +342,18 @@ class RouteTables:
         check = value == 2
         if np.count_nonzero(check):
             q, k = check.nonzero()
-            a, b = rows_a[q], rows_b[q]
-            flags[q, k] = self._exact(route[a], s[a, k], route[b], s[b, k])
+            ab, kk = np.concatenate([rows_a[q], rows_b[q]]), np.concatenate([k, k])
+            flags[q, k] = self._exact_pairs(route[ab], s[ab, kk])
         return flags
 
     def _exact(self, route_a: np.ndarray, s_a: np.ndarray, route_b: np.ndarray, s_b: np.ndarray) -> np.ndarray:
         """The two-circle test (m,) on positions interpolated between cells, for m pairs of vehicles."""
-        m = s_a.shape[0]
-        points = self.positions(np.concatenate([route_a, route_b]),
-                                np.concatenate([s_a, s_b])[:, None] + self._quarter)  # (2m, 2, 2)
+        return self._exact_pairs(np.concatenate([route_a, route_b]), np.concatenate([s_a, s_b]))
+
+    def _exact_pairs(self, route: np.ndarray, s: np.ndarray) -> np.ndarray:
+        """:meth:`_exact` of the m pairs ``(k, m + k)`` of vehicles on routes ``route`` (2m,) at ``s`` (2m,)."""
+        m = s.shape[0] // 2
+        points = self.positions(route, s[:, None] + self._quarter)  # (2m, 2, 2)
         diff = points[:m, :, None, :] - points[m:, None, :, :]
         return np.einsum("mijk,mijk->mij", diff, diff).min(axis=(1, 2)) < self.threshold**2
 

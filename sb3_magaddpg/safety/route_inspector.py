@@ -13,6 +13,11 @@ each HV kept by the cull) is a row of one bank; the pairs left by the cull are l
 for every CAV's policy action (candidate 0), and the other candidates of a CAV only when ``decide``
 finds conflict points under its policy action (the only CAVs whose other candidates it reads). The
 result equals the all-pairs, all-candidates computation (``tests/test_inspector_reference.py``).
+
+The scenes are small (4 CAVs, ~10 other vehicles), so what is per pair or per vehicle (the cull's
+box test, the pair lists, the policy actions' conflict points) runs on Python ints and floats: at
+these sizes numpy's per-call overhead (~1 us a call) costs more than the arithmetic. What is per
+sample (rollouts, cells, grid lookups, the exact checks) stays on arrays.
 """
 
 from __future__ import annotations

@@ -15,7 +15,7 @@ Cells whose ``results/<cell>/summary.json`` exists are skipped (``--force`` redo
 grid resumes; a cell whose training finished (a model of ``num_timesteps >= budget``) resumes at its evaluation.
 ``--jobs 2`` runs two cells at once (one per core; each trains with one torch thread). A cell in progress holds
 ``runs/grid/<cell>/RUNNING`` (the pid of its owner): grid processes started side by side share the cells, each
-waiting for cells another live process holds.
+skipping the cells another live process holds (and those another process filed meanwhile).
 
     python experiments/grid.py --algos maddpg attention_maddpg magaddpg --scenarios heterogeneous --seeds 0 1 2
     python experiments/grid.py --dry-run ...     # print the commands only
@@ -254,18 +254,13 @@ def main(argv: list[str] | None = None) -> None:
     pending, guard = list(todo), threading.Lock()
 
     def next_cell() -> Cell | None:
-        """The first pending cell this process can take; waits while other processes hold the rest."""
-        while True:
-            with guard:
-                for cell in list(pending):
-                    if not args.force and (cell.results_dir / "summary.json").exists():
-                        pending.remove(cell)  # another process filed it meanwhile
-                    elif acquire(cell):
-                        pending.remove(cell)
-                        return cell
-                if not pending:
-                    return None
-            time.sleep(30)  # every pending cell is held by another live process
+        """The first pending cell this process can take; ``None`` when the rest are done or held by others."""
+        with guard:
+            for cell in list(pending):
+                pending.remove(cell)
+                if (args.force or not (cell.results_dir / "summary.json").exists()) and acquire(cell):
+                    return cell
+            return None
 
     def worker() -> None:
         while (cell := next_cell()) is not None:

@@ -277,3 +277,18 @@ def test_tables_replace_only_the_marked_part_of_a_document(tmp_path: Path, capsy
     with pytest.raises(SystemExit, match="without a following"):
         train_cli.main(argv)
     capsys.readouterr()
+
+
+def test_ablation_folders_are_their_own_columns(tmp_path: Path) -> None:
+    results = tmp_path / "results"
+    assert parse_run_name("magaddpg_heterogeneous_seed2_no_inspector") == ("magaddpg+no_inspector", "heterogeneous", 2)
+    for seed, value in enumerate((0.06, 0.09, 0.14)):
+        write_run(results, f"magaddpg_heterogeneous_seed{seed}_no_inspector", success_rate=value)
+    write_run(results, "magaddpg_heterogeneous_seed0", success_rate=0.74, safety=True)
+    runs = collect_runs(results)
+    assert [run.seed for run in runs[("magaddpg+no_inspector", "heterogeneous")]] == [0, 1, 2]
+    table = markdown_table(runs, "success_rate", resamples=500)
+    header = table.splitlines()[2]
+    assert "| MA-GA-DDPG | MA-GA-DDPG (paper) |" in header
+    assert "MA-GA-DDPG without the inspector |" in header and "without the inspector (paper)" not in header
+    assert "0.74 (n=1, no interval)" in table and "0.10 [" in table

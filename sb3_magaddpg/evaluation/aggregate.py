@@ -36,9 +36,14 @@ SCENARIOS: dict[str, str] = {
     "threelane": "Three-lane (heterogeneous HVs)",
 }
 ONE_LANE = ("cavonly", "homogeneous", "heterogeneous")
+VARIANTS: dict[str, str] = {  # ablations: ``<algo>_<scenario>_seed<k>_<variant>``, their own columns
+    "no_inspector": "without the inspector",
+    "with_inspector": "with the inspector at evaluation",
+}
 
 _SCENARIO_PATTERN = "|".join(SCENARIOS)
-GRID_NAME = re.compile(rf"^({'|'.join(ALGOS)})_({_SCENARIO_PATTERN})_seed(\d+)$", re.IGNORECASE)
+GRID_NAME = re.compile(rf"^({'|'.join(ALGOS)})_({_SCENARIO_PATTERN})_seed(\d+)(?:_({'|'.join(VARIANTS)}))?$",
+                       re.IGNORECASE)
 REFERENCE_NAME = re.compile(rf"^({'|'.join(REFERENCES)})_({_SCENARIO_PATTERN})$", re.IGNORECASE)
 
 
@@ -140,11 +145,24 @@ def bootstrap_ci(values: Sequence[float], confidence: float = 0.95, resamples: i
 
 
 def parse_run_name(name: str) -> tuple[str, str, int] | None:
-    """``(algo, scenario, seed)`` of a grid folder name ``<algo>_<scenario>_seed<k>``; ``None`` for other names."""
+    """``(column, scenario, seed)`` of a grid folder name ``<algo>_<scenario>_seed<k>``; ``None`` for other names.
+
+    The column is the algorithm, or ``<algo>+<variant>`` for an ablation folder ``..._seed<k>_<variant>``
+    (``variant`` in :data:`VARIANTS`).
+    """
     match = GRID_NAME.match(name)
     if match is None:
         return None
-    return match.group(1).lower(), match.group(2).lower(), int(match.group(3))
+    column = match.group(1).lower() + (f"+{match.group(4).lower()}" if match.group(4) else "")
+    return column, match.group(2).lower(), int(match.group(3))
+
+
+def column_name(column: str) -> str:
+    """The display name of a column: an algorithm, an ablation of one (``algo+variant``) or a reference."""
+    algo, _, variant = column.partition("+")
+    if variant:
+        return f"{ALGOS[algo]} {VARIANTS[variant]}"
+    return ALGOS.get(column) or REFERENCES[column]
 
 
 def parse_reference_name(name: str) -> tuple[str, str] | None:
@@ -249,7 +267,8 @@ def format_paper(value: float | None) -> str:
 
 def _columns(runs: dict[tuple[str, str], list[Run]]) -> list[str]:
     present = {column for column, _ in runs}
-    return [*ALGOS, *(reference for reference in REFERENCES if reference in present)]
+    ablations = [f"{algo}+{variant}" for algo in ALGOS for variant in VARIANTS if f"{algo}+{variant}" in present]
+    return [*ALGOS, *ablations, *(reference for reference in REFERENCES if reference in present)]
 
 
 def markdown_table(runs: dict[tuple[str, str], list[Run]], metric: str, confidence: float = 0.95,
@@ -258,7 +277,7 @@ def markdown_table(runs: dict[tuple[str, str], list[Run]], metric: str, confiden
     cells = build_table(runs, metric, confidence, resamples, seed)
     header, keys = ["scenario"], []
     for column in _columns(runs):
-        header.append(ALGOS.get(column) or f"{REFERENCES[column]}, n=1")
+        header.append(f"{REFERENCES[column]}, n=1" if column in REFERENCES else column_name(column))
         keys.append((column, False))
         if any(key[0] == metric and key[1] == column for key in PAPER):
             header.append(f"{ALGOS[column]} (paper)")
@@ -279,7 +298,7 @@ def markdown_table(runs: dict[tuple[str, str], list[Run]], metric: str, confiden
 def sources_footer(runs: dict[tuple[str, str], list[Run]]) -> str:
     """Per cell, the commits its summaries came from (with the seeds of each) and the safety switch."""
     lines = ["## Sources", "", "Commits of the evaluations (`commit` of each `summary.json`), per cell:", ""]
-    order = {column: i for i, column in enumerate([*ALGOS, *REFERENCES])}
+    order = {column: i for i, column in enumerate(_columns(runs))}
     scenarios = list(SCENARIOS)
     for column, scenario in sorted(runs, key=lambda key: (order[key[0]], scenarios.index(key[1]))):
         by_commit: dict[str, list[str]] = {}
@@ -288,7 +307,7 @@ def sources_footer(runs: dict[tuple[str, str], list[Run]]) -> str:
             by_commit.setdefault(str(run.summary.get("commit", "unknown")), []).append(label)
         commits = "; ".join(f"`{commit}` ({', '.join(labels)})" for commit, labels in by_commit.items())
         safety = sorted({str(bool(run.summary.get("safety", False))).lower() for run in runs[(column, scenario)]})
-        name = ALGOS.get(column) or REFERENCES[column]
+        name = column_name(column)
         lines.append(f"- {name} / {SCENARIOS[scenario]}: {commits}; safety {'/'.join(safety)}")
     return "\n".join(lines)
 
@@ -357,7 +376,7 @@ def aggregate(argv: list[str]) -> str:
     runs = collect_runs(args.results, args.glob, notes)
     for note in notes:
         print(note, file=sys.stderr)
-    if not any(column in ALGOS for column, _ in runs):
+    if not any(column.partition("+")[0] in ALGOS for column, _ in runs):
         raise ValueError(f"no grid runs found in {args.results} (glob {args.glob!r}): expected folders "
                          f"<algo>_<scenario>_seed<k>/summary.json, algo in {', '.join(ALGOS)}, scenario in "
                          f"{', '.join(SCENARIOS)}")

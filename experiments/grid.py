@@ -28,7 +28,6 @@ import csv
 import gzip
 import json
 import os
-import re
 import shutil
 import subprocess
 import sys
@@ -39,6 +38,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from sb3_magaddpg.evaluation.aggregate import parse_run_name
 from sb3_magaddpg.evaluation.cli import current_commit
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -210,11 +210,12 @@ def run_cell(cell: Cell, episodes: int) -> dict:
 def parse_cell(name: str, budget: int, config: str, hyperparams: list[str],
                parser: argparse.ArgumentParser) -> Cell:
     """``<algo>_<scenario>_seed<k>`` as a :class:`Cell`; a parser error naming the cell if it is not one."""
-    match = re.fullmatch(rf"({'|'.join(ALGOS)})_({'|'.join(SCENARIO_IDS)})_seed(\d+)", name)
-    if match is None:
+    parsed = parse_run_name(name)
+    if parsed is None or "+" in parsed[0]:  # "+": an ablation folder name, not a cell to train
         parser.error(f"bad cell {name!r}: expected <algo>_<scenario>_seed<k>, algo in {', '.join(ALGOS)}, "
                      f"scenario in {', '.join(SCENARIO_IDS)}")
-    return Cell(match[1], match[2], int(match[3]), budget, config, hyperparams)
+    algo, scenario, seed = parsed
+    return Cell(algo, scenario, seed, budget, config, hyperparams)
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -91,9 +91,48 @@ def cost(steps: int, traffic: str, seed: int, warmup: int = 200) -> None:
           f"tables {med['tables']:.2f} ms = {100 * med['tables'] / med['env']:.0f} % of an env step (issue: <= 25 %)")
 
 
+def overhead(steps: int, traffic: str, seed: int, warmup: int = 200) -> dict[str, float]:
+    """Part (c): a step of the wrapped env against a step of the plain env, on the same states.
+
+    The wrapper monitors (``inspector=False``): it does all its work (scene, prior, Algorithm 2 with its
+    corrections) but executes the policy's actions, so both envs, reset with the same seeds and fed the
+    same actions, drive through the same states (checked after every step). The two are timed side by
+    side in alternating order. Work the wrapper and the env share (the lane projections of the HVs'
+    leader search, computed once per state) is counted once, as it is in a run.
+    """
+    plain = make_parallel_env(traffic=traffic)
+    wrapped = make_parallel_env(traffic=traffic, safety=True, safety_inspector=False)
+    episode = seed
+    for env in (plain, wrapped):
+        env.reset(seed=episode)
+    rng = np.random.default_rng(seed)
+    times: dict[str, list[float]] = {"plain": [], "wrapped": []}
+    for n in range(steps + warmup):
+        if not plain.agents:
+            episode += 1
+            for env in (plain, wrapped):
+                env.reset(seed=episode)
+        actions = {a: rng.uniform(-1.0, 1.0, 1).astype(np.float32) for a in plain.agents}
+        for name in (("plain", "wrapped") if n % 2 else ("wrapped", "plain")):
+            env = plain if name == "plain" else wrapped
+            t0 = time.perf_counter()
+            env.step(actions)
+            if n >= warmup:
+                times[name].append(time.perf_counter() - t0)
+        here = [tuple(v.position) for v in plain.unwrapped.road.vehicles]
+        if here != [tuple(v.position) for v in wrapped.unwrapped.road.vehicles]:
+            raise RuntimeError(f"overhead: the wrapped env left the plain env's trajectory at step {n}")
+    plain_ms = 1e3 * float(np.median(times["plain"]))
+    extra_ms = 1e3 * float(np.median(np.subtract(times["wrapped"], times["plain"])))
+    print(f"(c) {traffic}, {steps} steps after {warmup} warm-up, same states: plain step {plain_ms:.2f} ms, "
+          f"wrapped step {1e3 * float(np.median(times['wrapped'])):.2f} ms; the wrapper adds {extra_ms:.2f} ms "
+          f"(median of the per-state differences) = {100 * extra_ms / plain_ms:.0f} % of a step (issue: <= 25 %)")
+    return {"plain_ms": plain_ms, "extra_ms": extra_ms, "share": extra_ms / plain_ms}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--part", choices=("all", "collisions", "cost"), default="all")
+    parser.add_argument("--part", choices=("all", "collisions", "cost", "overhead"), default="all")
     parser.add_argument("--episodes", type=int, default=40)
     parser.add_argument("--steps", type=int, default=600, help="timed steps of part (b)")
     parser.add_argument("--seed", type=int, default=1000)
@@ -107,6 +146,8 @@ def main() -> None:
         collisions(args.episodes, "cav_only", args.seed, **kwargs)
     if args.part in ("all", "cost"):
         cost(args.steps, "heterogeneous", args.seed)
+    if args.part in ("all", "overhead"):
+        overhead(args.steps, "heterogeneous", args.seed)
 
 
 if __name__ == "__main__":

@@ -138,8 +138,11 @@ def heading_at(lane: AbstractLane, s: float) -> float:
     return float(lane.heading_at(s))
 
 
-def distance_with_heading(lane: AbstractLane, x: float, y: float, heading: float) -> float:
-    """``lane.distance_with_heading((x, y), heading)`` (heading weight 1) as a float."""
+def lane_fit(lane: AbstractLane, x: float, y: float, heading: float) -> tuple[float, float]:
+    """``lane.distance_with_heading((x, y), heading)`` (heading weight 1) and the longitudinal coordinate s.
+
+    s is ``local_xy(lane, x, y)[0]`` (the same floats): the current lane's choice yields it for free.
+    """
     f = getattr(lane, "_scalar_frame", None) or lane_frame(lane)
     if f[0] == _STRAIGHT:
         dx, dy = x - f[1], y - f[2]
@@ -151,9 +154,15 @@ def distance_with_heading(lane: AbstractLane, x: float, y: float, heading: float
         s, r = f[4] * (phi - f[5]) * f[3], f[4] * (f[3] - math.sqrt(dx * dx + dy * dy))
         lane_heading = f[4] * s / f[3] + f[5] + math.pi / 2 * f[4]
     else:
-        return float(lane.distance_with_heading(np.array([x, y]), heading))
+        point = np.array([x, y])
+        return float(lane.distance_with_heading(point, heading)), float(lane.local_coordinates(point)[0])
     length = f[6]
-    return abs(r) + max(s - length, 0.0) + max(-s, 0.0) + abs(wrap_to_pi(heading - lane_heading))
+    return abs(r) + max(s - length, 0.0) + max(-s, 0.0) + abs(wrap_to_pi(heading - lane_heading)), s
+
+
+def distance_with_heading(lane: AbstractLane, x: float, y: float, heading: float) -> float:
+    """``lane.distance_with_heading((x, y), heading)`` (heading weight 1) as a float."""
+    return lane_fit(lane, x, y, heading)[0]
 
 
 def point_at(lane: AbstractLane, s: float) -> tuple[float, float, float]:

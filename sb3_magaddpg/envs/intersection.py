@@ -283,6 +283,7 @@ class CAVIntersectionEnv(AbstractEnv):
         frames = self.config["simulation_frequency"] // self.config["policy_frequency"]
         if action is not None:
             self.action_type.act(action)
+        self.road.validate()  # the caches of this state may have been built between two decisions
         for frame in range(frames):
             self.road.act()
             self.road.step(1 / self.config["simulation_frequency"])

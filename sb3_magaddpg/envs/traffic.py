@@ -97,7 +97,7 @@ class IntersectionRoad(Road):
 
     # -- per-frame cache of positions ------------------------------------------------------------
     def invalidate(self) -> None:
-        """Drop the cached positions and lane projections: call it after adding or removing vehicles."""
+        """Drop the cached positions and lane projections: call it after adding, removing or moving vehicles."""
         self._positions = None
         self._projections = {}
 
@@ -130,8 +130,22 @@ class IntersectionRoad(Road):
             self._projections[lane_index] = projection
         return projection
 
+    def validate(self) -> None:
+        """Drop the caches if the vehicle list changed or a vehicle moved since they were built.
+
+        ``step`` drops them after moving the vehicles, so within a frame loop they stay valid; the env
+        calls this once per decision, before its first frame, for whatever ran in between (the caches
+        built there for the same state, the safety inspector's leader searches, are then reused).
+        """
+        if self._positions is None:
+            return
+        vehicles, cached, index = self.vehicles, self._positions_list, self._index
+        if len(cached) != len(vehicles) or any(
+                index.get(id(vehicle)) != k or cached[k] != vehicle.position.tolist()
+                for k, vehicle in enumerate(vehicles)):
+            self.invalidate()
+
     def act(self) -> None:
-        self.invalidate()
         for vehicle in self.vehicles:
             vehicle.act()
 

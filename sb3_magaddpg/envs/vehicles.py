@@ -20,8 +20,8 @@ from highway_env.vehicle.kinematics import Vehicle
 
 from sb3_magaddpg.envs.config import DRIVER_STYLES
 from sb3_magaddpg.envs.geometry import (
-    distance_with_heading,
     heading_at,
+    lane_fit,
     local_xy,
     polygons_intersecting,
     rectangle_corners,
@@ -40,6 +40,7 @@ class RouteTrackingMixin:
     """
 
     vehicle_id: int = -1
+    lane_position: tuple | None = None
     _candidates_key: tuple | None = None
     _candidates: list = []
 
@@ -65,12 +66,13 @@ class RouteTrackingMixin:
         if not road:
             return
         x, y, heading = float(self.position[0]), float(self.position[1]), self.heading
-        best, best_lane, best_distance = self.lane_index, self.lane, math.inf
+        best, best_lane, best_distance, best_s = self.lane_index, self.lane, math.inf, None
         for index, lane in self._lane_candidates():
-            distance = distance_with_heading(lane, x, y, heading)
+            distance, s = lane_fit(lane, x, y, heading)
             if distance < best_distance:
-                best, best_lane, best_distance = index, lane, distance
+                best, best_lane, best_distance, best_s = index, lane, distance, s
         self.lane_index, self.lane = best, best_lane
+        self.lane_position = (best_lane, x, y, best_s)  # s on the lane at (x, y), read by lane_coordinate
         if road.record_history:
             self.history.appendleft(self.create_from(self))
 
@@ -124,6 +126,19 @@ class RouteTrackingMixin:
         slip_angle = math.asin(_clip(self.LENGTH / 2 / speed * heading_rate, -1.0, 1.0))
         steering = math.atan(2 * math.tan(slip_angle))
         return _clip(steering, -self.MAX_STEERING_ANGLE, self.MAX_STEERING_ANGLE)
+
+    def lane_coordinate(self) -> float:
+        """The longitudinal coordinate on the current lane, ``local_xy(self.lane, *position)[0]``.
+
+        Kept from the lane choice of the last state update while the vehicle is where it was then.
+        """
+        x, y = self.position.tolist()
+        cached = self.lane_position
+        if cached is not None and cached[0] is self.lane and cached[1] == x and cached[2] == y:
+            s = cached[3]
+            if s is not None:
+                return s
+        return local_xy(self.lane, x, y)[0]
 
     def lane_distance_to(self, other: Any, lane: Any = None) -> float:
         """Signed distance to ``other`` along ``lane`` (the own lane by default)."""

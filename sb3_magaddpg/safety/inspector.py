@@ -36,7 +36,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Literal, NamedTuple
+from typing import Literal
 
 import numpy as np
 
@@ -163,7 +163,7 @@ class InspectorConfig:
         return lo + (np.asarray(action, dtype=float) + 1.0) * (hi - lo) / 2.0
 
 
-class InspectionResult(NamedTuple):
+class InspectionResult:
     """What the inspector decided, per CAV (all arrays in the order of the input ``actions``).
 
     :param actions: (N_cav,) executed actions a* (the policy's action where not corrected)
@@ -171,15 +171,28 @@ class InspectionResult(NamedTuple):
     :param rank: (N_cav,) priority rank, 0 = highest (inspected first)
     :param ci_before: (N_cav,) CI_i under the policy's action
     :param ci_after: (N_cav,) CI_i under the executed action
-    :param plans: (N_cav, T, 2) planned centre positions at the end of each policy step under a*
+    :param plans: (N_cav, T, 2) planned centre positions at the end of each policy step under a*, or a
+        function returning them (computed on first access: the wrapper itself never reads them)
     """
 
-    actions: np.ndarray
-    corrected: np.ndarray
-    rank: np.ndarray
-    ci_before: np.ndarray
-    ci_after: np.ndarray
-    plans: np.ndarray
+    __slots__ = ("_plans", "actions", "ci_after", "ci_before", "corrected", "rank")
+
+    def __init__(self, actions: np.ndarray, corrected: np.ndarray, rank: np.ndarray, ci_before: np.ndarray,
+                 ci_after: np.ndarray, plans: np.ndarray | Callable[[], np.ndarray]) -> None:
+        self.actions, self.corrected, self.rank = actions, corrected, rank
+        self.ci_before, self.ci_after = ci_before, ci_after
+        self._plans = plans
+
+    @property
+    def plans(self) -> np.ndarray:
+        """(N_cav, T, 2) planned centre positions at the end of each policy step under a*."""
+        if callable(self._plans):
+            self._plans = self._plans()
+        return self._plans
+
+    def __repr__(self) -> str:
+        return (f"InspectionResult(actions={self.actions!r}, corrected={self.corrected!r}, rank={self.rank!r}, "
+                f"ci_before={self.ci_before!r}, ci_after={self.ci_after!r})")
 
 
 def predict_cav_circles(

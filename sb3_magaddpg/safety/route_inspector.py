@@ -176,10 +176,9 @@ def inspect_routes(
                                                config.lower_ranked)
     corrected = chosen != 0
     executed = np.where(corrected, candidates[np.arange(n_cav), chosen], actions)
-    steps = slice(config.substeps - 1, None, config.substeps)
-    s_plan = s_cav[np.arange(n_cav), chosen][:, steps]
-    plans = tables.positions(route_cav, s_plan)
-    return InspectionResult(executed, corrected, rank, ci_before, ci_after, plans)
+    s_plan = s_cav[np.arange(n_cav), chosen][:, config.substeps - 1 :: config.substeps]
+    return InspectionResult(executed, corrected, rank, ci_before, ci_after,
+                            functools.partial(tables.positions, route_cav, s_plan))
 
 
 @functools.lru_cache(maxsize=8)

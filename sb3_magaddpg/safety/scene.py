@@ -132,12 +132,23 @@ def vehicle_route(vehicle: Any, tables: RouteTables) -> tuple[int, float]:
     if any(i >= len(network.graph.get(f, {}).get(t, ())) for f, t, i in before) or (
             before and before[-1][1] != current[0]):
         before = []
-    lanes = [network.get_lane(index) for index in before + route_ahead(vehicle)]
-    rows = tuple(_lane_row(lane) for lane in lanes)
-    if any(row is None for row in rows):
-        rid, offset = -1, 0.0
-    else:
-        rid, offset = tables.route_id(rows), float(sum(lane.length for lane in lanes[: len(before)]))
+    indices = tuple(before + route_ahead(vehicle))
+    # per network, the registered routes by their lanes' indices (hashing the lanes' geometry costs more)
+    known = network.__dict__.setdefault("_inspector_routes", {})
+    entry = known.get((id(tables), indices))
+    if entry is None:
+        lanes = [network.get_lane(index) for index in indices]
+        rows = tuple(_lane_row(lane) for lane in lanes)
+        if any(row is None for row in rows):
+            entry = (-1, [0.0] * len(lanes))
+        else:
+            starts, total = [], 0.0
+            for lane in lanes:
+                starts.append(total)
+                total += lane.length
+            entry = (tables.route_id(rows), starts)
+        known[(id(tables), indices)] = entry
+    rid, offset = entry[0], (entry[1][len(before)] if entry[0] >= 0 else 0.0)
     vehicle._inspector_route = (key, rid, offset)
     return rid, offset
 
@@ -158,8 +169,7 @@ def gather_routes(env: Any, tables: RouteTables, models: bool = True) -> dict[st
         rid, offset = vehicle_route(vehicle, tables)
         if rid < 0:
             return None
-        x, y = vehicle.position.tolist()
-        rows.append((vehicle.vehicle_id, vehicle.is_cav, vehicle.crashed, rid, offset + local_xy(vehicle.lane, x, y)[0],
+        rows.append((vehicle.vehicle_id, vehicle.is_cav, vehicle.crashed, rid, offset + vehicle.lane_coordinate(),
                      max(vehicle.speed, 0.0)))
     columns = np.array(rows, dtype=float).reshape(-1, 6).T
     out = {

@@ -421,15 +421,16 @@ def decide(
         # (j, c, tabulated slot or -1): CAV j driving candidate c, the pairs the cull kept
         plans = [(j, c, 0 if c == usual_list[j][0] else 1 if c == usual_list[j][1] else -1)
                  for j, c in others if near[i][j]]
+        extras = {(j, c): conflicts.extra(i, j, c) for j, c, slot in plans if slot < 0}  # (C,) each, read twice
         ci0, table0 = conflicts.first(i)
         for j, c, slot in plans:
-            ci0 += table0[j][slot] if slot >= 0 else int(conflicts.extra(i, j, c)[0])
+            ci0 += table0[j][slot] if slot >= 0 else int(extras[j, c][0])
         ci_before[i] = ci_after[i] = ci0
         if ci0 > 0:
             ci_hv, table = conflicts.full(i)
             ci = ci_hv.copy()
             for j, c, slot in plans:
-                ci += table[:, j, slot] if slot >= 0 else conflicts.extra(i, j, c)
+                ci += table[:, j, slot] if slot >= 0 else extras[j, c]
             sed = safety_enhancement_degree(ci[0], ci)
             chosen[i] = best_candidate(candidates[i], sed, candidates[i, 0])
             ci_after[i] = int(ci[chosen[i]])

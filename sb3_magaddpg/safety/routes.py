@@ -210,6 +210,8 @@ class RouteTables:
         self._last_list: list[int] = []
         self._quarter = np.array([length / 4.0, -length / 4.0])  # the footprint circles' offsets
         self._circles: list[np.ndarray] = []
+        # per cell: both footprint circles' centres and the steps to the next cell's, (cells, 2, 2, 2)
+        self._circle_table = np.zeros((0, 2, 2, 2))
         self.band = resolution + 1e-6  # |change of the distance| when both arc lengths move by <= resolution / 2
         self.conflicts = _FlatStore(0, np.int8)
         self.zones = _FlatStore(np.inf, np.float32)
@@ -236,7 +238,10 @@ class RouteTables:
             self._segments = np.concatenate([self._points, self._steps], axis=1)
             self._segment_list, self._base_list, self._last_list = (
                 self._segments.tolist(), self._base.tolist(), self._last.tolist())
-            self._circles.append(route_xy(rows, s[:, None] + np.array([quarter, -quarter])))
+            circles = route_xy(rows, s[:, None] + np.array([quarter, -quarter]))  # (cells, 2, 2)
+            self._circles.append(circles)
+            steps = np.concatenate([circles[1:] - circles[:-1], np.zeros((1, 2, 2))])
+            self._circle_table = np.concatenate([self._circle_table, np.stack([circles, steps], axis=2)])
             size = len(self.rows)
             for name in ("_conflict_slot", "_zone_slot"):
                 old = getattr(self, name)
@@ -351,10 +356,17 @@ class RouteTables:
         return self._exact_pairs(np.concatenate([route_a, route_b]), np.concatenate([s_a, s_b]))
 
     def _exact_pairs(self, route: np.ndarray, s: np.ndarray) -> np.ndarray:
-        """:meth:`_exact` of the m pairs ``(k, m + k)`` of vehicles on routes ``route`` (2m,) at ``s`` (2m,)."""
+        """:meth:`_exact` of the m pairs ``(k, m + k)`` of vehicles on routes ``route`` (2m,) at ``s`` (2m,).
+
+        Each footprint circle's centre is interpolated linearly between its centres at the two cells around
+        ``s`` (the centres the grids are built from), extended past a route's ends.
+        """
         m = s.shape[0] // 2
-        points = self.positions(route, s[:, None] + self._quarter)  # (2m, 2, 2)
-        diff = points[:m, :, None, :] - points[m:, None, :, :]
+        u = (s - S_MIN) / self.resolution
+        k = np.minimum(np.maximum(u.astype(np.int64), 0), self._last[route])  # = floor(u) clamped, see positions
+        table = self._circle_table[self._base[route] + k]  # (2m, 2 circles, (centre, step), 2)
+        centres = table[:, :, 0] + (u - k)[:, None, None] * table[:, :, 1]  # (2m, 2, 2)
+        diff = centres[:m, :, None] - centres[m:, None]
         return np.einsum("mijk,mijk->mij", diff, diff).min(axis=(1, 2)) < self.threshold**2
 
     def bounds(self, slots: np.ndarray) -> np.ndarray:

@@ -380,14 +380,28 @@ class CandidateConflicts:
 
     def __init__(self, ci_hv: np.ndarray, table: np.ndarray, extra: Callable[[int, int, int], np.ndarray]) -> None:
         self.ci_hv, self.table, self.extra = ci_hv, table, extra
+        self._extra: dict[tuple[int, int, int], np.ndarray] = {}
+
+    def _plan(self, i: int, j: int, c: int) -> np.ndarray:
+        key = (i, j, c)
+        if key not in self._extra:
+            self._extra[key] = self.extra(i, j, c)
+        return self._extra[key]
 
     def first(self, i: int) -> tuple[int, list[list[int]]]:
         """Candidate 0 of CAV i: its conflict points with the HVs, and (N_cav, 2) with the CAVs' usual plans."""
         return int(self.ci_hv[i, 0]), self.table[i, 0].tolist()
 
-    def full(self, i: int) -> tuple[np.ndarray, np.ndarray]:
-        """Every candidate of CAV i: (C,) conflict points with the HVs, (C, N_cav, 2) with the usual plans."""
-        return self.ci_hv[i], self.table[i]
+    def plan_points(self, i: int, j: int, c: int) -> int:
+        """Candidate 0 of CAV i against CAV j driving candidate c (a plan not tabulated)."""
+        return int(self._plan(i, j, c)[0])
+
+    def full(self, i: int, plans: list[tuple[int, int, int]]) -> np.ndarray:
+        """(C,) CI of every candidate of CAV i: with its HVs and with the plans ``(j, c, tabulated slot or -1)``."""
+        ci = self.ci_hv[i].copy()
+        for j, c, slot in plans:
+            ci += self.table[i][:, j, slot] if slot >= 0 else self._plan(i, j, c)
+        return ci
 
 
 def decide(
@@ -421,16 +435,12 @@ def decide(
         # (j, c, tabulated slot or -1): CAV j driving candidate c, the pairs the cull kept
         plans = [(j, c, 0 if c == usual_list[j][0] else 1 if c == usual_list[j][1] else -1)
                  for j, c in others if near[i][j]]
-        extras = {(j, c): conflicts.extra(i, j, c) for j, c, slot in plans if slot < 0}  # (C,) each, read twice
         ci0, table0 = conflicts.first(i)
         for j, c, slot in plans:
-            ci0 += table0[j][slot] if slot >= 0 else int(extras[j, c][0])
+            ci0 += table0[j][slot] if slot >= 0 else conflicts.plan_points(i, j, c)
         ci_before[i] = ci_after[i] = ci0
         if ci0 > 0:
-            ci_hv, table = conflicts.full(i)
-            ci = ci_hv.copy()
-            for j, c, slot in plans:
-                ci += table[:, j, slot] if slot >= 0 else extras[j, c]
+            ci = conflicts.full(i, plans)
             sed = safety_enhancement_degree(ci[0], ci)
             chosen[i] = best_candidate(candidates[i], sed, candidates[i, 0])
             ci_after[i] = int(ci[chosen[i]])

@@ -167,12 +167,8 @@ def inspect_routes(
     usual = [(0, 0 if not c > lowest[0] else lowest[1]) for c in candidates[:, 0].tolist()]
     lookups = _PairLookups(tables, bank_route, bank_s, cells, config.substeps, n_c, usual, hv_pairs, cav_pairs)
 
-    def extra(i: int, j: int, c: int) -> np.ndarray:
-        flags = tables.in_conflict(slots[i][j], route_cav[i], s_cav[i], route_cav[j], s_cav[j, c][None])
-        return _per_step(flags, config.substeps).sum(axis=-1)
-
     usual_array = np.array(usual, dtype=int).reshape(n_cav, 2)
-    chosen, ci_before, ci_after, rank = decide(candidates, order, near_cav, usual_array, lookups.conflicts(extra),
+    chosen, ci_before, ci_after, rank = decide(candidates, order, near_cav, usual_array, lookups.conflicts(),
                                                config.lower_ranked)
     corrected = chosen != 0
     executed = np.where(corrected, candidates[np.arange(n_cav), chosen], actions)
@@ -224,7 +220,7 @@ class _PairLookups:
         flags = self.tables.trajectory_conflicts(self.bank_route, self.bank_s, self.cells, slots, rows_a, rows_b)
         return _per_step(flags, self.substeps).sum(axis=-1)
 
-    def conflicts(self, extra: Callable[[int, int, int], np.ndarray]) -> CandidateConflicts:
+    def conflicts(self) -> CandidateConflicts:
         """Every CAV's policy action looked up now (one pass), its other candidates when :func:`decide` asks."""
         n_cav, n_c = len(self.usual), self.n_c
         rows_a, rows_b, slots = [], [], []
@@ -244,25 +240,24 @@ class _PairLookups:
             ci_hv[i] = sum(next(points) for _ in self.hv_pairs[i])
             for j, _ in self.cav_pairs[i]:
                 table[i][j] = [next(points), next(points)]
-        return _LazyConflicts(ci_hv, table, extra, self)
+        return _LazyConflicts(ci_hv, table, self)
 
-    def full(self, i: int) -> tuple[np.ndarray, np.ndarray]:
-        """(C,) conflict points of CAV i's candidates with its HVs and (C, N_cav, 2) with the CAVs' usual plans."""
-        n_c, n_cav = self.n_c, len(self.usual)
-        hv, cav = self.hv_pairs[i], self.cav_pairs[i]
-        rows = i * n_c + np.arange(n_c)
-        n_hv, n_plans = len(hv), len(cav)
-        hv_rows = np.array([row for row, _ in hv], dtype=int)
-        plan_rows = np.array([[j * n_c + c for c in self.usual[j]] for j, _ in cav], dtype=int).reshape(n_plans, 2)
-        points = self.points(
-            np.concatenate([np.tile(rows, n_hv), np.tile(np.repeat(rows, 2), n_plans)]),
-            np.concatenate([np.repeat(hv_rows, n_c), np.repeat(plan_rows, n_c, axis=0).ravel()]),
-            np.concatenate([np.repeat([slot for _, slot in hv], n_c),
-                            np.repeat([slot for _, slot in cav], 2 * n_c)]).astype(int),
-        )
-        table = np.zeros((n_c, n_cav, 2), dtype=int)
-        table[:, [j for j, _ in cav]] = points[n_hv * n_c :].reshape(n_plans, n_c, 2).transpose(1, 0, 2)
-        return points[: n_hv * n_c].reshape(n_hv, n_c).sum(axis=0), table
+    def plan_points(self, i: int, j: int, c: int) -> int:
+        """CAV i's policy action against CAV j driving candidate c."""
+        slot = dict(self.cav_pairs[i])[j]
+        return int(self.points(np.array([i * self.n_c]), np.array([j * self.n_c + c]), np.array([slot]))[0])
+
+    def full(self, i: int, plans: list[tuple[int, int, int]]) -> np.ndarray:
+        """(C,) CI of CAV i's candidates with the HVs it may meet and the plans ``(j, c, slot)``, one lookup pass."""
+        n_c = self.n_c
+        slot_of = dict(self.cav_pairs[i])
+        rows_b = [row for row, _ in self.hv_pairs[i]] + [j * n_c + c for j, c, _ in plans]
+        slots = [slot for _, slot in self.hv_pairs[i]] + [slot_of[j] for j, _, _ in plans]
+        if not rows_b:
+            return np.zeros(n_c, dtype=int)
+        points = self.points(np.tile(np.arange(i * n_c, (i + 1) * n_c), len(rows_b)), np.repeat(rows_b, n_c),
+                             np.repeat(slots, n_c))
+        return points.reshape(len(rows_b), n_c).sum(axis=0)
 
 
 class _LazyConflicts(CandidateConflicts):
@@ -271,13 +266,15 @@ class _LazyConflicts(CandidateConflicts):
     ``ci_hv[i]``: CAV i's policy action's conflict points with its HVs; ``table[i][j]``: with CAV j's two usual plans.
     """
 
-    def __init__(self, ci_hv: list[int], table: list[list[list[int]]], extra: Callable[[int, int, int], np.ndarray],
-                 lookups: _PairLookups) -> None:
-        self.ci_hv, self.table, self.extra = ci_hv, table, extra
+    def __init__(self, ci_hv: list[int], table: list[list[list[int]]], lookups: _PairLookups) -> None:
+        self.ci_hv, self.table = ci_hv, table
         self.lookups = lookups
 
     def first(self, i: int) -> tuple[int, list[list[int]]]:
         return self.ci_hv[i], self.table[i]
 
-    def full(self, i: int) -> tuple[np.ndarray, np.ndarray]:
-        return self.lookups.full(i)
+    def plan_points(self, i: int, j: int, c: int) -> int:
+        return self.lookups.plan_points(i, j, c)
+
+    def full(self, i: int, plans: list[tuple[int, int, int]]) -> np.ndarray:
+        return self.lookups.full(i, plans)

@@ -358,7 +358,7 @@ def inspect(
         ).sum(axis=(1, 2))
 
     chosen, ci_before, ci_after, rank = decide(candidates, order, near_cav, usual,
-                                               CandidateConflicts(ci_hv, table, extra), config.lower_ranked)
+                                               CandidateConflicts(ci_hv, table, extra, usual), config.lower_ranked)
     corrected = chosen != 0
     executed = np.where(corrected, candidates[np.arange(n_cav), chosen], actions)
     steps = slice(config.substeps - 1, None, config.substeps)
@@ -373,34 +373,40 @@ class CandidateConflicts:
     :param ci_hv: (N_cav, C) conflict points with the HVs (and static vehicles) per candidate
     :param table: (N_cav, C, N_cav, 2) conflict points of CAV i's candidates with CAV j's two usual plans
     :param extra: ``extra(i, j, c)`` -> (C,) conflict points of i's candidates with j driving candidate c
+    :param usual: (N_cav, 2) the candidates of each CAV's two tabulated plans (policy action, full braking)
 
     A subclass may compute :meth:`full` on demand: :func:`decide` asks for it only for the CAVs whose
-    policy action (candidate 0, :meth:`first`) has conflict points.
+    policy action (candidate 0: :meth:`first` and :meth:`plan_points`) has conflict points.
     """
 
-    def __init__(self, ci_hv: np.ndarray, table: np.ndarray, extra: Callable[[int, int, int], np.ndarray]) -> None:
+    def __init__(self, ci_hv: np.ndarray, table: np.ndarray, extra: Callable[[int, int, int], np.ndarray],
+                 usual: np.ndarray) -> None:
         self.ci_hv, self.table, self.extra = ci_hv, table, extra
+        self.usual = np.asarray(usual).tolist()
         self._extra: dict[tuple[int, int, int], np.ndarray] = {}
 
     def _plan(self, i: int, j: int, c: int) -> np.ndarray:
+        """(C,) conflict points of CAV i's candidates with CAV j driving candidate c."""
+        if c in self.usual[j]:
+            return self.table[i][:, j, self.usual[j].index(c)]
         key = (i, j, c)
         if key not in self._extra:
             self._extra[key] = self.extra(i, j, c)
         return self._extra[key]
 
-    def first(self, i: int) -> tuple[int, list[list[int]]]:
-        """Candidate 0 of CAV i: its conflict points with the HVs, and (N_cav, 2) with the CAVs' usual plans."""
-        return int(self.ci_hv[i, 0]), self.table[i, 0].tolist()
+    def first(self, i: int) -> int:
+        """CAV i's policy action's conflict points with the HVs."""
+        return int(self.ci_hv[i, 0])
 
     def plan_points(self, i: int, j: int, c: int) -> int:
-        """Candidate 0 of CAV i against CAV j driving candidate c (a plan not tabulated)."""
+        """CAV i's policy action's conflict points with CAV j driving candidate c."""
         return int(self._plan(i, j, c)[0])
 
-    def full(self, i: int, plans: list[tuple[int, int, int]]) -> np.ndarray:
-        """(C,) CI of every candidate of CAV i: with its HVs and with the plans ``(j, c, tabulated slot or -1)``."""
+    def full(self, i: int, plans: list[tuple[int, int]]) -> np.ndarray:
+        """(C,) CI of every candidate of CAV i: with its HVs and with the plans ``(j, c)`` of the other CAVs."""
         ci = self.ci_hv[i].copy()
-        for j, c, slot in plans:
-            ci += self.table[i][:, j, slot] if slot >= 0 else self._plan(i, j, c)
+        for j, c in plans:
+            ci += self._plan(i, j, c)
         return ci
 
 
@@ -432,12 +438,10 @@ def decide(
             others += [(j, usual_list[j][1]) for j in order_list[r + 1 :]]
         elif lower_ranked == "proposed":
             others += [(j, 0) for j in order_list[r + 1 :]]
-        # (j, c, tabulated slot or -1): CAV j driving candidate c, the pairs the cull kept
-        plans = [(j, c, 0 if c == usual_list[j][0] else 1 if c == usual_list[j][1] else -1)
-                 for j, c in others if near[i][j]]
-        ci0, table0 = conflicts.first(i)
-        for j, c, slot in plans:
-            ci0 += table0[j][slot] if slot >= 0 else conflicts.plan_points(i, j, c)
+        plans = [(j, c) for j, c in others if near[i][j]]  # CAV j driving candidate c, the pairs the cull kept
+        ci0 = conflicts.first(i)
+        for j, c in plans:
+            ci0 += conflicts.plan_points(i, j, c)
         ci_before[i] = ci_after[i] = ci0
         if ci0 > 0:
             ci = conflicts.full(i, plans)

@@ -165,7 +165,14 @@ def inspect_routes(
 
     # per CAV: policy action, full braking (= argmin(candidates, axis=1): the first lowest candidate)
     usual = [(0, 0 if not c > lowest[0] else lowest[1]) for c in candidates[:, 0].tolist()]
-    lookups = _PairLookups(tables, bank_route, bank_s, cells, config.substeps, n_c, usual, hv_pairs, cav_pairs)
+    # the plan decide expects of CAV j when it inspects CAV i: the policy action of a higher-ranked CAV (its
+    # correction, if any, is looked up then), the assumed plan of a lower-ranked one (None: not considered)
+    rank_of = {cav: r for r, cav in enumerate(order.tolist())}
+    assumed = {"yield": [braking for _, braking in usual], "proposed": [0] * n_cav,
+               "ignore": [None] * n_cav}[config.lower_ranked]
+    expected = [[0 if rank_of[j] < rank_of[i] else assumed[j] for j in range(n_cav)] for i in range(n_cav)]
+    lookups = _PairLookups(tables, bank_route, bank_s, cells, config.substeps, n_c, usual, hv_pairs, cav_pairs,
+                           expected)
 
     usual_array = np.array(usual, dtype=int).reshape(n_cav, 2)
     chosen, ci_before, ci_after, rank = decide(candidates, order, near_cav, usual_array, lookups.conflicts(),
@@ -208,10 +215,10 @@ class _PairLookups:
 
     def __init__(self, tables: RouteTables, bank_route: np.ndarray, bank_s: np.ndarray, cells: np.ndarray,
                  substeps: int, n_c: int, usual: list[tuple[int, int]], hv_pairs: list[list[tuple[int, int]]],
-                 cav_pairs: list[list[tuple[int, int]]]) -> None:
+                 cav_pairs: list[list[tuple[int, int]]], expected: list[list[int | None]]) -> None:
         self.tables, self.bank_route, self.bank_s, self.cells = tables, bank_route, bank_s, cells
         self.substeps, self.n_c, self.usual = substeps, n_c, usual
-        self.hv_pairs, self.cav_pairs = hv_pairs, cav_pairs
+        self.hv_pairs, self.cav_pairs, self.expected = hv_pairs, cav_pairs, expected
 
     def points(self, rows_a: np.ndarray, rows_b: np.ndarray, slots: np.ndarray) -> np.ndarray:
         """Conflict points (Q,) (policy steps with a conflict) of trajectory pairs ``(rows_a[q], rows_b[q])``."""
@@ -221,7 +228,11 @@ class _PairLookups:
         return _per_step(flags, self.substeps).sum(axis=-1)
 
     def conflicts(self) -> CandidateConflicts:
-        """Every CAV's policy action looked up now (one pass), its other candidates when :func:`decide` asks."""
+        """Every CAV's policy action looked up now (one pass), its other candidates when :func:`decide` asks.
+
+        Against another CAV j the pass takes the plan :func:`decide` expects of j (``expected[i][j]``,
+        None: j is not considered); another plan is looked up when decide asks for it.
+        """
         n_cav, n_c = len(self.usual), self.n_c
         rows_a, rows_b, slots = [], [], []
         for i in range(n_cav):
@@ -230,29 +241,32 @@ class _PairLookups:
                 rows_b.append(row)
                 slots.append(slot)
             for j, slot in self.cav_pairs[i]:
-                rows_a += [i * n_c] * 2
-                rows_b += [j * n_c + c for c in self.usual[j]]
-                slots += [slot] * 2
+                c = self.expected[i][j]
+                if c is not None:
+                    rows_a.append(i * n_c)
+                    rows_b.append(j * n_c + c)
+                    slots.append(slot)
         points = iter(self.points(np.array(rows_a, dtype=int), np.array(rows_b, dtype=int),
                                   np.array(slots, dtype=int)).tolist())
-        ci_hv, table = [0] * n_cav, [[[0, 0] for _ in range(n_cav)] for _ in range(n_cav)]
+        ci_hv, known = [0] * n_cav, {}
         for i in range(n_cav):  # in the order of the pass
             ci_hv[i] = sum(next(points) for _ in self.hv_pairs[i])
             for j, _ in self.cav_pairs[i]:
-                table[i][j] = [next(points), next(points)]
-        return _LazyConflicts(ci_hv, table, self)
+                if self.expected[i][j] is not None:
+                    known[i, j, self.expected[i][j]] = next(points)
+        return _LazyConflicts(ci_hv, known, self)
 
     def plan_points(self, i: int, j: int, c: int) -> int:
         """CAV i's policy action against CAV j driving candidate c."""
         slot = dict(self.cav_pairs[i])[j]
         return int(self.points(np.array([i * self.n_c]), np.array([j * self.n_c + c]), np.array([slot]))[0])
 
-    def full(self, i: int, plans: list[tuple[int, int, int]]) -> np.ndarray:
-        """(C,) CI of CAV i's candidates with the HVs it may meet and the plans ``(j, c, slot)``, one lookup pass."""
+    def full(self, i: int, plans: list[tuple[int, int]]) -> np.ndarray:
+        """(C,) CI of CAV i's candidates with the HVs it may meet and the plans ``(j, c)``, one lookup pass."""
         n_c = self.n_c
         slot_of = dict(self.cav_pairs[i])
-        rows_b = [row for row, _ in self.hv_pairs[i]] + [j * n_c + c for j, c, _ in plans]
-        slots = [slot for _, slot in self.hv_pairs[i]] + [slot_of[j] for j, _, _ in plans]
+        rows_b = [row for row, _ in self.hv_pairs[i]] + [j * n_c + c for j, c in plans]
+        slots = [slot for _, slot in self.hv_pairs[i]] + [slot_of[j] for j, _ in plans]
         if not rows_b:
             return np.zeros(n_c, dtype=int)
         points = self.points(np.tile(np.arange(i * n_c, (i + 1) * n_c), len(rows_b)), np.repeat(rows_b, n_c),
@@ -261,20 +275,22 @@ class _PairLookups:
 
 
 class _LazyConflicts(CandidateConflicts):
-    """:class:`CandidateConflicts` with the policy actions looked up (Python ints), the other candidates on demand.
+    """:class:`CandidateConflicts` with the policy actions looked up (Python ints), the rest on demand.
 
-    ``ci_hv[i]``: CAV i's policy action's conflict points with its HVs; ``table[i][j]``: with CAV j's two usual plans.
+    ``ci_hv[i]``: CAV i's policy action's conflict points with its HVs; ``known[i, j, c]``: with CAV j
+    driving candidate c, for the plans looked up in the first pass.
     """
 
-    def __init__(self, ci_hv: list[int], table: list[list[list[int]]], lookups: _PairLookups) -> None:
-        self.ci_hv, self.table = ci_hv, table
+    def __init__(self, ci_hv: list[int], known: dict[tuple[int, int, int], int], lookups: _PairLookups) -> None:
+        self.ci_hv, self.known = ci_hv, known
         self.lookups = lookups
 
-    def first(self, i: int) -> tuple[int, list[list[int]]]:
-        return self.ci_hv[i], self.table[i]
+    def first(self, i: int) -> int:
+        return self.ci_hv[i]
 
     def plan_points(self, i: int, j: int, c: int) -> int:
-        return self.lookups.plan_points(i, j, c)
+        points = self.known.get((i, j, c))
+        return self.lookups.plan_points(i, j, c) if points is None else points
 
-    def full(self, i: int, plans: list[tuple[int, int, int]]) -> np.ndarray:
+    def full(self, i: int, plans: list[tuple[int, int]]) -> np.ndarray:
         return self.lookups.full(i, plans)

@@ -262,36 +262,52 @@ def _rollout_idm_floats(
     table = np.empty((9, n))
     for k, x in enumerate((speed, leader_gap, leader_speed, *idm)):
         table[k] = x  # broadcast
-    traces = []
+    times = _sample_times(h, samples)  # k * h
+    lo = -accel_bound
+    out: list[float] = []
     for v, gap0, v_lead, v0, a, b, headway, d0, delta in zip(*table.tolist(), strict=True):
         v = max(v, 0.0)
-        has_leader = math.isfinite(gap0)
-        v_lead, gap0 = (v_lead, gap0) if has_leader else (0.0, 0.0)
         inv_v0 = 1.0 / max(abs(v0), _EPS)
-        inv_2sqrt_ab = 1.0 / (2.0 * math.sqrt(a * b))
-        s, trace = 0.0, []
-        lo = -accel_bound
-        for k in range(samples):  # clips as conditionals: builtin min/max calls dominate otherwise
-            if has_leader:
-                gap = gap0 + v_lead * (k * h) - s
+        s = 0.0
+        if math.isfinite(gap0):  # clips as conditionals: builtin min/max calls dominate otherwise
+            inv_2sqrt_ab = 1.0 / (2.0 * math.sqrt(a * b))
+            for t in times:
+                gap = gap0 + v_lead * t - s
                 if gap < 1e-3:
                     gap = 1e-3
                 d_star = d0 + v * (headway + (v - v_lead) * inv_2sqrt_ab)
                 if d_star < 0.0:
                     d_star = 0.0
                 acc = a * (1.0 - (v * inv_v0) ** delta - (d_star / gap) ** 2)
-            else:
+                s = s + v * h
+                if acc > accel_bound:
+                    acc = accel_bound
+                elif acc < lo:
+                    acc = lo
+                v = v + acc * h
+                if v < 0.0:
+                    v = 0.0
+                elif v > speed_max:
+                    v = speed_max
+                out.append(s)
+        else:
+            for _ in times:
                 acc = a * (1.0 - (v * inv_v0) ** delta)
-            s = s + v * h
-            if acc > accel_bound:
-                acc = accel_bound
-            elif acc < lo:
-                acc = lo
-            v = v + acc * h
-            if v < 0.0:
-                v = 0.0
-            elif v > speed_max:
-                v = speed_max
-            trace.append(s)
-        traces.append(trace)
-    return np.array(traces, dtype=float).reshape(n, samples)
+                s = s + v * h
+                if acc > accel_bound:
+                    acc = accel_bound
+                elif acc < lo:
+                    acc = lo
+                v = v + acc * h
+                if v < 0.0:
+                    v = 0.0
+                elif v > speed_max:
+                    v = speed_max
+                out.append(s)
+    return np.array(out, dtype=float).reshape(n, samples)
+
+
+@functools.lru_cache(maxsize=16)
+def _sample_times(h: float, samples: int) -> tuple[float, ...]:
+    """``k * h`` for the samples k (the leader's constant-speed travel times)."""
+    return tuple(k * h for k in range(samples))

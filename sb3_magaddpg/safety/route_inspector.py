@@ -136,8 +136,15 @@ def inspect_routes(
         lo = tables.cell_list(s0)
         hi = tables.cell_list([x + r for x, r in zip(s0, s_rel[:, :, -1].max(axis=1).tolist() + hv_reach,
                                                      strict=True)])
-        near = [[tables.may_meet(slot, lo[i], hi[i], lo[j], hi[j]) for j, slot in enumerate(slots[i])]
-                for i in range(n_cav)]
+        boxes = tables.conflicts.rows  # per grid: base, first cell on a, first cell on b, rows, cols
+        near = []
+        for i in range(n_cav):  # = tables.may_meet(slot, lo[i], hi[i], lo[j], hi[j]), inlined
+            a_lo, a_hi = lo[i], hi[i]
+            line = []
+            for slot, b_lo, b_hi in zip(slots[i], lo, hi, strict=True):
+                _, a0, b0, rows, cols = boxes[slot]
+                line.append(a_lo < a0 + rows and a_hi >= a0 and b_lo < b0 + cols and b_hi >= b0)
+            near.append(line)
     else:
         near = [[True] * len(others) for _ in range(n_cav)]
     if visible is not None:

@@ -9,7 +9,7 @@ from sb3_magaddpg.envs import make_parallel_env
 from sb3_magaddpg.safety.conflict import vehicle_circles
 from sb3_magaddpg.safety.game_prior import conflict_zone_distance
 from sb3_magaddpg.safety.prediction import rollout_constant_accel
-from sb3_magaddpg.safety.routes import RouteTables, route_tables
+from sb3_magaddpg.safety.routes import RouteTables, route_tables, route_xy
 
 
 def env_states(steps: int, seed: int, lanes: int = 1):
@@ -115,3 +115,26 @@ def test_positions_on_python_floats_equal_the_array_interpolation(monkeypatch):
         with monkeypatch.context() as patch:
             patch.setattr(routes_module, "POSITIONS_SCALAR_LIMIT", 0)
             np.testing.assert_array_equal(small, tables.positions(route, s))
+
+
+def test_boundary_test_interpolates_the_circles_within_millimetres_of_the_exact_geometry():
+    # the exact test of the band cells interpolates each footprint circle's centre between its positions at
+    # the two cell centres around s; on a curve that is a chord of the arc, off by millimetres
+    tables = RouteTables()
+    radius = 12.0
+    arc = ((1.0, 0.0, 0.0, radius, 1.0, 0.0, 0.5 * np.pi * radius),)  # a tight quarter circle
+    straight = ((0.0, 5.0, -50.0, 0.0, 1.0, 0.0, 100.0),)
+    ids = [tables.route_id(arc), tables.route_id(straight)]
+    rng = np.random.default_rng(1)
+    route = np.array([ids[0]] * 200 + [ids[1]] * 200)
+    s = np.concatenate([rng.uniform(0.0, arc[0][6], 200), rng.uniform(0.0, 100.0, 200)])
+    quarter = tables.length / 4.0
+    exact = np.stack([route_xy(tables.rows[r], s_k + np.array([quarter, -quarter])) for r, s_k in
+                      zip(route.tolist(), s.tolist(), strict=True)])  # (400, 2, 2) closed-form centres
+    diff = exact[:200, :, None] - exact[200:, None]
+    distance = np.sqrt((diff**2).sum(-1)).min(axis=(1, 2))
+    flags = tables._exact_pairs(route, s)
+    mismatch = flags != (distance < tables.threshold)
+    sagitta = tables.resolution**2 / (8.0 * (radius - tables.width))  # of a 0.5 m chord on the inner circle
+    assert np.all(np.abs(distance[mismatch] - tables.threshold) <= 2 * sagitta)
+    assert flags.any() and not flags.all()

@@ -7,9 +7,15 @@
     wrapper's own work (scene gathering, prior, inspection) with both methods (``"paths"``: 2-D
     circle tests on gathered paths; ``"tables"``: route conflict grids), timed side by side on the
     same states in alternating order; medians after a warm-up (the tables' lazy grid builds).
+    The wrapper's work runs twice per state there (once per method): the second run finds the
+    road's lane projections built, so (b) understates what a step pays.
+(c) What a step pays: the wrapped env (monitoring, so it drives through the same states) against
+    the plain env, both stepped on every state, timed side by side; ``--vec`` on the SB3 VecEnv the
+    training loop steps. This is the figure the issue's <= 25 % is checked on.
 
-    python benchmarks/inspector.py                 # both parts, 40 episodes
+    python benchmarks/inspector.py                 # all parts, 40 episodes
     python benchmarks/inspector.py --episodes 100 --part collisions
+    python benchmarks/inspector.py --part overhead --steps 1000 [--vec]
 """
 
 from __future__ import annotations
@@ -19,8 +25,12 @@ import time
 
 import numpy as np
 
-from sb3_magaddpg.envs import make_parallel_env
+from sb3_magaddpg.envs import make_parallel_env, make_vec_env
 from sb3_magaddpg.safety.wrapper import SafetyWrapper
+
+SCENARIO_IDS = {"heterogeneous": "sb3_magaddpg/Intersection-Heterogeneous-v0",
+                "homogeneous": "sb3_magaddpg/Intersection-Homogeneous-v0",
+                "cav_only": "sb3_magaddpg/Intersection-CAVOnly-v0"}
 
 
 def run_episode(env, seed: int) -> dict[str, float]:
@@ -91,40 +101,54 @@ def cost(steps: int, traffic: str, seed: int, warmup: int = 200) -> None:
           f"tables {med['tables']:.2f} ms = {100 * med['tables'] / med['env']:.0f} % of an env step (issue: <= 25 %)")
 
 
-def overhead(steps: int, traffic: str, seed: int, warmup: int = 200) -> dict[str, float]:
+def overhead(steps: int, traffic: str, seed: int, warmup: int = 200, vec: bool = False) -> dict[str, float]:
     """Part (c): a step of the wrapped env against a step of the plain env, on the same states.
 
     The wrapper monitors (``inspector=False``): it does all its work (scene, prior, Algorithm 2 with its
     corrections) but executes the policy's actions, so both envs, reset with the same seeds and fed the
     same actions, drive through the same states (checked after every step). The two are timed side by
     side in alternating order. Work the wrapper and the env share (the lane projections of the HVs'
-    leader search, computed once per state) is counted once, as it is in a run.
+    leader search, computed once per state) is counted once, as it is in a run. With ``vec``, both are
+    the SB3 VecEnv the training loop steps (``make_vec_env``, one copy of four CAV slots, auto-reset).
     """
-    plain = make_parallel_env(traffic=traffic)
-    wrapped = make_parallel_env(traffic=traffic, safety=True, safety_inspector=False)
-    episode = seed
-    for env in (plain, wrapped):
-        env.reset(seed=episode)
+    if vec:
+        env_id = SCENARIO_IDS[traffic]
+        plain = make_vec_env(env_id, seed=seed, monitor=False)
+        wrapped = make_vec_env(env_id, seed=seed, monitor=False, safety=True, safety_inspector=False)
+        for env in (plain, wrapped):
+            env.reset()
+        roads = [env.parallel_envs()[0].unwrapped for env in (plain, wrapped)]
+    else:
+        plain = make_parallel_env(traffic=traffic)
+        wrapped = make_parallel_env(traffic=traffic, safety=True, safety_inspector=False)
+        episode = seed
+        for env in (plain, wrapped):
+            env.reset(seed=episode)
+        roads = [plain.unwrapped, wrapped.unwrapped]
     rng = np.random.default_rng(seed)
     times: dict[str, list[float]] = {"plain": [], "wrapped": []}
     for n in range(steps + warmup):
-        if not plain.agents:
-            episode += 1
-            for env in (plain, wrapped):
-                env.reset(seed=episode)
-        actions = {a: rng.uniform(-1.0, 1.0, 1).astype(np.float32) for a in plain.agents}
+        if vec:
+            actions = rng.uniform(-1.0, 1.0, (plain.num_envs, 1)).astype(np.float32)
+        else:
+            if not plain.agents:
+                episode += 1
+                for env in (plain, wrapped):
+                    env.reset(seed=episode)
+            actions = {a: rng.uniform(-1.0, 1.0, 1).astype(np.float32) for a in plain.agents}
         for name in (("plain", "wrapped") if n % 2 else ("wrapped", "plain")):
             env = plain if name == "plain" else wrapped
             t0 = time.perf_counter()
             env.step(actions)
             if n >= warmup:
                 times[name].append(time.perf_counter() - t0)
-        here = [tuple(v.position) for v in plain.unwrapped.road.vehicles]
-        if here != [tuple(v.position) for v in wrapped.unwrapped.road.vehicles]:
+        here = [tuple(v.position) for v in roads[0].road.vehicles]
+        if here != [tuple(v.position) for v in roads[1].road.vehicles]:
             raise RuntimeError(f"overhead: the wrapped env left the plain env's trajectory at step {n}")
     plain_ms = 1e3 * float(np.median(times["plain"]))
     extra_ms = 1e3 * float(np.median(np.subtract(times["wrapped"], times["plain"])))
-    print(f"(c) {traffic}, {steps} steps after {warmup} warm-up, same states: plain step {plain_ms:.2f} ms, "
+    kind = "VecEnv" if vec else "parallel-env"
+    print(f"(c) {traffic}, {kind} steps, {steps} after {warmup} warm-up, same states: plain step {plain_ms:.2f} ms, "
           f"wrapped step {1e3 * float(np.median(times['wrapped'])):.2f} ms; the wrapper adds {extra_ms:.2f} ms "
           f"(median of the per-state differences) = {100 * extra_ms / plain_ms:.0f} % of a step (issue: <= 25 %)")
     return {"plain_ms": plain_ms, "extra_ms": extra_ms, "share": extra_ms / plain_ms}
@@ -137,6 +161,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=600, help="timed steps of part (b)")
     parser.add_argument("--seed", type=int, default=1000)
     parser.add_argument("--lower-ranked", default=None, help="InspectorConfig.lower_ranked override")
+    parser.add_argument("--vec", action="store_true", help="part (c) on the SB3 VecEnv instead of the parallel env")
     parser.add_argument("--method", default="paths", choices=("paths", "tables"), help="part (a)'s inspector")
     args = parser.parse_args()
     kwargs = {"safety_method": args.method}
@@ -147,7 +172,7 @@ def main() -> None:
     if args.part in ("all", "cost"):
         cost(args.steps, "heterogeneous", args.seed)
     if args.part in ("all", "overhead"):
-        overhead(args.steps, "heterogeneous", args.seed)
+        overhead(args.steps, "heterogeneous", args.seed, vec=args.vec)
 
 
 if __name__ == "__main__":

@@ -1,7 +1,8 @@
 """The junction's road: highway-env's ``Road`` with cheaper code on the hot paths.
 
 - ``neighbour_vehicles`` (IDM leader/follower search): all vehicles projected onto a lane once per frame,
-  then a sorted search (plain floats for small counts, arrays above);
+  then a sorted search (plain floats for small counts, arrays above); ``front_vehicle``, the leader and the
+  gap to it from the same projection (the safety inspector's HV models);
 - collisions are pre-checked on centre distances, the exact polygon test runs on close pairs only;
 - yielding (highway-env's ``RegulatedRoad`` rule) predicts every vehicle along its route at constant
   speed for ``yield_horizon`` seconds with lane geometry instead of deep copies of the road.
@@ -178,6 +179,33 @@ class IntersectionRoad(Road):
                 v_rear = self.vehicles[rows[position]]
                 break
         return v_front, v_rear
+
+    def front_vehicle(self, vehicle: Vehicle) -> tuple[Vehicle | None, float]:
+        """The vehicle just ahead of ``vehicle`` on its lane and the gap to it, ``inf`` if none.
+
+        ``front = neighbour_vehicles(vehicle)[0]`` and ``gap = vehicle.lane_distance_to(front)``, the same
+        floats: with the lane projection on floats (up to ``SCALAR_LIMIT`` vehicles), the gap is the
+        difference of the two vehicles' coordinates in it.
+        """
+        lane_index = vehicle.lane_index
+        if not lane_index:
+            return None, math.inf
+        s_all, s_sorted, rows = self._projection(lane_index)
+        vehicles = self.vehicles
+        k = self._index.get(id(vehicle))
+        if k is None or k >= len(vehicles) or vehicles[k] is not vehicle:
+            front, _ = self.neighbour_vehicles(vehicle)
+            return front, (math.inf if front is None else vehicle.lane_distance_to(front))
+        s = s_all[k]
+        for position in range(bisect_left(s_sorted, s), len(rows)):
+            row = rows[position]
+            if row != k:
+                front = vehicles[row]
+                lane = vehicle.lane
+                if len(vehicles) <= self.SCALAR_LIMIT and lane is self.network.get_lane(lane_index):
+                    return front, s_all[row] - s  # = local_xy(lane, front) - local_xy(lane, vehicle)
+                return front, vehicle.lane_distance_to(front)
+        return None, math.inf
 
     def step(self, dt: float) -> None:
         self.steps += 1

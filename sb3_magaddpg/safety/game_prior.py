@@ -167,13 +167,19 @@ def score_order(score: np.ndarray, tie_break: np.ndarray | None = None) -> np.nd
     """
     score = np.asarray(score, dtype=float)
     if score.ndim == 1 and score.shape[0] <= SCALAR_LIMIT:  # a few CAVs: a stable sort of Python floats
-        keys = [-x for x in score.tolist()]
-        if tie_break is not None:
-            keys = list(zip(keys, [-x for x in np.asarray(tie_break, dtype=float).reshape(-1).tolist()], strict=True))
-        return np.array(sorted(range(len(keys)), key=keys.__getitem__), dtype=np.intp)
+        tie = None if tie_break is None else np.asarray(tie_break, dtype=float).reshape(-1).tolist()
+        return np.array(order_floats(score.tolist(), tie), dtype=np.intp)
     if tie_break is None:
         return np.argsort(-score, kind="stable")
     return np.lexsort((np.arange(score.shape[0]), -np.asarray(tie_break, dtype=float), -score))
+
+
+def order_floats(score: list[float], tie_break: list[float] | None = None) -> list[int]:
+    """:func:`score_order` on Python floats (a stable sort): indices by descending score, tie_break, index."""
+    keys = [-x for x in score]
+    if tie_break is not None:
+        keys = list(zip(keys, [-x for x in tie_break], strict=True))
+    return sorted(range(len(keys)), key=keys.__getitem__)
 
 
 def game_prior(
@@ -285,8 +291,16 @@ def fcfs_score(zone_distance: np.ndarray, speed: np.ndarray, speed_floor: float 
     zone_distance = np.asarray(zone_distance, dtype=float)
     small = zone_distance.ndim == 2 and zone_distance.shape[0] <= SCALAR_LIMIT and zone_distance.shape[1] > 0
     if small and speed_floor > 0:
-        ttc = [min(row) / max(v, speed_floor) for row, v in
-               zip(zone_distance.tolist(), np.asarray(speed, dtype=float).reshape(-1).tolist(), strict=True)]
-        return np.array([1.0 / (1.0 + t) if math.isfinite(t) else 0.0 for t in ttc], dtype=float)
+        return np.array(fcfs_floats(zone_distance.tolist(), np.asarray(speed, dtype=float).reshape(-1).tolist(),
+                                    speed_floor), dtype=float)
     ttc = zone_distance.min(axis=1) / np.maximum(np.asarray(speed, dtype=float), speed_floor)
     return np.where(np.isfinite(ttc), 1.0 / (1.0 + ttc), 0.0)
+
+
+def fcfs_floats(zone_distance: list[list[float]], speed: list[float], speed_floor: float = 1.0) -> list[float]:
+    """:func:`fcfs_score` on Python floats: rows of zone distances (non-empty, never NaN), speeds, a positive floor."""
+    out = []
+    for row, v in zip(zone_distance, speed, strict=True):
+        t = min(row) / max(v, speed_floor)
+        out.append(1.0 / (1.0 + t) if math.isfinite(t) else 0.0)
+    return out

@@ -9,9 +9,10 @@ start_phase``, i.e. highway-env's ``lane.position(s, 0)``). Lanes of another typ
 env's per-vehicle ``positions_along_route``. The result equals ``vehicle_paths`` to float rounding
 (``tests/test_inspector_fast.py``).
 
-:func:`gather_routes` (the table method's scene) reads one row of floats per vehicle (route id and
-offset cached on the vehicle, its lane coordinate on floats); :func:`hv_model_table` the IDM
-parameters and leaders of the HVs the inspector predicts only.
+:func:`gather_routes` (the table method's scene; :func:`route_rows`, the same as Python lists) reads
+per vehicle its route id and offset (cached on the vehicle), its lane coordinate (kept by its last lane
+choice) and speed; :func:`hv_model_table` the IDM parameters and leaders of the HVs the inspector
+predicts only.
 """
 
 from __future__ import annotations
@@ -118,15 +119,33 @@ def vehicle_route(vehicle: Any, tables: RouteTables) -> tuple[int, float]:
     The route is the lanes of ``vehicle.route`` before the current lane (ids left open resolved to the
     current lane id, as ``route_ahead`` does ahead), then ``route_ahead(vehicle)``: a straight-going
     HV changing lanes on the approach moves to the route of its new lane. Cached on the vehicle until
-    its lane or route changes. A route with lanes of another type than straight or circular: ``(-1, 0)``.
+    its lane or route changes, and per network by lane and route. A route with lanes of another type than
+    straight or circular: ``(-1, 0)``.
     """
-    key = (vehicle.lane_index, id(vehicle.route), len(vehicle.route or ()), id(tables))
+    current, route_list = vehicle.lane_index, vehicle.route
     cached = vehicle.__dict__.get("_inspector_route")
-    if cached is not None and cached[0] == key:
-        return cached[1], cached[2]
+    if (cached is not None and cached[1] is route_list and cached[0] == current
+            and cached[2] == len(route_list or ()) and cached[3] == id(tables)):
+        return cached[4], cached[5]
     network = vehicle.road.network
-    current = vehicle.lane_index
-    route = list(vehicle.route or [])
+    route = list(route_list or [])
+    # per network, the answers by (tables, lane, route): a vehicle's lane change or route step, seen before
+    seen = network.__dict__.setdefault("_inspector_vehicle_routes", {})
+    seen_key = (id(tables), current, tuple(route))
+    try:
+        answer = seen.get(seen_key)
+        if answer is None:
+            answer = seen[seen_key] = _vehicle_route(vehicle, network, current, route, tables)
+    except TypeError:  # a route of unhashable lane indices: not memoised
+        answer = _vehicle_route(vehicle, network, current, route, tables)
+    rid, offset = answer
+    # the route list itself (not its id: a freed list's id can be reused by the next one)
+    vehicle._inspector_route = (current, route_list, len(route), id(tables), rid, offset)
+    return rid, offset
+
+
+def _vehicle_route(vehicle: Any, network: Any, current: tuple, route: list, tables: RouteTables) -> tuple[int, float]:
+    """:func:`vehicle_route` computed (``route``: the vehicle's route as a list)."""
     start = next((k for k, index in enumerate(route) if index[:2] == current[:2]), 0)
     before = [(f, t, current[2] if i is None else i) for f, t, i in route[:start]]
     if any(i >= len(network.graph.get(f, {}).get(t, ())) for f, t, i in before) or (
@@ -148,9 +167,34 @@ def vehicle_route(vehicle: Any, tables: RouteTables) -> tuple[int, float]:
                 total += lane.length
             entry = (tables.route_id(rows), starts)
         known[(id(tables), indices)] = entry
-    rid, offset = entry[0], (entry[1][len(before)] if entry[0] >= 0 else 0.0)
-    vehicle._inspector_route = (key, rid, offset)
-    return rid, offset
+    return entry[0], (entry[1][len(before)] if entry[0] >= 0 else 0.0)
+
+
+def route_rows(vehicles: list[Any], tables: RouteTables) -> tuple[list[int], list[int], list[float], list[float],
+                                                                   list[int]] | None:
+    """:func:`gather_routes` as Python lists: ``ids, route, s, speed`` per vehicle, and the rows of crashed CAVs.
+
+    None if a route cannot be tabulated.
+    """
+    ids, route, s, speed, static = [], [], [], [], []
+    tables_id = id(tables)
+    for k, vehicle in enumerate(vehicles):
+        # vehicle_route's cache test inlined (the common case), else vehicle_route itself
+        cached, route_list = vehicle.__dict__.get("_inspector_route"), vehicle.route
+        if (cached is not None and cached[1] is route_list and cached[0] == vehicle.lane_index
+                and cached[2] == len(route_list or ()) and cached[3] == tables_id):
+            rid, offset = cached[4], cached[5]
+        else:
+            rid, offset = vehicle_route(vehicle, tables)
+        if rid < 0:
+            return None
+        ids.append(vehicle.vehicle_id)
+        route.append(rid)
+        s.append(offset + vehicle.lane_coordinate())
+        speed.append(max(vehicle.speed, 0.0))
+        if vehicle.crashed and vehicle.is_cav:
+            static.append(k)
+    return ids, route, s, speed, static
 
 
 def gather_routes(env: Any, tables: RouteTables, models: bool = True) -> dict[str, np.ndarray] | None:
@@ -164,17 +208,15 @@ def gather_routes(env: Any, tables: RouteTables, models: bool = True) -> dict[st
         columns, ``leader_gap``, ``leader_speed``; None if a route cannot be tabulated (use
         :func:`gather_paths`)
     """
-    rows = []
-    for vehicle in env.road.vehicles:
-        rid, offset = vehicle_route(vehicle, tables)
-        if rid < 0:
-            return None
-        rows.append((vehicle.vehicle_id, vehicle.is_cav, vehicle.crashed, rid, offset + vehicle.lane_coordinate(),
-                     max(vehicle.speed, 0.0)))
-    columns = np.array(rows, dtype=float).reshape(-1, 6).T
+    vehicles = env.road.vehicles
+    rows = route_rows(vehicles, tables)
+    if rows is None:
+        return None
+    ids, route, s, speed, _ = rows
     out = {
-        "ids": columns[0].astype(np.int64), "is_cav": columns[1] != 0, "crashed": columns[2] != 0,
-        "route": columns[3].astype(np.int64), "s": columns[4], "speed": columns[5],
+        "ids": np.array(ids, dtype=np.int64), "is_cav": np.array([v.is_cav for v in vehicles], dtype=bool),
+        "crashed": np.array([v.crashed for v in vehicles], dtype=bool), "route": np.array(route, dtype=np.int64),
+        "s": np.array(s, dtype=float), "speed": np.array(speed, dtype=float),
     }
     if models:
         out.update(hv_models(env, np.flatnonzero(~out["is_cav"])))
@@ -190,21 +232,29 @@ def hv_models(env: Any, rows: np.ndarray) -> dict[str, np.ndarray]:
     return dict(zip(_MODEL_KEYS, hv_model_table(env, rows), strict=True))
 
 
-def hv_model_table(env: Any, rows: np.ndarray) -> np.ndarray:
-    """:func:`hv_models` as one (8, len(rows)) array, its keys in order."""
+def hv_model_table(env: Any, rows: np.ndarray | list[int]) -> np.ndarray:
+    """:func:`hv_models` as one (8, len(rows)) array, its keys in order.
+
+    The leader is ``road.neighbour_vehicles(vehicle)[0]``, the gap ``vehicle.lane_distance_to(leader)``
+    (with the env's road, both from its ``front_vehicle``: the same vehicle and floats).
+    """
     road = env.road
+    vehicles = road.vehicles
+    front_vehicle = getattr(road, "front_vehicle", None)
     values = []
-    for row in np.asarray(rows, dtype=int).tolist():
-        vehicle = road.vehicles[row]
+    for row in (rows if isinstance(rows, list) else np.asarray(rows, dtype=int).tolist()):
+        vehicle = vehicles[row]
         if vehicle.is_cav:
             values.append(_NO_MODEL)
             continue
-        front, _ = road.neighbour_vehicles(vehicle)
-        gap, lead = np.inf, 0.0
-        if front is not None:  # vehicle.lane_distance_to(front) (the same floats, without numpy's overhead)
-            lane = vehicle.lane
-            gap = local_xy(lane, *front.position.tolist())[0] - local_xy(lane, *vehicle.position.tolist())[0]
-            lead = front.speed
+        if front_vehicle is not None:
+            front, gap = front_vehicle(vehicle)
+        else:
+            front, _ = road.neighbour_vehicles(vehicle)
+            gap = np.inf
+            if front is not None:  # vehicle.lane_distance_to(front) (the same floats, without numpy's overhead)
+                lane = vehicle.lane
+                gap = local_xy(lane, *front.position.tolist())[0] - local_xy(lane, *vehicle.position.tolist())[0]
         values.append((vehicle.target_speed, vehicle.COMFORT_ACC_MAX, -vehicle.COMFORT_ACC_MIN, vehicle.TIME_WANTED,
-                       vehicle.DISTANCE_WANTED, vehicle.DELTA, gap, lead))
+                       vehicle.DISTANCE_WANTED, vehicle.DELTA, gap, 0.0 if front is None else front.speed))
     return np.array(values, dtype=float).reshape(-1, 8).T

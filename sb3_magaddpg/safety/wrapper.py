@@ -25,6 +25,7 @@ With ``inspector=False`` the wrapper only monitors: the same diagnostics, the po
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import Any
 
@@ -32,12 +33,12 @@ import gymnasium
 import numpy as np
 from pettingzoo import ParallelEnv
 
-from sb3_magaddpg.safety.game_prior import conflict_zone_distance, fcfs_score, game_prior, score_order
+from sb3_magaddpg.safety.game_prior import conflict_zone_distance, fcfs_floats, game_prior, order_floats
 from sb3_magaddpg.safety.inspector import InspectionResult, InspectorConfig, Scene, inspect
 from sb3_magaddpg.safety.prediction import IDMParams
 from sb3_magaddpg.safety.route_inspector import RouteScene, inspect_routes
-from sb3_magaddpg.safety.routes import route_tables
-from sb3_magaddpg.safety.scene import gather_paths, gather_routes, hv_model_table
+from sb3_magaddpg.safety.routes import RouteTables, route_tables
+from sb3_magaddpg.safety.scene import gather_paths, hv_model_table, route_rows
 
 AttentionFn = Callable[[np.ndarray], np.ndarray]
 PRIORS = ("attention", "stand_in")
@@ -102,6 +103,8 @@ class SafetyWrapper(ParallelEnv):
         self.path_length, self.path_points = float(path_length), int(path_points)
         self.dis_0, self.delta_0, self.q_max = dis_0, delta_0, q_max
         self.possible_agents = list(env.possible_agents)
+        self._agent_row = {agent: k for k, agent in enumerate(self.possible_agents)}
+        self._tables: tuple[tuple[float, float], RouteTables] | None = None  # route_tables(...) by its settings
         self.metadata = getattr(env, "metadata", {})
         self.render_mode = getattr(env, "render_mode", None)
         self._attention_fn: AttentionFn | None = None
@@ -121,6 +124,7 @@ class SafetyWrapper(ParallelEnv):
     def __getstate__(self) -> dict[str, Any]:
         state = dict(self.__dict__)
         state["_attention_fn"] = None  # never pickle (a stale copy of) the model into env clones
+        state["_tables"] = None  # the process-wide grids: looked up again where the copy runs
         return state
 
     # -- PettingZoo API -----------------------------------------------------------------------------
@@ -160,33 +164,42 @@ class SafetyWrapper(ParallelEnv):
         are its totals; they are also attributes of the same names.
         """
         live = [agent for agent in self.env.agents if agent in actions]
-        proposed = {agent: np.asarray(actions[agent], dtype=np.float32).reshape(-1) for agent in live}
-        diagnostics: dict[str, dict[str, Any]] = {}
+        proposed = [np.asarray(actions[agent], dtype=np.float32).reshape(-1) for agent in live]
         executed = dict(actions)
-        if live and all(value.size == 1 and np.all(np.isfinite(value)) for value in proposed.values()):
-            result, prior_used = self._inspect(live, np.array([proposed[a][0] for a in live], dtype=float))
-            self.last_result = result
-            for k, agent in enumerate(live):
-                corrected = bool(result.corrected[k]) and self.inspector
-                if corrected:
-                    executed[agent] = np.array([result.actions[k]], dtype=np.float32)
-                diagnostics[agent] = {"rank": int(result.rank[k]), "corrected": corrected,
-                                      "ci_before": int(result.ci_before[k]),
-                                      "ci_after": int(result.ci_after[k] if corrected else result.ci_before[k]),
-                                      "proposed": proposed[agent].copy(), "prior": prior_used}
-                self.episode_decisions += 1
-                self.episode_conflicts += int(result.ci_before[k] > 0)
-                self.episode_corrections += int(corrected)
+        decided = None
+        if live and all(value.size == 1 for value in proposed):
+            values = [value.item() for value in proposed]  # float32 -> float, exact
+            if all(math.isfinite(x) for x in values):
+                result, prior_used = self._inspect(live, np.array(values, dtype=float))
+                self.last_result = result
+                corrected = [bool(c) and self.inspector for c in result.corrected.tolist()]
+                ci_before = result.ci_before.tolist()
+                ci_after = [a if c else b for a, b, c in zip(result.ci_after.tolist(), ci_before, corrected,
+                                                               strict=True)]
+                for k, agent in enumerate(live):
+                    if corrected[k]:
+                        executed[agent] = np.array([result.actions[k]], dtype=np.float32)
+                self.episode_decisions += len(live)
+                self.episode_conflicts += sum(x > 0 for x in ci_before)
+                self.episode_corrections += sum(corrected)
+                decided = (result.rank.tolist(), corrected, ci_before, ci_after, np.array(values, dtype=np.float32),
+                           prior_used)
         # malformed actions go through unchanged: the env raises the documented ValueError
         obs, rewards, terms, truncs, infos = self.env.step(executed)
-        totals = {"episode_decisions": self.episode_decisions, "episode_conflicts": self.episode_conflicts,
-                  "episode_corrections": self.episode_corrections}
-        for agent, diag in diagnostics.items():
-            info = infos.setdefault(agent, {})
-            info["safety"] = {**diag, **totals}
-            # the env's value: the executed (corrected) action after its clipping
-            info["executed_action"] = np.asarray(
-                info.get("executed_action", np.clip(executed[agent], -1, 1)), dtype=np.float32).reshape(1)
+        if decided is not None:
+            rank, corrected, ci_before, ci_after, policy, prior_used = decided
+            totals = {"episode_decisions": self.episode_decisions, "episode_conflicts": self.episode_conflicts,
+                      "episode_corrections": self.episode_corrections}
+            for k, agent in enumerate(live):
+                info = infos.setdefault(agent, {})
+                info["safety"] = {"rank": int(rank[k]), "corrected": corrected[k], "ci_before": int(ci_before[k]),
+                                  "ci_after": int(ci_after[k]), "proposed": policy[k : k + 1], "prior": prior_used,
+                                  **totals}
+                # the env's value: the executed (corrected) action after its clipping
+                value = info["executed_action"] if "executed_action" in info else np.clip(executed[agent], -1, 1)
+                if not (type(value) is np.ndarray and value.dtype == np.float32 and value.shape == (1,)):
+                    value = np.asarray(value, dtype=np.float32).reshape(1)
+                info["executed_action"] = value
         return obs, rewards, terms, truncs, infos
 
     def render(self) -> Any:
@@ -223,60 +236,98 @@ class SafetyWrapper(ParallelEnv):
     def route_scene(self) -> tuple[RouteScene, dict[str, np.ndarray]] | None:
         """The :class:`RouteScene` of the current state and its raw arrays (None if a route cannot be tabulated).
 
-        The HVs' IDM parameters and leaders are looked up only for the HVs the inspector predicts.
+        The raw arrays are :func:`~sb3_magaddpg.safety.scene.gather_routes`' (``models=False``). The HVs'
+        IDM parameters and leaders are looked up only for the HVs the inspector predicts.
         """
-        env = self.unwrapped
-        tables = route_tables(margin=self.config.margin, zone_window=self.path_length)
-        raw = gather_routes(env, tables, models=False)
-        if raw is None:
+        gathered = self._route_scene()
+        if gathered is None:
             return None
-        static = raw["crashed"] & raw["is_cav"]
-        static_any = bool(static.any())
-        speed = np.where(static, 0.0, raw["speed"]) if static_any else raw["speed"]
+        scene, _ = gathered
+        vehicles = self.unwrapped.road.vehicles
+        raw = {"ids": scene.ids, "is_cav": np.array([v.is_cav for v in vehicles], dtype=bool),
+               "crashed": np.array([v.crashed for v in vehicles], dtype=bool), "route": scene.route, "s": scene.s,
+               "speed": np.array([max(v.speed, 0.0) for v in vehicles], dtype=float)}
+        return scene, raw
+
+    def route_tables(self) -> RouteTables:
+        """The process-wide :func:`~sb3_magaddpg.safety.routes.route_tables` of the inspector's margin and window."""
+        key = (self.config.margin, self.path_length)
+        cached = self._tables
+        if cached is None or cached[0] != key:
+            cached = self._tables = (key, route_tables(margin=key[0], zone_window=key[1]))
+        return cached[1]
+
+    def _route_scene(self) -> tuple[RouteScene, list[int]] | None:
+        """:meth:`route_scene`'s scene and the vehicle ids as a list (None if a route cannot be tabulated)."""
+        env = self.unwrapped
+        tables = self.route_tables()
+        rows = route_rows(env.road.vehicles, tables)
+        if rows is None:
+            return None
+        ids, route, s, speed, static = rows
+        for k in static:  # crashed CAVs: static obstacles
+            speed[k] = 0.0
+        static_rows = set(static)
 
         def model(rows: np.ndarray) -> tuple[IDMParams, np.ndarray, np.ndarray]:
+            rows = np.asarray(rows, dtype=int).tolist()
             table = hv_model_table(env, rows)  # v0, a, b, time_headway, d0, delta, leader_gap, leader_speed
-            if static_any:
-                table[:6, static[rows]] = np.array(_STATIC_IDM)[:, None]
-            return IDMParams(*table[:6]), table[6], table[7]
+            fixed = [k for k, row in enumerate(rows) if row in static_rows] if static_rows else ()
+            if fixed:
+                table[:6, fixed] = np.array(_STATIC_IDM)[:, None]
+            return IDMParams(table[0], table[1], table[2], table[3], table[4], table[5]), table[6], table[7]
 
-        return RouteScene(raw["route"], raw["s"], speed, tables, ids=raw["ids"], model=model), raw
+        scene = RouteScene(np.array(route, dtype=np.int64), np.array(s, dtype=float), np.array(speed, dtype=float),
+                           tables, ids=np.array(ids, dtype=np.int64), model=model)
+        return scene, ids
 
     def _inspect(self, live: list[str], actions: np.ndarray) -> tuple[InspectionResult, str]:
         env = self.unwrapped
-        gathered = self.route_scene() if self.method == "tables" else None
-        scene, raw = gathered if gathered is not None else self.scene()
+        gathered = self._route_scene() if self.method == "tables" else None
+        if gathered is None:
+            scene, raw = self.scene()
+            vehicle_ids = raw["ids"].tolist()
+        else:
+            scene, vehicle_ids = gathered
         # (a few CAVs and vehicles: the bookkeeping on Python ints)
-        agent_rows = [self.possible_agents.index(a) for a in live]
+        agent_row = self._agent_row
+        agent_rows = [agent_row[a] for a in live]
         cav_ids = [int(env.cav_ids[row]) for row in agent_rows]
-        vehicle_ids = raw["ids"].tolist()
         row_of = {vid: k for k, vid in enumerate(vehicle_ids)}
         cav_index = np.array([row_of[vid] for vid in cav_ids], dtype=int)
         observations = env.observe()
         observed = observations.row_ids.tolist()
-        seen_by = [set(observed[row]) for row in agent_rows]  # N_i: the vehicles CAV i observes
-        visible = np.array([[vid in seen for vid in vehicle_ids] for seen in seen_by],
-                           dtype=bool).reshape(len(live), len(vehicle_ids))
+        # N_i: the vehicles CAV i observes (ids are unique: each observed id marks its vehicle's column)
+        n = len(vehicle_ids)
+        marks = [i * n + row_of[vid] for i, row in enumerate(agent_rows) for vid in observed[row]
+                 if vid in row_of]
+        visible = np.zeros(len(live) * n, dtype=bool)
+        visible[marks] = True
+        visible = visible.reshape(len(live), n)
         stand_in = self._stand_in(scene, cav_index)
         if self.prior == "attention" and self._attention_fn is not None:
             attention = np.asarray(self._attention_fn(observations.matrices), dtype=float)[agent_rows]
             order = game_prior(attention, observations.row_ids[agent_rows], observations.row_distances[agent_rows],
-                               np.array(cav_ids), self.dis_0, self.delta_0, self.q_max, tie_break=stand_in).order
+                               np.array(cav_ids), self.dis_0, self.delta_0, self.q_max,
+                               tie_break=np.array(stand_in, dtype=float)).order
             used = "attention"
-        else:
-            order, used = score_order(stand_in), "stand_in"  # = level_rank(cav_ids, time-to-conflict prior)
+        else:  # = score_order(stand_in) = level_rank(cav_ids, time-to-conflict prior)
+            order, used = np.array(order_floats(stand_in), dtype=np.intp), "stand_in"
         if isinstance(scene, RouteScene):
             return inspect_routes(actions, cav_index, order, scene, self.config, visible=visible), used
         return inspect(actions, cav_index, order, scene, self.config, visible=visible), used
 
     @staticmethod
-    def _stand_in(scene: Scene | RouteScene, cav_index: np.ndarray) -> np.ndarray:
-        """The time-to-conflict prior's score per CAV (on 2 m path samples, or on the route tables' cells)."""
+    def _stand_in(scene: Scene | RouteScene, cav_index: np.ndarray) -> list[float]:
+        """The time-to-conflict prior's score per CAV (on 2 m path samples, or on the route tables' cells).
+
+        :func:`~sb3_magaddpg.safety.game_prior.fcfs_score` on Python floats (the same values).
+        """
         if isinstance(scene, RouteScene):
             zone = scene.tables.zone_distance(scene.route[cav_index], scene.s[cav_index])
         else:
             zone = conflict_zone_distance(scene.path_xy[cav_index], scene.path_s[cav_index], ds=2.0)
-        return fcfs_score(zone, scene.speed[cav_index])
+        return fcfs_floats(np.asarray(zone, dtype=float).tolist(), scene.speed[cav_index].tolist())
 
 
 def safety_wrappers(env: Any) -> list[SafetyWrapper]:

@@ -164,7 +164,8 @@ class SafetyWrapper(ParallelEnv):
         are its totals; they are also attributes of the same names.
         """
         live = [agent for agent in self.env.agents if agent in actions]
-        proposed = [np.asarray(actions[agent], dtype=np.float32).reshape(-1) for agent in live]
+        proposed = [value if type(value) is np.ndarray and value.dtype == np.float32 else  # (the policy's arrays)
+                    np.asarray(value, dtype=np.float32) for value in [actions[agent] for agent in live]]
         executed = dict(actions)
         decided = None
         if live and all(value.size == 1 for value in proposed):

@@ -138,3 +138,24 @@ def test_boundary_test_interpolates_the_circles_within_millimetres_of_the_exact_
     sagitta = tables.resolution**2 / (8.0 * (radius - tables.width))  # of a 0.5 m chord on the inner circle
     assert np.all(np.abs(distance[mismatch] - tables.threshold) <= 2 * sagitta)
     assert flags.any() and not flags.all()
+
+
+def test_zone_distance_on_lists_equals_the_array_version():
+    for _, routes, _ in env_states(40, seed=21):
+        tables = routes.tables
+        cav = np.arange(min(4, routes.n_vehicles))
+        want = tables.zone_distance(routes.route[cav], routes.s[cav])
+        got = tables.zone_distance_lists(routes.route[cav].tolist(), routes.s[cav].tolist())
+        np.testing.assert_array_equal(np.array(got, dtype=float), want)
+
+
+def test_zone_distance_on_lists_builds_zones_as_it_goes():
+    # a fresh registry: every zone table is built inside the call (the store grows meanwhile)
+    for _, routes, _ in env_states(5, seed=22):
+        fresh = RouteTables()
+        ids = [fresh.route_id(rows) for rows in routes.tables.rows]
+        cav = np.arange(min(4, routes.n_vehicles))
+        route = [ids[r] for r in routes.route[cav].tolist()]
+        got = fresh.zone_distance_lists(route, routes.s[cav].tolist())
+        np.testing.assert_array_equal(np.array(got, dtype=float),
+                                      routes.tables.zone_distance(routes.route[cav], routes.s[cav]))

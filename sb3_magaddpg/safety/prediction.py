@@ -262,10 +262,25 @@ def _rollout_idm_floats(
     table = np.empty((9, n))
     for k, x in enumerate((speed, leader_gap, leader_speed, *idm)):
         table[k] = x  # broadcast
+    speeds, gaps, leads, *params = table.tolist()
+    return rollout_idm_rows(speeds, [(*p, g, lead) for *p, g, lead in zip(*params, gaps, leads, strict=True)], h,
+                            samples, speed_max, accel_bound)
+
+
+def rollout_idm_rows(speed: list[float], params: list[tuple[float, ...]], h: float, samples: int,
+                     speed_max: float = 40.0, accel_bound: float = 6.0) -> np.ndarray:
+    """:func:`rollout_idm` for a few HVs given as Python floats: (N, samples) arc lengths at every sub-step.
+
+    :param speed: N current speeds [m/s]
+    :param params: per HV ``(v0, a, b, time_headway, d0, delta, leader_gap, leader_speed)`` (gap ``inf``: no
+        leader)
+    :param h: the sub-step [s] (``dt / substeps``)
+    :param samples: sub-steps (``horizon * substeps``)
+    """
     times = _sample_times(h, samples)  # k * h
     lo = -accel_bound
     out: list[float] = []
-    for v, gap0, v_lead, v0, a, b, headway, d0, delta in zip(*table.tolist(), strict=True):
+    for v, (v0, a, b, headway, d0, delta, gap0, v_lead) in zip(speed, params, strict=True):
         v = max(v, 0.0)
         inv_v0 = 1.0 / max(abs(v0), _EPS)
         s = 0.0
@@ -304,7 +319,7 @@ def _rollout_idm_floats(
                 elif v > speed_max:
                     v = speed_max
                 out.append(s)
-    return np.array(out, dtype=float).reshape(n, samples)
+    return np.array(out, dtype=float).reshape(len(speed), samples)
 
 
 @functools.lru_cache(maxsize=16)

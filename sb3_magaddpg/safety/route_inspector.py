@@ -30,7 +30,13 @@ import numpy as np
 
 from sb3_magaddpg.safety.conflict import _per_step
 from sb3_magaddpg.safety.inspector import CandidateConflicts, InspectionResult, InspectorConfig, decide
-from sb3_magaddpg.safety.prediction import IDMParams, rollout_constant_accel, rollout_idm
+from sb3_magaddpg.safety.prediction import (
+    SCALAR_IDM_LIMIT,
+    IDMParams,
+    rollout_constant_accel,
+    rollout_idm,
+    rollout_idm_rows,
+)
 from sb3_magaddpg.safety.routes import RouteTables
 
 
@@ -48,6 +54,11 @@ class RouteScene:
     :param ids: (N,) vehicle identities (default ``arange(N)``)
     :param model: instead of ``idm``, ``leader_gap``, ``leader_speed``: ``model(rows)`` -> their values
         for the HV rows the inspector predicts (the wrapper looks leaders up only for those)
+    :param model_rows: with ``model``, the same values per row as Python floats, ``model_rows(rows)`` ->
+        ``[(v0, a, b, time_headway, d0, delta, leader_gap, leader_speed), ...]`` (the IDM rollout on floats
+        reads them directly)
+
+    :meth:`from_lists` builds one from Python lists (no conversions; the lists are kept for the inspector).
     """
 
     route: np.ndarray
@@ -59,6 +70,34 @@ class RouteScene:
     leader_speed: np.ndarray | None = None
     ids: np.ndarray | None = None
     model: Callable[[np.ndarray], tuple[IDMParams, np.ndarray, np.ndarray]] | None = None
+    model_rows: Callable[[list[int]], list[tuple[float, ...]]] | None = None
+
+    @classmethod
+    def from_lists(cls, route: list[int], s: list[float], speed: list[float], tables: RouteTables, ids: list[int],
+                   model: Callable[[np.ndarray], tuple[IDMParams, np.ndarray, np.ndarray]],
+                   model_rows: Callable[[list[int]], list[tuple[float, ...]]] | None = None) -> RouteScene:
+        """A scene of N vehicles from lists of their route ids, arc lengths, speeds (floats) and ids."""
+        scene = cls.__new__(cls)
+        scene.route, scene.s = np.array(route, dtype=np.int64), np.array(s, dtype=float)
+        scene.speed, scene.tables = np.array(speed, dtype=float), tables
+        scene.idm = scene.leader_gap = scene.leader_speed = None
+        scene.ids, scene.model, scene.model_rows = np.array(ids, dtype=np.int64), model, model_rows
+        scene._lists = (route, s, speed)
+        return scene
+
+    def lists(self) -> tuple[list[int], list[float], list[float]]:
+        """``route``, ``s`` and ``speed`` as Python lists."""
+        lists = self.__dict__.get("_lists")
+        if lists is None:
+            lists = self._lists = (self.route.tolist(), self.s.tolist(), self.speed.tolist())
+        return lists
+
+    def hv_model_rows(self, rows: list[int]) -> list[tuple[float, ...]]:
+        """:meth:`hv_model` per row as Python floats ``(v0, a, b, time_headway, d0, delta, gap, leader speed)``."""
+        if self.model_rows is not None:
+            return self.model_rows(rows)
+        idm, gap, lead = self.hv_model(np.asarray(rows, dtype=int))
+        return [tuple(row) for row in np.stack([*idm, gap, lead], axis=1).tolist()]
 
     def __post_init__(self) -> None:
         self.route = np.asarray(self.route, dtype=np.int64).reshape(-1)
@@ -130,9 +169,10 @@ def inspect_routes(
     if config.cull:
         # the grid's True cells lie in a box: a pair whose cell ranges over the horizon miss it cannot conflict
         horizon_s = config.horizon * config.dt
+        _, s_list, speed_list = scene.lists()
         hv_reach = [min(v * horizon_s + 0.5 * config.idm_accel_bound * horizon_s**2,
-                        max(config.speed_max, v) * horizon_s) for v in scene.speed[hv_rows].tolist()]
-        s0 = scene.s[others].tolist()
+                        max(config.speed_max, v) * horizon_s) for v in (speed_list[k] for k in hv_rows)]
+        s0 = [s_list[k] for k in others]
         lo = tables.cell_list(s0)
         hi = tables.cell_list([x + r for x, r in zip(s0, s_rel[:, :, -1].max(axis=1).tolist() + hv_reach,
                                                      strict=True)])
@@ -162,11 +202,18 @@ def inspect_routes(
     # the HVs follow the CAVs in the bank
     bank_s, bank_route = s_cav.reshape(n_bank, n_k), route_cav.repeat(n_c)
     if hv_index.size:
-        idm, gap, lead = scene.hv_model(hv_index)
-        s_hv = scene.s[hv_index][:, None] + rollout_idm(
-            scene.speed[hv_index], idm, gap, lead, config.dt, config.horizon, config.substeps, config.speed_max,
-            config.idm_accel_bound,
-        )
+        if hv_index.size <= SCALAR_IDM_LIMIT:  # on Python floats, as rollout_idm does at this size
+            _, _, speed_list = scene.lists()
+            hv_list = hv_index.tolist()
+            s_hv = scene.s[hv_index][:, None] + rollout_idm_rows(
+                [speed_list[k] for k in hv_list], scene.hv_model_rows(hv_list), config.dt / config.substeps,
+                n_k, config.speed_max, config.idm_accel_bound)
+        else:
+            idm, gap, lead = scene.hv_model(hv_index)
+            s_hv = scene.s[hv_index][:, None] + rollout_idm(
+                scene.speed[hv_index], idm, gap, lead, config.dt, config.horizon, config.substeps, config.speed_max,
+                config.idm_accel_bound,
+            )
         bank_s, bank_route = np.concatenate([bank_s, s_hv]), np.concatenate([bank_route, scene.route[hv_index]])
     cells = tables.cell(bank_s)
 

@@ -217,6 +217,7 @@ class RouteTables:
         self.zones = _FlatStore(np.inf, np.float32)
         self._conflict_slot = np.full((0, 0), -1, dtype=np.int64)  # -1 = not built, else store id (0 = empty)
         self._zone_slot = np.full((0, 0), -1, dtype=np.int64)
+        self._zone_known: dict[tuple[int, int], int] = {}  # built zone slots by route pair
 
     # -- routes -------------------------------------------------------------------------------------
     def route_id(self, rows: tuple[LaneRow, ...]) -> int:
@@ -407,6 +408,30 @@ class RouteTables:
         diagonal = np.arange(d.shape[0])
         d[diagonal, diagonal] = np.inf
         return d
+
+    def zone_distance_lists(self, route: list[int], s: list[float]) -> list[list[float]]:
+        """:meth:`zone_distance` on Python lists (the same values), for the few CAVs of a step."""
+        known = self._zone_known
+        cells = self.cell_list(s)
+        rows, item = self.zones.rows, self.zones.flat.item
+        out = []
+        for i, (ra, a) in enumerate(zip(route, cells, strict=True)):
+            line = []
+            for j, (rb, b) in enumerate(zip(route, cells, strict=True)):
+                if i == j:
+                    line.append(math.inf)
+                    continue
+                slot = known.get((ra, rb))
+                if slot is None:
+                    if self._zone_slot[ra, rb] < 0:
+                        self._build_zone(ra, rb)
+                        rows, item = self.zones.rows, self.zones.flat.item  # the store may have grown
+                    slot = known[ra, rb] = int(self._zone_slot[ra, rb])
+                base, lo_a, lo_b, n_rows, n_cols = rows[slot]
+                la, lb = a - lo_a, b - lo_b
+                line.append(item(base + la * n_cols + lb) if 0 <= la < n_rows and 0 <= lb < n_cols else math.inf)
+            out.append(line)
+        return out
 
     def _build_zone(self, ra: int, rb: int) -> None:
         near = _close_cells(self._centres[ra], self._centres[rb], self.zone_radius) < self.zone_radius

@@ -233,7 +233,12 @@ def hv_models(env: Any, rows: np.ndarray) -> dict[str, np.ndarray]:
 
 
 def hv_model_table(env: Any, rows: np.ndarray | list[int]) -> np.ndarray:
-    """:func:`hv_models` as one (8, len(rows)) array, its keys in order.
+    """:func:`hv_models` as one (8, len(rows)) array, its keys in order."""
+    return np.array(hv_model_rows(env, rows), dtype=float).reshape(-1, 8).T
+
+
+def hv_model_rows(env: Any, rows: np.ndarray | list[int]) -> list[tuple[float, ...]]:
+    """:func:`hv_models` per vehicle: ``(v0, a, b, time_headway, d0, delta, leader_gap, leader_speed)`` floats.
 
     The leader is ``road.neighbour_vehicles(vehicle)[0]``, the gap ``vehicle.lane_distance_to(leader)``
     (with the env's road, both from its ``front_vehicle``: the same vehicle and floats).
@@ -257,4 +262,4 @@ def hv_model_table(env: Any, rows: np.ndarray | list[int]) -> np.ndarray:
                 gap = local_xy(lane, *front.position.tolist())[0] - local_xy(lane, *vehicle.position.tolist())[0]
         values.append((vehicle.target_speed, vehicle.COMFORT_ACC_MAX, -vehicle.COMFORT_ACC_MIN, vehicle.TIME_WANTED,
                        vehicle.DISTANCE_WANTED, vehicle.DELTA, gap, 0.0 if front is None else front.speed))
-    return np.array(values, dtype=float).reshape(-1, 8).T
+    return values

@@ -38,7 +38,7 @@ from sb3_magaddpg.safety.inspector import InspectionResult, InspectorConfig, Sce
 from sb3_magaddpg.safety.prediction import IDMParams
 from sb3_magaddpg.safety.route_inspector import RouteScene, inspect_routes
 from sb3_magaddpg.safety.routes import RouteTables, route_tables
-from sb3_magaddpg.safety.scene import gather_paths, hv_model_table, route_rows
+from sb3_magaddpg.safety.scene import gather_paths, hv_model_rows, hv_model_table, route_rows
 
 AttentionFn = Callable[[np.ndarray], np.ndarray]
 PRIORS = ("attention", "stand_in")
@@ -278,9 +278,14 @@ class SafetyWrapper(ParallelEnv):
                 table[:6, fixed] = np.array(_STATIC_IDM)[:, None]
             return IDMParams(table[0], table[1], table[2], table[3], table[4], table[5]), table[6], table[7]
 
-        scene = RouteScene(np.array(route, dtype=np.int64), np.array(s, dtype=float), np.array(speed, dtype=float),
-                           tables, ids=np.array(ids, dtype=np.int64), model=model)
-        return scene, ids
+        def model_rows(rows: list[int]) -> list[tuple[float, ...]]:
+            values = hv_model_rows(env, rows)  # (v0, a, b, time_headway, d0, delta, leader_gap, leader_speed)
+            if static_rows:
+                values = [(*_STATIC_IDM, *value[6:]) if row in static_rows else value
+                          for row, value in zip(rows, values, strict=True)]
+            return values
+
+        return RouteScene.from_lists(route, s, speed, tables, ids, model, model_rows), ids
 
     def _inspect(self, live: list[str], actions: np.ndarray) -> tuple[InspectionResult, str]:
         env = self.unwrapped
@@ -325,9 +330,11 @@ class SafetyWrapper(ParallelEnv):
         :func:`~sb3_magaddpg.safety.game_prior.fcfs_score` on Python floats (the same values).
         """
         if isinstance(scene, RouteScene):
-            zone = scene.tables.zone_distance(scene.route[cav_index], scene.s[cav_index])
-        else:
-            zone = conflict_zone_distance(scene.path_xy[cav_index], scene.path_s[cav_index], ds=2.0)
+            route, s, speed = scene.lists()
+            rows = cav_index.tolist()
+            zone = scene.tables.zone_distance_lists([route[k] for k in rows], [s[k] for k in rows])
+            return fcfs_floats(zone, [speed[k] for k in rows])
+        zone = conflict_zone_distance(scene.path_xy[cav_index], scene.path_s[cav_index], ds=2.0)
         return fcfs_floats(np.asarray(zone, dtype=float).tolist(), scene.speed[cav_index].tolist())
 
 

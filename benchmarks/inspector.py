@@ -26,7 +26,7 @@ import time
 import numpy as np
 
 from sb3_magaddpg.envs import make_parallel_env, make_vec_env
-from sb3_magaddpg.safety.wrapper import SafetyWrapper
+from sb3_magaddpg.safety.wrapper import SafetyWrapper, safety_wrappers
 
 SCENARIO_IDS = {"heterogeneous": "sb3_magaddpg/Intersection-Heterogeneous-v0",
                 "homogeneous": "sb3_magaddpg/Intersection-Homogeneous-v0",
@@ -151,7 +151,18 @@ def overhead(steps: int, traffic: str, seed: int, warmup: int = 200, vec: bool =
     print(f"(c) {traffic}, {kind} steps, {steps} after {warmup} warm-up, same states: plain step {plain_ms:.2f} ms, "
           f"wrapped step {1e3 * float(np.median(times['wrapped'])):.2f} ms; the wrapper adds {extra_ms:.2f} ms "
           f"(median of the per-state differences) = {100 * extra_ms / plain_ms:.0f} % of a step (issue: <= 25 %)")
+    tables = wrapped_safety(wrapped).route_tables()
+    print(f"    route tables after {steps + warmup} steps: {len(tables.rows)} routes, "
+          f"{len(tables.conflicts.rows) - 1} conflict grids, {tables.conflicts._size / 1e6:.1f} MB")
     return {"plain_ms": plain_ms, "extra_ms": extra_ms, "share": extra_ms / plain_ms}
+
+
+def wrapped_safety(env: object) -> SafetyWrapper:
+    """The SafetyWrapper of a wrapped parallel env or VecEnv."""
+    found = safety_wrappers(env)
+    if not found:
+        raise RuntimeError("no SafetyWrapper in the env")
+    return found[0]
 
 
 def main() -> None:

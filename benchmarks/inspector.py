@@ -101,7 +101,7 @@ def cost(steps: int, traffic: str, seed: int, warmup: int = 200) -> None:
           f"tables {med['tables']:.2f} ms = {100 * med['tables'] / med['env']:.0f} % of an env step (issue: <= 25 %)")
 
 
-def overhead(steps: int, traffic: str, seed: int, warmup: int = 200, vec: bool = False) -> dict[str, float]:
+def overhead(steps: int, traffic: str, seed: int, warmup: int = 3000, vec: bool = False) -> dict[str, float]:
     """Part (c): a step of the wrapped env against a step of the plain env, on the same states.
 
     The wrapper monitors (``inspector=False``): it does all its work (scene, prior, Algorithm 2 with its
@@ -110,6 +110,9 @@ def overhead(steps: int, traffic: str, seed: int, warmup: int = 200, vec: bool =
     side in alternating order. Work the wrapper and the env share (the lane projections of the HVs'
     leader search, computed once per state) is counted once, as it is in a run. With ``vec``, both are
     the SB3 VecEnv the training loop steps (``make_vec_env``, one copy of four CAV slots, auto-reset).
+    The route tables' grids are built lazily, the first time a pair of routes meets: the ``warmup``
+    steps (about 60 episodes) leave the timed steps in the steady state of a run; the build time is
+    reported on its own.
     """
     if vec:
         env_id = SCENARIO_IDS[traffic]
@@ -151,9 +154,13 @@ def overhead(steps: int, traffic: str, seed: int, warmup: int = 200, vec: bool =
     print(f"(c) {traffic}, {kind} steps, {steps} after {warmup} warm-up, same states: plain step {plain_ms:.2f} ms, "
           f"wrapped step {1e3 * float(np.median(times['wrapped'])):.2f} ms; the wrapper adds {extra_ms:.2f} ms "
           f"(median of the per-state differences) = {100 * extra_ms / plain_ms:.0f} % of a step (issue: <= 25 %)")
+    mean_ms = 1e3 * (float(np.mean(times["wrapped"])) - float(np.mean(times["plain"])))
+    print(f"    mean over the {steps} steps (what a run's wall time pays, heavy steps and late grid builds included): "
+          f"{mean_ms:.2f} ms = {100 * mean_ms / (1e3 * float(np.mean(times['plain']))):.0f} % of the mean step")
     tables = wrapped_safety(wrapped).route_tables()
     print(f"    route tables after {steps + warmup} steps: {len(tables.rows)} routes, "
-          f"{len(tables.conflicts.rows) - 1} conflict grids, {tables.conflicts._size / 1e6:.1f} MB")
+          f"{len(tables.conflicts.rows) - 1} conflict grids, {tables.conflicts._size / 1e6:.1f} MB, "
+          f"built in {tables.build_seconds:.1f} s (once per process, spread over the first steps)")
     return {"plain_ms": plain_ms, "extra_ms": extra_ms, "share": extra_ms / plain_ms}
 
 
@@ -169,7 +176,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--part", choices=("all", "collisions", "cost", "overhead"), default="all")
     parser.add_argument("--episodes", type=int, default=40)
-    parser.add_argument("--steps", type=int, default=600, help="timed steps of part (b)")
+    parser.add_argument("--steps", type=int, default=600, help="timed steps of parts (b) and (c)")
+    parser.add_argument("--warmup", type=int, default=3000, help="untimed steps before part (c)")
     parser.add_argument("--seed", type=int, default=1000)
     parser.add_argument("--lower-ranked", default=None, help="InspectorConfig.lower_ranked override")
     parser.add_argument("--vec", action="store_true", help="part (c) on the SB3 VecEnv instead of the parallel env")
@@ -183,7 +191,7 @@ def main() -> None:
     if args.part in ("all", "cost"):
         cost(args.steps, "heterogeneous", args.seed)
     if args.part in ("all", "overhead"):
-        overhead(args.steps, "heterogeneous", args.seed, vec=args.vec)
+        overhead(args.steps, "heterogeneous", args.seed, warmup=args.warmup, vec=args.vec)
 
 
 if __name__ == "__main__":

@@ -25,6 +25,7 @@ road 20 m before their route's end and the prediction looks at most 40 m ahead).
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Sequence
 
 import numpy as np
@@ -218,6 +219,7 @@ class RouteTables:
         self._conflict_slot = np.full((0, 0), -1, dtype=np.int64)  # -1 = not built, else store id (0 = empty)
         self._zone_slot = np.full((0, 0), -1, dtype=np.int64)
         self._zone_known: dict[tuple[int, int], int] = {}  # built zone slots by route pair
+        self.build_seconds = 0.0  # wall time spent building grids and zone tables so far
 
     # -- routes -------------------------------------------------------------------------------------
     def route_id(self, rows: tuple[LaneRow, ...]) -> int:
@@ -306,6 +308,13 @@ class RouteTables:
         return slots
 
     def _build_conflict(self, ra: int, rb: int) -> None:
+        start = time.perf_counter()
+        try:
+            self._build_conflict_grid(ra, rb)
+        finally:
+            self.build_seconds += time.perf_counter() - start
+
+    def _build_conflict_grid(self, ra: int, rb: int) -> None:
         # 1 = conflict, 2 = within ``resolution`` of the conflict distance (checked exactly), 0 = none
         d = _close_cells(self._circles[ra], self._circles[rb], self.threshold + self.band)
         grid = np.where(d < self.threshold - self.band, 1, np.where(d < self.threshold + self.band, 2, 0))
@@ -434,6 +443,13 @@ class RouteTables:
         return out
 
     def _build_zone(self, ra: int, rb: int) -> None:
+        start = time.perf_counter()
+        try:
+            self._build_zone_table(ra, rb)
+        finally:
+            self.build_seconds += time.perf_counter() - start
+
+    def _build_zone_table(self, ra: int, rb: int) -> None:
         near = _close_cells(self._centres[ra], self._centres[rb], self.zone_radius) < self.zone_radius
         box = _crop(near)
         if box is None:

@@ -225,8 +225,7 @@ def inspect_routes(
     assumed = {"yield": [braking for _, braking in usual], "proposed": [0] * n_cav,
                "ignore": [None] * n_cav}[config.lower_ranked]
     expected = [[0 if rank_of[j] < rank_of[i] else assumed[j] for j in range(n_cav)] for i in range(n_cav)]
-    lookups = _PairLookups(tables, bank_route, bank_s, cells, config.substeps, n_c, usual, hv_pairs, cav_pairs,
-                           expected)
+    lookups = _PairLookups(tables, bank_route, bank_s, cells, config.substeps, n_c, hv_pairs, cav_pairs, expected)
 
     usual_array = np.array(usual, dtype=int).reshape(n_cav, 2)
     chosen, ci_before, ci_after, rank = decide(candidates, order, near_cav, usual_array, lookups.conflicts(),
@@ -262,16 +261,16 @@ class _PairLookups:
     """The conflict points of CAV candidates with the HVs and CAV plans they may meet, read from the route grids.
 
     Trajectories are rows of one bank (``bank_route`` (R,), ``bank_s`` (R, K), ``cells = cell(bank_s)``): CAV
-    i under candidate c is row ``i * C + c``. ``usual[j]``: the two usual candidates of CAV j (policy action,
-    full braking). The pairs, per CAV i: ``hv_pairs[i]``, the (bank row, grid) of each HV it may meet;
-    ``cav_pairs[i]``, the (j, grid) of each other CAV j it may meet (under j's two usual plans).
+    i under candidate c is row ``i * C + c``. The pairs, per CAV i: ``hv_pairs[i]``, the (bank row, grid) of
+    each HV it may meet; ``cav_pairs[i]``, the (j, grid) of each other CAV j it may meet. ``expected[i][j]``:
+    the candidate of CAV j that :func:`decide` is expected to assume when it inspects CAV i (None: none).
     """
 
     def __init__(self, tables: RouteTables, bank_route: np.ndarray, bank_s: np.ndarray, cells: np.ndarray,
-                 substeps: int, n_c: int, usual: list[tuple[int, int]], hv_pairs: list[list[tuple[int, int]]],
+                 substeps: int, n_c: int, hv_pairs: list[list[tuple[int, int]]],
                  cav_pairs: list[list[tuple[int, int]]], expected: list[list[int | None]]) -> None:
         self.tables, self.bank_route, self.bank_s, self.cells = tables, bank_route, bank_s, cells
-        self.substeps, self.n_c, self.usual = substeps, n_c, usual
+        self.substeps, self.n_c = substeps, n_c
         self.hv_pairs, self.cav_pairs, self.expected = hv_pairs, cav_pairs, expected
 
     def points(self, rows_a: np.ndarray, rows_b: np.ndarray, slots: np.ndarray) -> np.ndarray:
@@ -287,7 +286,7 @@ class _PairLookups:
         Against another CAV j the pass takes the plan :func:`decide` expects of j (``expected[i][j]``,
         None: j is not considered); another plan is looked up when decide asks for it.
         """
-        n_cav, n_c = len(self.usual), self.n_c
+        n_cav, n_c = len(self.hv_pairs), self.n_c
         rows_a, rows_b, slots = [], [], []
         for i in range(n_cav):
             for row, slot in self.hv_pairs[i]:

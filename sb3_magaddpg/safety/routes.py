@@ -24,6 +24,7 @@ road 20 m before their route's end and the prediction looks at most 40 m ahead).
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from collections.abc import Sequence
@@ -32,6 +33,7 @@ import numpy as np
 
 from sb3_magaddpg.safety.conflict import DEFAULT_LENGTH, DEFAULT_MARGIN, DEFAULT_WIDTH
 
+_UIDS = itertools.count()
 S_MIN = -25.0  # [m] first cell of every route (HVs may reverse a little past their first lane's start)
 EXTRA = 60.0  # [m] cells past the route's end (the prediction look-ahead plus slack)
 BLOCK = 64  # cells per block of the block-wise grid construction
@@ -220,6 +222,7 @@ class RouteTables:
         self._zone_slot = np.full((0, 0), -1, dtype=np.int64)
         self._zone_known: dict[tuple[int, int], int] = {}  # built zone slots by route pair
         self.build_seconds = 0.0  # wall time spent building grids and zone tables so far
+        self.uid = next(_UIDS)  # identifies this registry in caches kept elsewhere (unlike id(), never reused)
 
     # -- routes -------------------------------------------------------------------------------------
     def route_id(self, rows: tuple[LaneRow, ...]) -> int:

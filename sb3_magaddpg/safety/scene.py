@@ -125,13 +125,13 @@ def vehicle_route(vehicle: Any, tables: RouteTables) -> tuple[int, float]:
     current, route_list = vehicle.lane_index, vehicle.route
     cached = vehicle.__dict__.get("_inspector_route")
     if (cached is not None and cached[1] is route_list and cached[0] == current
-            and cached[2] == len(route_list or ()) and cached[3] == id(tables)):
+            and cached[2] == len(route_list or ()) and cached[3] == tables.uid):
         return cached[4], cached[5]
     network = vehicle.road.network
     route = list(route_list or [])
     # per network, the answers by (tables, lane, route): a vehicle's lane change or route step, seen before
     seen = network.__dict__.setdefault("_inspector_vehicle_routes", {})
-    seen_key = (id(tables), current, tuple(route))
+    seen_key = (tables.uid, current, tuple(route))
     try:
         answer = seen.get(seen_key)
         if answer is None:
@@ -140,7 +140,7 @@ def vehicle_route(vehicle: Any, tables: RouteTables) -> tuple[int, float]:
         answer = _vehicle_route(vehicle, network, current, route, tables)
     rid, offset = answer
     # the route list itself (not its id: a freed list's id can be reused by the next one)
-    vehicle._inspector_route = (current, route_list, len(route), id(tables), rid, offset)
+    vehicle._inspector_route = (current, route_list, len(route), tables.uid, rid, offset)
     return rid, offset
 
 
@@ -154,7 +154,7 @@ def _vehicle_route(vehicle: Any, network: Any, current: tuple, route: list, tabl
     indices = tuple(before + route_ahead(vehicle))
     # per network, the registered routes by their lanes' indices (hashing the lanes' geometry costs more)
     known = network.__dict__.setdefault("_inspector_routes", {})
-    entry = known.get((id(tables), indices))
+    entry = known.get((tables.uid, indices))
     if entry is None:
         lanes = [network.get_lane(index) for index in indices]
         rows = tuple(_lane_row(lane) for lane in lanes)
@@ -166,7 +166,7 @@ def _vehicle_route(vehicle: Any, network: Any, current: tuple, route: list, tabl
                 starts.append(total)
                 total += lane.length
             entry = (tables.route_id(rows), starts)
-        known[(id(tables), indices)] = entry
+        known[(tables.uid, indices)] = entry
     return entry[0], (entry[1][len(before)] if entry[0] >= 0 else 0.0)
 
 
@@ -177,7 +177,7 @@ def route_rows(vehicles: list[Any], tables: RouteTables) -> tuple[list[int], lis
     None if a route cannot be tabulated.
     """
     ids, route, s, speed, static = [], [], [], [], []
-    tables_id = id(tables)
+    tables_id = tables.uid
     for k, vehicle in enumerate(vehicles):
         # vehicle_route's cache test inlined (the common case), else vehicle_route itself
         cached, route_list = vehicle.__dict__.get("_inspector_route"), vehicle.route

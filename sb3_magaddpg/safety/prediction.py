@@ -284,9 +284,10 @@ def rollout_idm_rows(speed: list[float], params: list[tuple[float, ...]], h: flo
         v = max(v, 0.0)
         inv_v0 = 1.0 / max(abs(v0), _EPS)
         s = 0.0
-        if math.isfinite(gap0):  # clips as conditionals: builtin min/max calls dominate otherwise
-            inv_2sqrt_ab = 1.0 / (2.0 * math.sqrt(a * b))
-            for t in times:
+        has_leader = math.isfinite(gap0)
+        inv_2sqrt_ab = 1.0 / (2.0 * math.sqrt(a * b)) if has_leader else 0.0
+        for t in times:  # clips as conditionals: builtin min/max calls dominate otherwise
+            if has_leader:
                 gap = gap0 + v_lead * t - s
                 if gap < 1e-3:
                     gap = 1e-3
@@ -294,31 +295,19 @@ def rollout_idm_rows(speed: list[float], params: list[tuple[float, ...]], h: flo
                 if d_star < 0.0:
                     d_star = 0.0
                 acc = a * (1.0 - (v * inv_v0) ** delta - (d_star / gap) ** 2)
-                s = s + v * h
-                if acc > accel_bound:
-                    acc = accel_bound
-                elif acc < lo:
-                    acc = lo
-                v = v + acc * h
-                if v < 0.0:
-                    v = 0.0
-                elif v > speed_max:
-                    v = speed_max
-                out.append(s)
-        else:
-            for _ in times:
+            else:
                 acc = a * (1.0 - (v * inv_v0) ** delta)
-                s = s + v * h
-                if acc > accel_bound:
-                    acc = accel_bound
-                elif acc < lo:
-                    acc = lo
-                v = v + acc * h
-                if v < 0.0:
-                    v = 0.0
-                elif v > speed_max:
-                    v = speed_max
-                out.append(s)
+            s = s + v * h
+            if acc > accel_bound:
+                acc = accel_bound
+            elif acc < lo:
+                acc = lo
+            v = v + acc * h
+            if v < 0.0:
+                v = 0.0
+            elif v > speed_max:
+                v = speed_max
+            out.append(s)
     return np.array(out, dtype=float).reshape(len(speed), samples)
 
 

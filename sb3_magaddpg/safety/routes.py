@@ -24,10 +24,11 @@ road 20 m before their route's end and the prediction looks at most 40 m ahead).
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -181,6 +182,20 @@ def _close_cells(points_a: np.ndarray, points_b: np.ndarray, threshold: float) -
     return out
 
 
+def _timed_build(build: Callable[[RouteTables, int, int], None]) -> Callable[[RouteTables, int, int], None]:
+    """A table build that adds its wall time to the registry's ``build_seconds``."""
+
+    @functools.wraps(build)
+    def timed(self: RouteTables, ra: int, rb: int) -> None:
+        start = time.perf_counter()
+        try:
+            build(self, ra, rb)
+        finally:
+            self.build_seconds += time.perf_counter() - start
+
+    return timed
+
+
 class RouteTables:
     """Routes by geometry and, lazily per pair of routes, their conflict grid and prior zone table.
 
@@ -310,14 +325,8 @@ class RouteTables:
             slots = self._conflict_slot[route_a, route_b]
         return slots
 
+    @_timed_build
     def _build_conflict(self, ra: int, rb: int) -> None:
-        start = time.perf_counter()
-        try:
-            self._build_conflict_grid(ra, rb)
-        finally:
-            self.build_seconds += time.perf_counter() - start
-
-    def _build_conflict_grid(self, ra: int, rb: int) -> None:
         # 1 = conflict, 2 = within ``resolution`` of the conflict distance (checked exactly), 0 = none
         d = _close_cells(self._circles[ra], self._circles[rb], self.threshold + self.band)
         grid = np.where(d < self.threshold - self.band, 1, np.where(d < self.threshold + self.band, 2, 0))
@@ -445,14 +454,8 @@ class RouteTables:
             out.append(line)
         return out
 
+    @_timed_build
     def _build_zone(self, ra: int, rb: int) -> None:
-        start = time.perf_counter()
-        try:
-            self._build_zone_table(ra, rb)
-        finally:
-            self.build_seconds += time.perf_counter() - start
-
-    def _build_zone_table(self, ra: int, rb: int) -> None:
         near = _close_cells(self._centres[ra], self._centres[rb], self.zone_radius) < self.zone_radius
         box = _crop(near)
         if box is None:

@@ -101,7 +101,8 @@ def cost(steps: int, traffic: str, seed: int, warmup: int = 200) -> None:
           f"tables {med['tables']:.2f} ms = {100 * med['tables'] / med['env']:.0f} % of an env step (issue: <= 25 %)")
 
 
-def overhead(steps: int, traffic: str, seed: int, warmup: int = 3000, vec: bool = False) -> dict[str, float]:
+def overhead(steps: int, traffic: str, seed: int, warmup: int = 3000, vec: bool = False,
+             **safety_kwargs: object) -> dict[str, float]:
     """Part (c): a step of the wrapped env against a step of the plain env, on the same states.
 
     The wrapper monitors (``inspector=False``): it does all its work (scene, prior, Algorithm 2 with its
@@ -117,13 +118,14 @@ def overhead(steps: int, traffic: str, seed: int, warmup: int = 3000, vec: bool 
     if vec:
         env_id = SCENARIO_IDS[traffic]
         plain = make_vec_env(env_id, seed=seed, monitor=False)
-        wrapped = make_vec_env(env_id, seed=seed, monitor=False, safety=True, safety_inspector=False)
+        wrapped = make_vec_env(env_id, seed=seed, monitor=False, safety=True, safety_inspector=False,
+                               **safety_kwargs)
         for env in (plain, wrapped):
             env.reset()
         roads = [env.parallel_envs()[0].unwrapped for env in (plain, wrapped)]
     else:
         plain = make_parallel_env(traffic=traffic)
-        wrapped = make_parallel_env(traffic=traffic, safety=True, safety_inspector=False)
+        wrapped = make_parallel_env(traffic=traffic, safety=True, safety_inspector=False, **safety_kwargs)
         episode = seed
         for env in (plain, wrapped):
             env.reset(seed=episode)
@@ -180,18 +182,24 @@ def main() -> None:
     parser.add_argument("--warmup", type=int, default=3000, help="untimed steps before part (c)")
     parser.add_argument("--seed", type=int, default=1000)
     parser.add_argument("--lower-ranked", default=None, help="InspectorConfig.lower_ranked override")
+    parser.add_argument("--substeps", type=int, default=None,
+                        help="InspectorConfig.substeps override (default: one conflict sample per simulation frame)")
     parser.add_argument("--vec", action="store_true", help="part (c) on the SB3 VecEnv instead of the parallel env")
     parser.add_argument("--method", default="paths", choices=("paths", "tables"), help="part (a)'s inspector")
     args = parser.parse_args()
-    kwargs = {"safety_method": args.method}
-    if args.lower_ranked:
-        kwargs["safety_inspector_config"] = {"lower_ranked": args.lower_ranked}
+    kwargs: dict = {"safety_method": args.method}
+    overrides = {"lower_ranked": args.lower_ranked} if args.lower_ranked else {}
+    if args.substeps:
+        overrides["substeps"] = args.substeps
+    if overrides:
+        kwargs["safety_inspector_config"] = overrides
     if args.part in ("all", "collisions"):
         collisions(args.episodes, "cav_only", args.seed, **kwargs)
     if args.part in ("all", "cost"):
         cost(args.steps, "heterogeneous", args.seed)
     if args.part in ("all", "overhead"):
-        overhead(args.steps, "heterogeneous", args.seed, warmup=args.warmup, vec=args.vec)
+        extra = {"safety_inspector_config": kwargs["safety_inspector_config"]} if overrides else {}
+        overhead(args.steps, "heterogeneous", args.seed, warmup=args.warmup, vec=args.vec, **extra)
 
 
 if __name__ == "__main__":

@@ -178,7 +178,7 @@ def inspect_routes(
                                                      strict=True)])
         boxes = tables.conflicts.rows  # per grid: base, first cell on a, first cell on b, rows, cols
         near = []
-        for i in range(n_cav):  # = tables.may_meet(slot, lo[i], hi[i], lo[j], hi[j]), inlined
+        for i in range(n_cav):  # the cell ranges [lo, hi] of both vehicles reach the grid's box
             a_lo, a_hi = lo[i], hi[i]
             line = []
             for slot, b_lo, b_hi in zip(slots[i], lo, hi, strict=True):

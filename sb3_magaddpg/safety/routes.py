@@ -106,17 +106,8 @@ class _FlatStore:
         """Per stored grid (id 0 = the fill): base offset, first cell on a, first cell on b, rows, cols (ints)."""
         return self._rows
 
-    @property
-    def box(self) -> np.ndarray:
-        """(grids, 4) int: the cell ranges ``[a0, a1), [b0, b1)`` of each stored grid (empty for id 0)."""
-        if self._dirty:
-            self._refresh()
-        return self._box
-
     def _refresh(self) -> None:
         self._meta = np.array(self._rows, dtype=np.int64)
-        lo_a, lo_b, rows, cols = self._meta[:, 1:].T
-        self._box = np.stack([lo_a, lo_a + rows, lo_b, lo_b + cols], axis=1)
         self._dirty = False
 
     def lookup(self, ids: np.ndarray, ia: np.ndarray, ib: np.ndarray) -> np.ndarray:
@@ -127,20 +118,6 @@ class _FlatStore:
         # 0 <= la < rows and 0 <= lb < cols in one comparison each: a negative offset is a huge unsigned one
         inside = (la.view(np.uint64) < meta[..., 3].view(np.uint64)) & (lb.view(np.uint64) < cols.view(np.uint64))
         return self.flat[(meta[..., 0] + la * cols + lb) * inside]  # outside: index 0, the fill value
-
-
-    def lookup_table(self, ids: list[list[int]], ia: list[int], ib: list[int]) -> list[list[float | bool]]:
-        """``lookup(ids, ia[:, None], ib[None, :])`` on Python ints, for a few cells (no numpy per-call overhead)."""
-        flat, rows = self.flat, self._rows
-        out = []
-        for grids, a in zip(ids, ia, strict=True):
-            line = []
-            for grid, b in zip(grids, ib, strict=True):
-                base, lo_a, lo_b, n_rows, n_cols = rows[grid]
-                la, lb = a - lo_a, b - lo_b
-                line.append(flat.item(base + la * n_cols + lb if 0 <= la < n_rows and 0 <= lb < n_cols else 0))
-            out.append(line)
-        return out
 
 
 def _crop(mask: np.ndarray) -> tuple[int, int, int, int] | None:
@@ -391,19 +368,6 @@ class RouteTables:
         diff = centres[:m, :, None] - centres[m:, None]
         return np.einsum("mijk,mijk->mij", diff, diff).min(axis=(1, 2)) < self.threshold**2
 
-    def bounds(self, slots: np.ndarray) -> np.ndarray:
-        """(..., 4) cell ranges ``[a0, a1), [b0, b1)`` of the True cells of grids ``slots`` (empty for 0)."""
-        return self.conflicts.box[slots]
-
-    def may_meet(self, slot: int, a_lo: int, a_hi: int, b_lo: int, b_hi: int) -> bool:
-        """Whether cells ``a_lo..a_hi`` on route a and ``b_lo..b_hi`` on route b reach the box of grid ``slot``.
-
-        On Python ints (for a few pairs); ``False`` proves the pair never conflicts there (grid 0, never
-        conflicting, has the empty box ``[0, 0)``: cells are >= 0 on the road).
-        """
-        _, lo_a, lo_b, rows, cols = self.conflicts.rows[slot]
-        return a_lo < lo_a + rows and a_hi >= lo_a and b_lo < lo_b + cols and b_hi >= lo_b
-
     # -- the stand-in prior's conflict zones --------------------------------------------------------
     def zone_distance(self, route: np.ndarray, s: np.ndarray) -> np.ndarray:
         """(N, N) distance along route i from ``s_i`` to its first conflict zone with route j's path ahead.
@@ -413,17 +377,15 @@ class RouteTables:
         (samples on the cells nearest ``s``); ``inf`` if none and on the diagonal.
         """
         route = np.asarray(route, dtype=np.int64)
+        n = route.shape[0]
+        if n <= ZONE_SCALAR_LIMIT:
+            return np.array(self.zone_distance_lists(route.tolist(), np.asarray(s, dtype=float).tolist()),
+                            dtype=float).reshape(n, n)
         slots = self._zone_slot[route[:, None], route[None, :]]
         if (slots < 0).any():
             for ra, rb in {(int(route[i]), int(route[j])) for i, j in zip(*np.nonzero(slots < 0), strict=True)}:
                 self._build_zone(ra, rb)
             slots = self._zone_slot[route[:, None], route[None, :]]
-        if route.shape[0] <= ZONE_SCALAR_LIMIT:
-            cells = self.cell_list(np.asarray(s, dtype=float).tolist())
-            table = self.zones.lookup_table(slots.tolist(), cells, cells)
-            for k, line in enumerate(table):
-                line[k] = math.inf
-            return np.array(table, dtype=float).reshape(route.shape[0], route.shape[0])
         cells = self.cell(s)
         d = self.zones.lookup(slots, cells[:, None], cells[None, :]).astype(float)
         diagonal = np.arange(d.shape[0])

@@ -34,7 +34,7 @@ default ``acc_range`` of +-5 m/s^2), plus the policy's own action.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -411,25 +411,26 @@ class CandidateConflicts:
 
 
 def decide(
-    candidates: np.ndarray, order: np.ndarray, near_cav: np.ndarray, usual: np.ndarray,
-    conflicts: CandidateConflicts, lower_ranked: LowerRanked,
+    candidates: np.ndarray, order: np.ndarray | Sequence[int], near_cav: np.ndarray | Sequence[Sequence[bool]],
+    usual: np.ndarray | Sequence[Sequence[int]], conflicts: CandidateConflicts, lower_ranked: LowerRanked,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Algorithm 2's loop in rank order, from precomputed conflict points (shared by both inspectors).
 
     CI_i is summed for the policy's action first; the other candidates are read only where it is > 0.
 
     :param candidates: (N_cav, C) candidates, column 0 = the policy's action
-    :param order: (N_cav,) priority order
-    :param near_cav: (N_cav, N_cav) bool, the CAV pairs that may conflict
-    :param usual: (N_cav, 2) the candidate indices of the two tabulated plans of each CAV (policy, braking)
+    :param order: (N_cav,) priority order (an array or a list)
+    :param near_cav: (N_cav, N_cav) bool, the CAV pairs that may conflict (an array or nested lists)
+    :param usual: (N_cav, 2) the candidate indices of the two tabulated plans of each CAV (policy, braking),
+        an array or a list of pairs
     :param conflicts: the conflict points of each CAV's candidates with the HVs and the other CAVs' plans
     :param lower_ranked: the lower-ranked CAVs' assumed plans
     :return: chosen candidate (N_cav,), ci_before, ci_after, rank
     """
     n_cav = candidates.shape[0]
-    usual_list = usual.tolist()
-    near = near_cav.tolist()
-    order_list = np.asarray(order).tolist()
+    usual_list = usual.tolist() if isinstance(usual, np.ndarray) else usual
+    near = near_cav.tolist() if isinstance(near_cav, np.ndarray) else near_cav
+    order_list = order.tolist() if isinstance(order, np.ndarray) else list(order)
     chosen = [0] * n_cav  # executed candidate per CAV (0 = policy action)
     ci_before, ci_after = [0] * n_cav, [0] * n_cav
     for r, i in enumerate(order_list):

@@ -142,99 +142,112 @@ def inspect_routes(
     tables = scene.tables
     if abs(config.margin - tables.margin) > 1e-12:
         raise ValueError("inspect_routes: config.margin differs from the route tables' margin")
-    actions = np.asarray(actions, dtype=float).reshape(-1)
-    cav_index = np.asarray(cav_index, dtype=int).reshape(-1)
-    order = np.asarray(order, dtype=int).reshape(-1)
-    n_cav, n = actions.shape[0], scene.n_vehicles
-    if cav_index.shape[0] != n_cav or sorted(order.tolist()) != list(range(n_cav)):
+    action_list = np.asarray(actions, dtype=float).reshape(-1).tolist()
+    cav_rows = np.asarray(cav_index, dtype=int).reshape(-1).tolist()
+    order_list = np.asarray(order, dtype=int).reshape(-1).tolist()
+    n_cav, n = len(action_list), scene.n_vehicles
+    if len(cav_rows) != n_cav or sorted(order_list) != list(range(n_cav)):
         raise ValueError("inspect: cav_index and order must have one entry per action, order a permutation")
     grid, lowest = _candidate_grid(config.candidates)
     n_c, n_k = grid.size + 1, config.horizon * config.substeps
+    clipped = [min(max(a, -1.0), 1.0) for a in action_list]  # the policy actions clipped (for the prediction)
     candidates = np.empty((n_cav, n_c))
-    candidates[:, 0] = np.minimum(np.maximum(actions, -1.0), 1.0)  # = np.clip, without its overhead
+    candidates[:, 0] = clipped
     candidates[:, 1:] = grid
+    route_list, s_list, speed_list = scene.lists()
     s_rel = rollout_constant_accel(
-        scene.speed[cav_index][:, None], config.to_acceleration(candidates), config.dt, config.horizon,
-        config.substeps, config.speed_max,
+        np.array([speed_list[k] for k in cav_rows])[:, None], config.to_acceleration(candidates), config.dt,
+        config.horizon, config.substeps, config.speed_max,
     )  # (N_cav, C, K)
-    route_cav = scene.route[cav_index]
-    s_cav = scene.s[cav_index][:, None, None] + s_rel
+    route_cav = [route_list[k] for k in cav_rows]
+    s_cav = np.array([s_list[k] for k in cav_rows])[:, None, None] + s_rel
 
-    # the pairs that may conflict (a few CAVs and vehicles: on Python ints and floats)
-    cav_rows = cav_index.tolist()
+    # the pairs that may conflict (a few CAVs and vehicles: on Python ints and floats): per CAV, the other
+    # CAVs and the HVs it sees whose cell ranges over the horizon reach their grid's box of True cells
     cav_set = set(cav_rows)
     hv_rows = [k for k in range(n) if k not in cav_set]
     others = cav_rows + hv_rows
-    slots = tables.conflict_slots(route_cav[:, None], scene.route[others][None, :]).tolist()  # (N_cav, N)
+    slots = tables.slot_lists(route_cav, [route_list[k] for k in others])  # (N_cav, N)
+    seen = None if visible is None else np.asarray(visible, dtype=bool).tolist()
     if config.cull:
-        # the grid's True cells lie in a box: a pair whose cell ranges over the horizon miss it cannot conflict
         horizon_s = config.horizon * config.dt
-        _, s_list, speed_list = scene.lists()
         hv_reach = [min(v * horizon_s + 0.5 * config.idm_accel_bound * horizon_s**2,
                         max(config.speed_max, v) * horizon_s) for v in (speed_list[k] for k in hv_rows)]
         s0 = [s_list[k] for k in others]
         lo = tables.cell_list(s0)
         hi = tables.cell_list([x + r for x, r in zip(s0, s_rel[:, :, -1].max(axis=1).tolist() + hv_reach,
                                                      strict=True)])
-        boxes = tables.conflicts.rows  # per grid: base, first cell on a, first cell on b, rows, cols
-        near = []
-        for i in range(n_cav):  # the cell ranges [lo, hi] of both vehicles reach the grid's box
+    boxes = tables.conflicts.rows  # per grid: base, first cell on a, first cell on b, rows, cols
+    near_cav, hv_near = [], []
+    for i in range(n_cav):
+        line = slots[i]
+        if config.cull:
             a_lo, a_hi = lo[i], hi[i]
-            line = []
-            for slot, b_lo, b_hi in zip(slots[i], lo, hi, strict=True):
-                _, a0, b0, rows, cols = boxes[slot]
-                line.append(a_lo < a0 + rows and a_hi >= a0 and b_lo < b0 + cols and b_hi >= b0)
-            near.append(line)
-    else:
-        near = [[True] * len(others) for _ in range(n_cav)]
-    if visible is not None:
-        visible_rows = np.asarray(visible, bool)[:, hv_rows].tolist()
-        near = [line[:n_cav] + [x and y for x, y in zip(line[n_cav:], seen, strict=True)]
-                for line, seen in zip(near, visible_rows, strict=True)]
-    kept = [h for h in range(len(hv_rows)) if any(line[n_cav + h] for line in near)]  # the HVs some CAV sees
-    hv_index = np.array([hv_rows[h] for h in kept], dtype=int)
+            near = []
+            for j in range(len(others)):
+                if j >= n_cav and seen is not None and not seen[i][others[j]]:
+                    near.append(False)
+                    continue
+                _, a0, b0, rows, cols = boxes[line[j]]
+                near.append(a_lo < a0 + rows and a_hi >= a0 and lo[j] < b0 + cols and hi[j] >= b0)
+        else:
+            near = [j < n_cav or seen is None or seen[i][others[j]] for j in range(len(others))]
+        near[i] = False
+        near_cav.append(near[:n_cav])
+        hv_near.append([h for h in range(len(hv_rows)) if near[n_cav + h]])
+    kept = sorted(set().union(*hv_near))  # the HVs some CAV may meet
+    position = {h: t for t, h in enumerate(kept)}
     n_bank = n_cav * n_c  # every predicted trajectory is a row of one bank: CAV i, candidate c is row i * C + c
-    hv_pairs = [[(n_bank + t, slots[i][n_cav + h]) for t, h in enumerate(kept) if near[i][n_cav + h]]
+    hv_pairs = [[(n_bank + position[h], slots[i][n_cav + h]) for h in hv_near[i]]
                 for i in range(n_cav)]  # per CAV: (bank row, grid) of the HVs it may meet
-    cav_pairs = [[(j, slots[i][j]) for j in range(n_cav) if near[i][j] and j != i] for i in range(n_cav)]
-    near_cav = np.array([line[:n_cav] for line in near], dtype=bool).reshape(n_cav, n_cav) & _off_diagonal(n_cav)
+    cav_pairs = [[(j, slots[i][j]) for j in range(n_cav) if near_cav[i][j]] for i in range(n_cav)]
 
     # the HVs follow the CAVs in the bank
-    bank_s, bank_route = s_cav.reshape(n_bank, n_k), route_cav.repeat(n_c)
-    if hv_index.size:
-        if hv_index.size <= SCALAR_IDM_LIMIT:  # on Python floats, as rollout_idm does at this size
-            _, _, speed_list = scene.lists()
-            hv_list = hv_index.tolist()
-            s_hv = scene.s[hv_index][:, None] + rollout_idm_rows(
+    bank_s = s_cav.reshape(n_bank, n_k)
+    bank_route = [rid for rid in route_cav for _ in range(n_c)]
+    if kept:
+        hv_list = [hv_rows[h] for h in kept]
+        if len(hv_list) <= SCALAR_IDM_LIMIT:  # on Python floats, as rollout_idm does at this size
+            s_hv = np.array([s_list[k] for k in hv_list])[:, None] + rollout_idm_rows(
                 [speed_list[k] for k in hv_list], scene.hv_model_rows(hv_list), config.dt / config.substeps,
                 n_k, config.speed_max, config.idm_accel_bound)
         else:
+            hv_index = np.array(hv_list, dtype=int)
             idm, gap, lead = scene.hv_model(hv_index)
             s_hv = scene.s[hv_index][:, None] + rollout_idm(
                 scene.speed[hv_index], idm, gap, lead, config.dt, config.horizon, config.substeps, config.speed_max,
                 config.idm_accel_bound,
             )
-        bank_s, bank_route = np.concatenate([bank_s, s_hv]), np.concatenate([bank_route, scene.route[hv_index]])
+        bank_s = np.concatenate([bank_s, s_hv])
+        bank_route += [route_list[k] for k in hv_list]
+    bank_route = np.array(bank_route, dtype=np.int64)
     cells = tables.cell(bank_s)
 
     # per CAV: policy action, full braking (= argmin(candidates, axis=1): the first lowest candidate)
-    usual = [(0, 0 if not c > lowest[0] else lowest[1]) for c in candidates[:, 0].tolist()]
+    usual = [(0, 0 if not c > lowest[0] else lowest[1]) for c in clipped]
     # the plan decide expects of CAV j when it inspects CAV i: the policy action of a higher-ranked CAV (its
     # correction, if any, is looked up then), the assumed plan of a lower-ranked one (None: not considered)
-    rank_of = {cav: r for r, cav in enumerate(order.tolist())}
+    rank_of = {cav: r for r, cav in enumerate(order_list)}
     assumed = {"yield": [braking for _, braking in usual], "proposed": [0] * n_cav,
                "ignore": [None] * n_cav}[config.lower_ranked]
     expected = [[0 if rank_of[j] < rank_of[i] else assumed[j] for j in range(n_cav)] for i in range(n_cav)]
     lookups = _PairLookups(tables, bank_route, bank_s, cells, config.substeps, n_c, hv_pairs, cav_pairs, expected)
 
-    usual_array = np.array(usual, dtype=int).reshape(n_cav, 2)
-    chosen, ci_before, ci_after, rank = decide(candidates, order, near_cav, usual_array, lookups.conflicts(),
+    chosen, ci_before, ci_after, rank = decide(candidates, order_list, near_cav, usual, lookups.conflicts(),
                                                config.lower_ranked)
+    chosen_list = chosen.tolist()
     corrected = chosen != 0
-    executed = np.where(corrected, candidates[np.arange(n_cav), chosen], actions)
-    s_plan = s_cav[np.arange(n_cav), chosen][:, config.substeps - 1 :: config.substeps]
+    grid_list = grid.tolist()
+    executed = np.array([grid_list[c - 1] if c else a for a, c in zip(action_list, chosen_list, strict=True)])
     return InspectionResult(executed, corrected, rank, ci_before, ci_after,
-                            functools.partial(tables.positions, route_cav, s_plan))
+                            functools.partial(_plan_positions, tables, route_cav, s_cav, chosen_list, config.substeps))
+
+
+def _plan_positions(tables: RouteTables, route: list[int], s_cav: np.ndarray, chosen: list[int],
+                    substeps: int) -> np.ndarray:
+    """(N_cav, T, 2) positions at the end of each policy step of each CAV's executed candidate."""
+    s_plan = s_cav[np.arange(len(chosen)), chosen][:, substeps - 1 :: substeps]
+    return tables.positions(np.array(route, dtype=np.int64), s_plan)
 
 
 @functools.lru_cache(maxsize=8)
@@ -247,14 +260,6 @@ def _candidate_grid(candidates: tuple[float, ...]) -> tuple[np.ndarray, tuple[fl
     grid.flags.writeable = False
     k = int(np.argmin(grid))
     return grid, (float(grid[k]), k + 1)
-
-
-@functools.lru_cache(maxsize=8)
-def _off_diagonal(n: int) -> np.ndarray:
-    """(n, n) bool, False on the diagonal (read-only, shared)."""
-    mask = ~np.eye(n, dtype=bool)
-    mask.flags.writeable = False
-    return mask
 
 
 class _PairLookups:

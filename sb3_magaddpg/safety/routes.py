@@ -40,6 +40,7 @@ EXTRA = 60.0  # [m] cells past the route's end (the prediction look-ahead plus s
 BLOCK = 64  # cells per block of the block-wise grid construction
 ZONE_SCALAR_LIMIT = 5  # up to this many vehicles, zone_distance looks up on Python ints (numpy's per-call overhead)
 POSITIONS_SCALAR_LIMIT = 24  # up to this many points, positions interpolates on Python floats (the same reason)
+EXACT_SCALAR_LIMIT = 4  # up to this many boundary samples, trajectory_conflicts tests them on Python floats
 LaneRow = tuple[float, ...]  # (kind, x0 | cx, y0 | cy, ux | radius, uy | direction, start_phase, length)
 _STRAIGHT, _CIRCULAR = 0.0, 1.0
 
@@ -107,17 +108,23 @@ class _FlatStore:
         return self._rows
 
     def _refresh(self) -> None:
-        self._meta = np.array(self._rows, dtype=np.int64)
+        meta = self._meta = np.array(self._rows, dtype=np.int64)
+        # per grid, for lookup: the flat index of cell (0, 0) of the full grid, first cells, rows and cols
+        self._origin = meta[:, 0] - meta[:, 1] * meta[:, 4] - meta[:, 2]
+        self._lo_a, self._lo_b, self._cols = meta[:, 1].copy(), meta[:, 2].copy(), meta[:, 4].copy()
+        self._rows_u, self._cols_u = meta[:, 3].view(np.uint64).copy(), self._cols.view(np.uint64)
         self._dirty = False
 
     def lookup(self, ids: np.ndarray, ia: np.ndarray, ib: np.ndarray) -> np.ndarray:
         """Values at cells ``(ia, ib)`` of grids ``ids`` (broadcast together); id 0 and outside = fill."""
-        meta = self.meta[ids]
-        cols = meta[..., 4]
-        la, lb = ia - meta[..., 1], ib - meta[..., 2]
-        # 0 <= la < rows and 0 <= lb < cols in one comparison each: a negative offset is a huge unsigned one
-        inside = (la.view(np.uint64) < meta[..., 3].view(np.uint64)) & (lb.view(np.uint64) < cols.view(np.uint64))
-        return self.flat[(meta[..., 0] + la * cols + lb) * inside]  # outside: index 0, the fill value
+        if self._dirty:
+            self._refresh()
+        cols = self._cols[ids]
+        # 0 <= ia - lo_a < rows and 0 <= ib - lo_b < cols in one comparison each: a negative offset is a huge
+        # unsigned one
+        inside = ((ia - self._lo_a[ids]).view(np.uint64) < self._rows_u[ids]) & (
+            (ib - self._lo_b[ids]).view(np.uint64) < self._cols_u[ids])
+        return self.flat[(self._origin[ids] + ia * cols + ib) * inside]  # outside: index 0, the fill value
 
 
 def _crop(mask: np.ndarray) -> tuple[int, int, int, int] | None:
@@ -211,6 +218,7 @@ class RouteTables:
         self.conflicts = _FlatStore(0, np.int8)
         self.zones = _FlatStore(np.inf, np.float32)
         self._conflict_slot = np.full((0, 0), -1, dtype=np.int64)  # -1 = not built, else store id (0 = empty)
+        self._slot_lists: list[list[int]] = []  # the same as Python lists (slot_lists)
         self._zone_slot = np.full((0, 0), -1, dtype=np.int64)
         self._zone_known: dict[tuple[int, int], int] = {}  # built zone slots by route pair
         self.build_seconds = 0.0  # wall time spent building grids and zone tables so far
@@ -246,6 +254,9 @@ class RouteTables:
                 grown = np.full((size, size), -1, dtype=np.int64)
                 grown[: old.shape[0], : old.shape[1]] = old
                 setattr(self, name, grown)
+            for line in self._slot_lists:
+                line.append(-1)
+            self._slot_lists.append([-1] * size)
         return rid
 
     def cell(self, s: np.ndarray) -> np.ndarray:
@@ -302,6 +313,20 @@ class RouteTables:
             slots = self._conflict_slot[route_a, route_b]
         return slots
 
+    def slot_lists(self, route_a: list[int], route_b: list[int]) -> list[list[int]]:
+        """:meth:`conflict_slots` of the pairs ``(route_a[i], route_b[j])`` as nested Python lists (a few routes)."""
+        table = self._slot_lists
+        out = []
+        for ra in route_a:
+            row = table[ra]
+            line = [row[rb] for rb in route_b]
+            if -1 in line:
+                for rb in set(rb for rb, slot in zip(route_b, line, strict=True) if slot < 0):
+                    self._build_conflict(ra, rb)
+                line = [row[rb] for rb in route_b]
+            out.append(line)
+        return out
+
     @_timed_build
     def _build_conflict(self, ra: int, rb: int) -> None:
         # 1 = conflict, 2 = within ``resolution`` of the conflict distance (checked exactly), 0 = none
@@ -315,6 +340,8 @@ class RouteTables:
             self._conflict_slot[rb, ra] = 0
         elif self._conflict_slot[rb, ra] < 0:
             self._conflict_slot[rb, ra] = self.conflicts.add(grid[box[0] : box[1], box[2] : box[3]].T, box[2], box[0])
+        self._slot_lists[ra][rb] = int(self._conflict_slot[ra, rb])
+        self._slot_lists[rb][ra] = int(self._conflict_slot[rb, ra])
 
     def in_conflict(self, slots: np.ndarray, route_a: np.ndarray, s_a: np.ndarray, route_b: np.ndarray,
                     s_b: np.ndarray) -> np.ndarray:
@@ -344,10 +371,16 @@ class RouteTables:
         value = self.conflicts.lookup(slots[:, None], cells[rows_a], cells[rows_b])
         flags = value == 1
         check = value == 2
-        if np.count_nonzero(check):
+        checks = np.count_nonzero(check)
+        if checks:
             q, k = check.nonzero()
-            ab, kk = np.concatenate([rows_a[q], rows_b[q]]), np.concatenate([k, k])
-            flags[q, k] = self._exact_pairs(route[ab], s[ab, kk])
+            qa, qb = rows_a[q], rows_b[q]
+            if checks <= EXACT_SCALAR_LIMIT:
+                flags[q, k] = self._exact_floats(route[qa].tolist() + route[qb].tolist(),
+                                                 s[qa, k].tolist() + s[qb, k].tolist())
+            else:
+                ab, kk = np.concatenate([qa, qb]), np.concatenate([k, k])
+                flags[q, k] = self._exact_pairs(route[ab], s[ab, kk])
         return flags
 
     def _exact(self, route_a: np.ndarray, s_a: np.ndarray, route_b: np.ndarray, s_b: np.ndarray) -> np.ndarray:
@@ -367,6 +400,34 @@ class RouteTables:
         centres = table[:, :, 0] + (u - k)[:, None, None] * table[:, :, 1]  # (2m, 2, 2)
         diff = centres[:m, :, None] - centres[m:, None]
         return np.einsum("mijk,mijk->mij", diff, diff).min(axis=(1, 2)) < self.threshold**2
+
+    def _exact_floats(self, route: list[int], s: list[float]) -> list[bool]:
+        """:meth:`_exact_pairs` on Python floats (the same operations, the same values), for a few pairs."""
+        resolution, base, last = self.resolution, self._base_list, self._last_list
+        index, offsets = [], []
+        for rid, x in zip(route, s, strict=True):
+            u = (x - S_MIN) / resolution
+            k = int(u)  # = floor(u) clamped to [0, last], as _exact_pairs
+            if k < 0:
+                k = 0
+            elif k > last[rid]:
+                k = last[rid]
+            index.append(base[rid] + k)
+            offsets.append(u - k)
+        centres = []
+        for ((a, da), (b, db)), f in zip(self._circle_table[index].tolist(), offsets, strict=True):
+            centres.append((a[0] + f * da[0], a[1] + f * da[1], b[0] + f * db[0], b[1] + f * db[1]))
+        m, limit = len(s) // 2, self.threshold**2
+        out = []
+        for p, q in zip(centres[:m], centres[m:], strict=True):
+            close = False
+            for px, py in ((p[0], p[1]), (p[2], p[3])):
+                for qx, qy in ((q[0], q[1]), (q[2], q[3])):
+                    dx, dy = px - qx, py - qy
+                    if dx * dx + dy * dy < limit:
+                        close = True
+            out.append(close)
+        return out
 
     # -- the stand-in prior's conflict zones --------------------------------------------------------
     def zone_distance(self, route: np.ndarray, s: np.ndarray) -> np.ndarray:

@@ -131,12 +131,13 @@ def inspect_routes(
     order: np.ndarray,
     scene: RouteScene,
     config: InspectorConfig | None = None,
-    visible: np.ndarray | None = None,
+    visible: np.ndarray | list[list[bool]] | None = None,
 ) -> InspectionResult:
     """Correct the CAVs' actions in priority order (Algorithm 2) on a :class:`RouteScene`.
 
-    Arguments and result as :func:`~sb3_magaddpg.safety.inspector.inspect`; ``config.margin`` must be
-    the tables' margin. ``plans`` are interpolated on the route's cells.
+    Arguments and result as :func:`~sb3_magaddpg.safety.inspector.inspect` (``visible`` may also be nested
+    lists of bools); ``config.margin`` must be the tables' margin. ``plans`` are interpolated on the
+    route's cells.
     """
     config = InspectorConfig() if config is None else config
     tables = scene.tables
@@ -168,7 +169,7 @@ def inspect_routes(
     hv_rows = [k for k in range(n) if k not in cav_set]
     others = cav_rows + hv_rows
     slots = tables.slot_lists(route_cav, [route_list[k] for k in others])  # (N_cav, N)
-    seen = None if visible is None else np.asarray(visible, dtype=bool).tolist()
+    seen = visible if visible is None or isinstance(visible, list) else np.asarray(visible, dtype=bool).tolist()
     if config.cull:
         horizon_s = config.horizon * config.dt
         hv_reach = [min(v * horizon_s + 0.5 * config.idm_accel_bound * horizon_s**2,

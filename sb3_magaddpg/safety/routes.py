@@ -110,21 +110,21 @@ class _FlatStore:
     def _refresh(self) -> None:
         meta = self._meta = np.array(self._rows, dtype=np.int64)
         # per grid, for lookup: the flat index of cell (0, 0) of the full grid, first cells, rows and cols
-        self._origin = meta[:, 0] - meta[:, 1] * meta[:, 4] - meta[:, 2]
-        self._lo_a, self._lo_b, self._cols = meta[:, 1].copy(), meta[:, 2].copy(), meta[:, 4].copy()
-        self._rows_u, self._cols_u = meta[:, 3].view(np.uint64).copy(), self._cols.view(np.uint64)
+        self._lookup_meta = np.stack([meta[:, 0] - meta[:, 1] * meta[:, 4] - meta[:, 2], meta[:, 1], meta[:, 2],
+                                      meta[:, 3], meta[:, 4]], axis=1)
         self._dirty = False
 
     def lookup(self, ids: np.ndarray, ia: np.ndarray, ib: np.ndarray) -> np.ndarray:
         """Values at cells ``(ia, ib)`` of grids ``ids`` (broadcast together); id 0 and outside = fill."""
         if self._dirty:
             self._refresh()
-        cols = self._cols[ids]
+        meta = self._lookup_meta[ids]
+        cols = meta[..., 4]
         # 0 <= ia - lo_a < rows and 0 <= ib - lo_b < cols in one comparison each: a negative offset is a huge
         # unsigned one
-        inside = ((ia - self._lo_a[ids]).view(np.uint64) < self._rows_u[ids]) & (
-            (ib - self._lo_b[ids]).view(np.uint64) < self._cols_u[ids])
-        return self.flat[(self._origin[ids] + ia * cols + ib) * inside]  # outside: index 0, the fill value
+        inside = ((ia - meta[..., 1]).view(np.uint64) < meta[..., 3].view(np.uint64)) & (
+            (ib - meta[..., 2]).view(np.uint64) < cols.view(np.uint64))
+        return self.flat[(meta[..., 0] + ia * cols + ib) * inside]  # outside: index 0, the fill value
 
 
 def _crop(mask: np.ndarray) -> tuple[int, int, int, int] | None:

@@ -303,13 +303,16 @@ class SafetyWrapper(ParallelEnv):
         cav_index = np.array([row_of[vid] for vid in cav_ids], dtype=int)
         observations = env.observe()
         observed = observations.row_ids.tolist()
-        # N_i: the vehicles CAV i observes (ids are unique: each observed id marks its vehicle's column)
+        # N_i: the vehicles CAV i observes, (N_cav, N) bool as nested lists (inspect_routes reads them as such)
         n = len(vehicle_ids)
-        marks = [i * n + row_of[vid] for i, row in enumerate(agent_rows) for vid in observed[row]
-                 if vid in row_of]
-        visible = np.zeros(len(live) * n, dtype=bool)
-        visible[marks] = True
-        visible = visible.reshape(len(live), n)
+        visible = []
+        for row in agent_rows:
+            line = [False] * n
+            for vid in observed[row]:
+                k = row_of.get(vid)
+                if k is not None:
+                    line[k] = True
+            visible.append(line)
         stand_in = self._stand_in(scene, cav_index)
         if self.prior == "attention" and self._attention_fn is not None:
             attention = np.asarray(self._attention_fn(observations.matrices), dtype=float)[agent_rows]
@@ -321,7 +324,7 @@ class SafetyWrapper(ParallelEnv):
             order, used = np.array(order_floats(stand_in), dtype=np.intp), "stand_in"
         if isinstance(scene, RouteScene):
             return inspect_routes(actions, cav_index, order, scene, self.config, visible=visible), used
-        return inspect(actions, cav_index, order, scene, self.config, visible=visible), used
+        return inspect(actions, cav_index, order, scene, self.config, visible=np.array(visible, dtype=bool)), used
 
     @staticmethod
     def _stand_in(scene: Scene | RouteScene, cav_index: np.ndarray) -> list[float]:

@@ -268,7 +268,8 @@ def _rollout_idm_floats(
 
 
 def rollout_idm_rows(speed: list[float], params: list[tuple[float, ...]], h: float, samples: int,
-                     speed_max: float = 40.0, accel_bound: float = 6.0) -> np.ndarray:
+                     speed_max: float = 40.0, accel_bound: float = 6.0,
+                     start: list[float] | None = None) -> np.ndarray:
     """:func:`rollout_idm` for a few HVs given as Python floats: (N, samples) arc lengths at every sub-step.
 
     :param speed: N current speeds [m/s]
@@ -276,11 +277,14 @@ def rollout_idm_rows(speed: list[float], params: list[tuple[float, ...]], h: flo
         leader)
     :param h: the sub-step [s] (``dt / substeps``)
     :param samples: sub-steps (``horizon * substeps``)
+    :param start: N arc lengths added to the travelled ones (``start[i] + s``, the same floats as adding them
+        to the result), default none
     """
     times = _sample_times(h, samples)  # k * h
     lo = -accel_bound
     out: list[float] = []
-    for v, (v0, a, b, headway, d0, delta, gap0, v_lead) in zip(speed, params, strict=True):
+    for n, (v, (v0, a, b, headway, d0, delta, gap0, v_lead)) in enumerate(zip(speed, params, strict=True)):
+        origin = 0.0 if start is None else start[n]
         v = max(v, 0.0)
         inv_v0 = 1.0 / max(abs(v0), _EPS)
         s = 0.0
@@ -307,7 +311,7 @@ def rollout_idm_rows(speed: list[float], params: list[tuple[float, ...]], h: flo
                 v = 0.0
             elif v > speed_max:
                 v = speed_max
-            out.append(s)
+            out.append(origin + s)
     return np.array(out, dtype=float).reshape(len(speed), samples)
 
 

@@ -76,13 +76,16 @@ class RouteScene:
     def from_lists(cls, route: list[int], s: list[float], speed: list[float], tables: RouteTables, ids: list[int],
                    model: Callable[[np.ndarray], tuple[IDMParams, np.ndarray, np.ndarray]],
                    model_rows: Callable[[list[int]], list[tuple[float, ...]]] | None = None) -> RouteScene:
-        """A scene of N vehicles from lists of their route ids, arc lengths, speeds (floats) and ids."""
-        scene = cls.__new__(cls)
-        scene.route, scene.s = np.array(route, dtype=np.int64), np.array(s, dtype=float)
-        scene.speed, scene.tables = np.array(speed, dtype=float), tables
+        """A scene of N vehicles from lists of their route ids, arc lengths, speeds (floats) and ids.
+
+        The lists are kept for the inspector; the arrays ``route``, ``s``, ``speed``, ``ids`` are made on
+        first access.
+        """
+        scene = _ListRouteScene.__new__(_ListRouteScene)
+        scene.tables = tables
         scene.idm = scene.leader_gap = scene.leader_speed = None
-        scene.ids, scene.model, scene.model_rows = np.array(ids, dtype=np.int64), model, model_rows
-        scene._lists = (route, s, speed)
+        scene.model, scene.model_rows = model, model_rows
+        scene._lists, scene._ids = (route, s, speed), ids
         return scene
 
     def lists(self) -> tuple[list[int], list[float], list[float]]:
@@ -123,6 +126,33 @@ class RouteScene:
     def n_vehicles(self) -> int:
         """N, the number of vehicles."""
         return int(self.route.shape[0])
+
+
+class _ListRouteScene(RouteScene):
+    """A :class:`RouteScene` made by :meth:`RouteScene.from_lists`: its arrays built from the lists when read."""
+
+    _ARRAYS = {"route": (0, np.int64), "s": (1, float), "speed": (2, float)}
+
+    def __getattr__(self, name: str) -> np.ndarray:  # called only for attributes not set yet
+        if name in self._ARRAYS:
+            k, dtype = self._ARRAYS[name]
+            value = np.array(self.__dict__["_lists"][k], dtype=dtype)
+            setattr(self, name, value)
+            return value
+        raise AttributeError(name)
+
+    @property
+    def ids(self) -> np.ndarray:
+        """(N,) vehicle identities."""
+        cached = self.__dict__.get("_ids_array")
+        if cached is None:
+            cached = self._ids_array = np.array(self._ids, dtype=np.int64)
+        return cached
+
+    @property
+    def n_vehicles(self) -> int:
+        """N, the number of vehicles."""
+        return len(self._lists[0])
 
 
 def inspect_routes(
@@ -209,9 +239,9 @@ def inspect_routes(
     if kept:
         hv_list = [hv_rows[h] for h in kept]
         if len(hv_list) <= SCALAR_IDM_LIMIT:  # on Python floats, as rollout_idm does at this size
-            s_hv = np.array([s_list[k] for k in hv_list])[:, None] + rollout_idm_rows(
-                [speed_list[k] for k in hv_list], scene.hv_model_rows(hv_list), config.dt / config.substeps,
-                n_k, config.speed_max, config.idm_accel_bound)
+            s_hv = rollout_idm_rows([speed_list[k] for k in hv_list], scene.hv_model_rows(hv_list),
+                                    config.dt / config.substeps, n_k, config.speed_max, config.idm_accel_bound,
+                                    start=[s_list[k] for k in hv_list])
         else:
             hv_index = np.array(hv_list, dtype=int)
             idm, gap, lead = scene.hv_model(hv_index)

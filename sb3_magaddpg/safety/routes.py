@@ -89,8 +89,14 @@ class _FlatStore:
         return self._meta
 
     def add(self, grid: np.ndarray, lo_a: int, lo_b: int) -> int:
-        """Store ``grid`` (cells ``lo_a..``, ``lo_b..`` of the full grid); return its id."""
-        values = np.ascontiguousarray(grid, dtype=self.dtype).ravel()
+        """Store ``grid`` (cells ``lo_a..``, ``lo_b..`` of the full grid); return its id.
+
+        It is stored with a border of one cell of the fill value on every side (so a lookup clamps a cell
+        outside the grid onto the border instead of testing it).
+        """
+        padded = np.full((grid.shape[0] + 2, grid.shape[1] + 2), self.fill, dtype=self.dtype)
+        padded[1:-1, 1:-1] = grid
+        values = padded.ravel()
         end = self._size + values.size
         if end > self.flat.size:
             grown = np.full(max(end, 2 * self.flat.size), self.fill, dtype=self.dtype)
@@ -104,14 +110,20 @@ class _FlatStore:
 
     @property
     def rows(self) -> list[tuple[int, int, int, int, int]]:
-        """Per stored grid (id 0 = the fill): base offset, first cell on a, first cell on b, rows, cols (ints)."""
+        """Per stored grid (id 0 = the fill): base offset, first cell on a, first cell on b, rows, cols (ints).
+
+        The base is the flat index of the grid's border cell before its first cell: cell ``(la, lb)`` of the
+        grid (``0 <= la < rows``, ``0 <= lb < cols``) is at ``base + (la + 1) * (cols + 2) + lb + 1``.
+        """
         return self._rows
 
     def _refresh(self) -> None:
         meta = self._meta = np.array(self._rows, dtype=np.int64)
-        # per grid, for lookup: the flat index of cell (0, 0) of the full grid, first cells, rows and cols
-        self._lookup_meta = np.stack([meta[:, 0] - meta[:, 1] * meta[:, 4] - meta[:, 2], meta[:, 1], meta[:, 2],
-                                      meta[:, 3], meta[:, 4]], axis=1)
+        # per grid, for lookup: base, the full-grid cells of the border's first row and column, the last
+        # row and column of the bordered grid, its row stride (id 0: everything on index 0, the fill value)
+        stored = meta[:, 3] > 0
+        self._lookup_meta = np.stack([meta[:, 0], meta[:, 1] - stored, meta[:, 2] - stored, (meta[:, 3] + 1) * stored,
+                                      (meta[:, 4] + 1) * stored, meta[:, 4] + 2], axis=1)
         self._dirty = False
 
     def lookup(self, ids: np.ndarray, ia: np.ndarray, ib: np.ndarray) -> np.ndarray:
@@ -119,12 +131,10 @@ class _FlatStore:
         if self._dirty:
             self._refresh()
         meta = self._lookup_meta[ids]
-        cols = meta[..., 4]
-        # 0 <= ia - lo_a < rows and 0 <= ib - lo_b < cols in one comparison each: a negative offset is a huge
-        # unsigned one
-        inside = ((ia - meta[..., 1]).view(np.uint64) < meta[..., 3].view(np.uint64)) & (
-            (ib - meta[..., 2]).view(np.uint64) < cols.view(np.uint64))
-        return self.flat[(meta[..., 0] + ia * cols + ib) * inside]  # outside: index 0, the fill value
+        # a cell outside the grid is clamped onto its border (the fill value)
+        la = np.minimum(np.maximum(ia - meta[..., 1], 0), meta[..., 3])
+        lb = np.minimum(np.maximum(ib - meta[..., 2], 0), meta[..., 4])
+        return self.flat[meta[..., 0] + la * meta[..., 5] + lb]
 
 
 def _crop(mask: np.ndarray) -> tuple[int, int, int, int] | None:
@@ -473,7 +483,8 @@ class RouteTables:
                     slot = known[ra, rb] = int(self._zone_slot[ra, rb])
                 base, lo_a, lo_b, n_rows, n_cols = rows[slot]
                 la, lb = a - lo_a, b - lo_b
-                line.append(item(base + la * n_cols + lb) if 0 <= la < n_rows and 0 <= lb < n_cols else math.inf)
+                line.append(item(base + (la + 1) * (n_cols + 2) + lb + 1) if 0 <= la < n_rows and 0 <= lb < n_cols
+                            else math.inf)
             out.append(line)
         return out
 

@@ -161,7 +161,7 @@ def overhead(steps: int, traffic: str, seed: int, warmup: int = 3000, vec: bool 
           f"{mean_ms:.2f} ms = {100 * mean_ms / (1e3 * float(np.mean(times['plain']))):.0f} % of the mean step")
     tables = wrapped_safety(wrapped).route_tables()
     print(f"    route tables after {steps + warmup} steps: {len(tables.rows)} routes, "
-          f"{len(tables.conflicts.rows) - 1} conflict grids, {tables.conflicts._size / 1e6:.1f} MB, "
+          f"{len(tables.conflicts.rows) - 1} conflict grids, {tables.conflicts.size / 1e6:.1f} MB, "
           f"built in {tables.build_seconds:.1f} s (once per process, spread over the first steps)")
     return {"plain_ms": plain_ms, "extra_ms": extra_ms, "share": extra_ms / plain_ms}
 

@@ -71,31 +71,50 @@ class _FlatStore:
     """2-D arrays stored cropped, end to end in one flat array, read with one fancy index for many grids.
 
     The flat array is a buffer grown by doubling (adding a grid copies only that grid); past the stored
-    grids it holds the fill value, never read.
+    grids it holds the fill value, never read. A grid whose non-zero cells lie along the diagonal
+    (two routes sharing a lane: a long band) can be stored sheared, row ``i`` holding cells
+    ``(i, i + d)`` for the band's offsets ``d`` (``add(..., diagonal=True)``), a fraction of its box.
     """
 
     def __init__(self, fill: float | bool, dtype: type) -> None:
         self.fill, self.dtype = fill, dtype
         self.flat = np.full(1024, fill, dtype=dtype)  # index 0: the fill value
         self._rows: list[tuple[int, int, int, int, int]] = [(0, 0, 0, 0, 0)]  # base, lo_a, lo_b, rows, cols
+        # per grid, for lookup: base, the full-grid cell of the border's first row, the first column's cell
+        # (or diagonal offset), the bordered grid's last row and column, its row stride, sheared (0 / 1);
+        # id 0: everything on index 0, the fill value
+        self._layout: list[tuple[int, int, int, int, int, int, int]] = [(0, 0, 0, 0, 0, 1, 0)]
         self._size = 1
         self._refresh()
 
     @property
     def meta(self) -> np.ndarray:
-        """(grids, 5) int: base offset, first cell on a, first cell on b, rows, cols of each stored grid."""
+        """(grids, 5) int: base offset, first cell on a, first cell on b, rows, cols of each stored grid's box."""
         if self._dirty:
             self._refresh()
         return self._meta
 
-    def add(self, grid: np.ndarray, lo_a: int, lo_b: int) -> int:
+    def add(self, grid: np.ndarray, lo_a: int, lo_b: int, diagonal: bool = False) -> int:
         """Store ``grid`` (cells ``lo_a..``, ``lo_b..`` of the full grid); return its id.
 
         It is stored with a border of one cell of the fill value on every side (so a lookup clamps a cell
-        outside the grid onto the border instead of testing it).
+        outside the grid onto the border instead of testing it); with ``diagonal``, sheared if that is
+        smaller (the grid's non-fill cells, on rows ``lo_a..``, are then kept by their diagonal offset).
         """
-        padded = np.full((grid.shape[0] + 2, grid.shape[1] + 2), self.fill, dtype=self.dtype)
-        padded[1:-1, 1:-1] = grid
+        grid = np.asarray(grid)
+        rows, cols = grid.shape
+        stored, first, shear = grid, lo_b, 0
+        if diagonal:
+            ia, ib = np.nonzero(grid != self.fill)
+            if ia.size:
+                offset = ib - ia  # (lo_b + ib) - (lo_a + ia), less lo_b - lo_a
+                width = int(offset.max() - offset.min()) + 1
+                if width * rows < rows * cols:
+                    stored = np.full((rows, width), self.fill, dtype=self.dtype)
+                    stored[ia, offset - offset.min()] = grid[ia, ib]
+                    first, shear = lo_b - lo_a + int(offset.min()), 1
+        padded = np.full((stored.shape[0] + 2, stored.shape[1] + 2), self.fill, dtype=self.dtype)
+        padded[1:-1, 1:-1] = stored
         values = padded.ravel()
         end = self._size + values.size
         if end > self.flat.size:
@@ -103,7 +122,9 @@ class _FlatStore:
             grown[: self._size] = self.flat[: self._size]
             self.flat = grown
         self.flat[self._size : end] = values
-        self._rows.append((self._size, lo_a, lo_b, *grid.shape))
+        self._rows.append((self._size, lo_a, lo_b, rows, cols))
+        self._layout.append((self._size, lo_a - 1, first - 1, stored.shape[0] + 1, stored.shape[1] + 1,
+                             stored.shape[1] + 2, shear))
         self._size = end
         self._dirty = True
         return len(self._rows) - 1
@@ -112,18 +133,20 @@ class _FlatStore:
     def rows(self) -> list[tuple[int, int, int, int, int]]:
         """Per stored grid (id 0 = the fill): base offset, first cell on a, first cell on b, rows, cols (ints).
 
-        The base is the flat index of the grid's border cell before its first cell: cell ``(la, lb)`` of the
-        grid (``0 <= la < rows``, ``0 <= lb < cols``) is at ``base + (la + 1) * (cols + 2) + lb + 1``.
+        For a grid not sheared, the base is the flat index of its border cell before its first cell: cell
+        ``(la, lb)`` of the box (``0 <= la < rows``, ``0 <= lb < cols``) is at ``base + (la + 1) * (cols + 2)
+        + lb + 1``.
         """
         return self._rows
 
+    @property
+    def size(self) -> int:
+        """Cells stored (bytes for int8), borders included."""
+        return self._size
+
     def _refresh(self) -> None:
-        meta = self._meta = np.array(self._rows, dtype=np.int64)
-        # per grid, for lookup: base, the full-grid cells of the border's first row and column, the last
-        # row and column of the bordered grid, its row stride (id 0: everything on index 0, the fill value)
-        stored = meta[:, 3] > 0
-        self._lookup_meta = np.stack([meta[:, 0], meta[:, 1] - stored, meta[:, 2] - stored, (meta[:, 3] + 1) * stored,
-                                      (meta[:, 4] + 1) * stored, meta[:, 4] + 2], axis=1)
+        self._meta = np.array(self._rows, dtype=np.int64)
+        self._lookup_meta = np.array(self._layout, dtype=np.int64)
         self._dirty = False
 
     def lookup(self, ids: np.ndarray, ia: np.ndarray, ib: np.ndarray) -> np.ndarray:
@@ -131,9 +154,10 @@ class _FlatStore:
         if self._dirty:
             self._refresh()
         meta = self._lookup_meta[ids]
-        # a cell outside the grid is clamped onto its border (the fill value)
+        # a cell outside the grid is clamped onto its border (the fill value); a sheared grid's column is the
+        # cell's diagonal offset ib - ia
         la = np.minimum(np.maximum(ia - meta[..., 1], 0), meta[..., 3])
-        lb = np.minimum(np.maximum(ib - meta[..., 2], 0), meta[..., 4])
+        lb = np.minimum(np.maximum(ib - meta[..., 6] * ia - meta[..., 2], 0), meta[..., 4])
         return self.flat[meta[..., 0] + la * meta[..., 5] + lb]
 
 
@@ -344,12 +368,13 @@ class RouteTables:
         grid = np.where(d < self.threshold - self.band, 1, np.where(d < self.threshold + self.band, 2, 0))
         grid = grid.astype(np.int8)
         box = _crop(grid > 0)
-        slot = 0 if box is None else self.conflicts.add(grid[box[0] : box[1], box[2] : box[3]], box[0], box[2])
+        cropped = None if box is None else grid[box[0] : box[1], box[2] : box[3]]
+        slot = 0 if box is None else self.conflicts.add(cropped, box[0], box[2], diagonal=True)
         self._conflict_slot[ra, rb] = slot
         if box is None:
             self._conflict_slot[rb, ra] = 0
         elif self._conflict_slot[rb, ra] < 0:
-            self._conflict_slot[rb, ra] = self.conflicts.add(grid[box[0] : box[1], box[2] : box[3]].T, box[2], box[0])
+            self._conflict_slot[rb, ra] = self.conflicts.add(cropped.T, box[2], box[0], diagonal=True)
         self._slot_lists[ra][rb] = int(self._conflict_slot[ra, rb])
         self._slot_lists[rb][ra] = int(self._conflict_slot[rb, ra])
 

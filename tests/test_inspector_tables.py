@@ -159,3 +159,61 @@ def test_zone_distance_on_lists_builds_zones_as_it_goes():
         got = fresh.zone_distance_lists(route, routes.s[cav].tolist())
         np.testing.assert_array_equal(np.array(got, dtype=float),
                                       routes.tables.zone_distance(routes.route[cav], routes.s[cav]))
+
+
+def test_sheared_grids_read_as_the_dense_grid():
+    # a band along the diagonal (two routes sharing a lane) is stored sheared, a blob as its box; both read
+    # exactly as the dense full grid, inside and outside their boxes
+    from sb3_magaddpg.safety.routes import _FlatStore
+
+    rng = np.random.default_rng(3)
+    size = 200
+    a, b = np.meshgrid(np.arange(size), np.arange(size), indexing="ij")
+    band = np.where(np.abs(b - a - 7) <= 3, 1, 0) + np.where(np.abs(b - a - 7) == 4, 2, 0)
+    blob = np.where((a - 90) ** 2 + (b - 120) ** 2 < 300, 1, 0)
+    store, ids = _FlatStore(0, np.int8), []
+    for full in (band, blob):
+        rows, cols = np.flatnonzero(full.any(1)), np.flatnonzero(full.any(0))
+        box = full[rows[0] : rows[-1] + 1, cols[0] : cols[-1] + 1]
+        ids.append(store.add(box, int(rows[0]), int(cols[0]), diagonal=True))
+    assert store.size < band.size // 10 + blob.size  # the band takes a fraction of its box
+    ia, ib = rng.integers(-20, size + 20, (2, 5000))
+    for slot, full in zip(ids, (band, blob), strict=True):
+        inside = (ia >= 0) & (ia < size) & (ib >= 0) & (ib < size)
+        want = np.where(inside, full[np.clip(ia, 0, size - 1), np.clip(ib, 0, size - 1)], 0)
+        np.testing.assert_array_equal(store.lookup(np.full(ia.shape, slot), ia, ib), want)
+    np.testing.assert_array_equal(store.lookup(np.zeros(3, dtype=int), ia[:3], ib[:3]), 0)  # id 0: nothing
+
+
+def test_slot_lists_equal_the_slot_array():
+    for _, routes, _ in env_states(30, seed=23):
+        tables, route = routes.tables, routes.route
+        cav = route[: min(4, route.size)]
+        assert tables.slot_lists(cav.tolist(), route.tolist()) == tables.conflict_slots(cav[:, None],
+                                                                                         route[None, :]).tolist()
+
+
+def test_boundary_test_on_floats_equals_the_array_version(monkeypatch):
+    import sb3_magaddpg.safety.routes as routes_module
+
+    tables = RouteTables()
+    arc = ((1.0, 0.0, 0.0, 12.0, 1.0, 0.0, 0.5 * np.pi * 12.0),)
+    straight = ((0.0, 5.0, -50.0, 0.0, 1.0, 0.0, 100.0),)
+    ids = [tables.route_id(arc), tables.route_id(straight)]
+    rng = np.random.default_rng(2)
+    route = np.array([ids[0]] * 300 + [ids[1]] * 300)
+    s = np.concatenate([rng.uniform(-30.0, 80.0, 300), rng.uniform(-30.0, 170.0, 300)])  # beyond both ends too
+    assert tables._exact_floats(route.tolist(), s.tolist()) == tables._exact_pairs(route, s).tolist()
+    # trajectory_conflicts: the few boundary samples on floats, many on arrays, the same flags
+    for _, routes, _ in env_states(20, seed=24):
+        n, k = routes.n_vehicles, 25
+        bank_s = routes.s[:, None] + np.linspace(0.0, 20.0, k)[None] * rng.uniform(0, 1, (n, 1))
+        cells = routes.tables.cell(bank_s)
+        rows_a, rows_b = np.repeat(np.arange(n), n), np.tile(np.arange(n), n)
+        slots = routes.tables.conflict_slots(routes.route[rows_a], routes.route[rows_b])
+        args = (routes.route, bank_s, cells, slots, rows_a, rows_b)
+        with monkeypatch.context() as patch:
+            patch.setattr(routes_module, "EXACT_SCALAR_LIMIT", 10**9)
+            floats = routes.tables.trajectory_conflicts(*args)
+            patch.setattr(routes_module, "EXACT_SCALAR_LIMIT", 0)
+            np.testing.assert_array_equal(floats, routes.tables.trajectory_conflicts(*args))

@@ -73,3 +73,35 @@ def test_float_prior_helpers_equal_the_array_versions() -> None:
             tie = rng.choice([0.0, 1.0], n).tolist()
             assert order_floats(score) == score_order(np.array(score)).tolist()
             assert order_floats(score, tie) == score_order(np.array(score), np.array(tie)).tolist()
+
+
+def test_scene_from_lists_and_visible_lists_equal_the_arrays() -> None:
+    from sb3_magaddpg.safety.prediction import rollout_idm_rows
+    from sb3_magaddpg.safety.route_inspector import RouteScene, inspect_routes
+
+    checked = 0
+    for env in random_states(80, seed=8):
+        scene, raw = env.route_scene()
+        for key in ("route", "s", "speed", "ids"):
+            np.testing.assert_array_equal(getattr(scene, key), raw[key] if key != "speed" else scene.speed)
+        assert scene.n_vehicles == raw["ids"].size
+        arrays = RouteScene(raw["route"], raw["s"], scene.speed, scene.tables, ids=raw["ids"], model=scene.model,
+                            model_rows=scene.model_rows)
+        n_cav = min(len(env.agents), scene.n_vehicles)
+        if n_cav == 0:
+            continue
+        rng = np.random.default_rng(checked)
+        visible = rng.random((n_cav, scene.n_vehicles)) < 0.7
+        actions = rng.uniform(-1, 1, n_cav)
+        order = rng.permutation(n_cav)
+        cav = np.arange(n_cav)
+        a = inspect_routes(actions, cav, order, scene, env.config, visible=visible.tolist())
+        b = inspect_routes(actions, cav, order, arrays, env.config, visible=visible)
+        for field in ("actions", "corrected", "rank", "ci_before", "ci_after", "plans"):
+            np.testing.assert_array_equal(getattr(a, field), getattr(b, field), err_msg=field)
+        checked += 1
+    assert checked > 50
+    speed = [3.0, 8.0]
+    params = [(10.0, 3.0, 5.0, 1.5, 5.0, 4.0, np.inf, 0.0), (12.0, 2.0, 4.0, 1.0, 4.0, 4.0, 9.0, 6.0)]
+    np.testing.assert_array_equal(rollout_idm_rows(speed, params, 0.1, 25, start=[10.0, -3.5]),
+                                  np.array([[10.0], [-3.5]]) + rollout_idm_rows(speed, params, 0.1, 25))

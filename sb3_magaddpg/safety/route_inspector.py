@@ -156,26 +156,27 @@ class _ListRouteScene(RouteScene):
 
 
 def inspect_routes(
-    actions: np.ndarray,
-    cav_index: np.ndarray,
-    order: np.ndarray,
+    actions: np.ndarray | list[float],
+    cav_index: np.ndarray | list[int],
+    order: np.ndarray | list[int],
     scene: RouteScene,
     config: InspectorConfig | None = None,
     visible: np.ndarray | list[list[bool]] | None = None,
 ) -> InspectionResult:
     """Correct the CAVs' actions in priority order (Algorithm 2) on a :class:`RouteScene`.
 
-    Arguments and result as :func:`~sb3_magaddpg.safety.inspector.inspect` (``visible`` may also be nested
-    lists of bools); ``config.margin`` must be the tables' margin. ``plans`` are interpolated on the
-    route's cells.
+    Arguments and result as :func:`~sb3_magaddpg.safety.inspector.inspect` (``actions``, ``cav_index`` and
+    ``order`` may also be lists, ``visible`` nested lists of bools); ``config.margin`` must be the tables'
+    margin. ``plans`` are interpolated on the route's cells.
     """
     config = InspectorConfig() if config is None else config
     tables = scene.tables
     if abs(config.margin - tables.margin) > 1e-12:
         raise ValueError("inspect_routes: config.margin differs from the route tables' margin")
-    action_list = np.asarray(actions, dtype=float).reshape(-1).tolist()
-    cav_rows = np.asarray(cav_index, dtype=int).reshape(-1).tolist()
-    order_list = np.asarray(order, dtype=int).reshape(-1).tolist()
+    # (lists of Python floats and ints are taken as they are)
+    action_list = actions if isinstance(actions, list) else np.asarray(actions, dtype=float).reshape(-1).tolist()
+    cav_rows = cav_index if isinstance(cav_index, list) else np.asarray(cav_index, dtype=int).reshape(-1).tolist()
+    order_list = order if isinstance(order, list) else np.asarray(order, dtype=int).reshape(-1).tolist()
     n_cav, n = len(action_list), scene.n_vehicles
     if len(cav_rows) != n_cav or sorted(order_list) != list(range(n_cav)):
         raise ValueError("inspect: cav_index and order must have one entry per action, order a permutation")

@@ -171,7 +171,7 @@ class SafetyWrapper(ParallelEnv):
         if live and all(value.size == 1 for value in proposed):
             values = [value.item() for value in proposed]  # float32 -> float, exact
             if all(math.isfinite(x) for x in values):
-                result, prior_used = self._inspect(live, np.array(values, dtype=float))
+                result, prior_used = self._inspect(live, values)
                 self.last_result = result
                 corrected = [bool(c) and self.inspector for c in result.corrected.tolist()]
                 ci_before = result.ci_before.tolist()
@@ -287,7 +287,7 @@ class SafetyWrapper(ParallelEnv):
 
         return RouteScene.from_lists(route, s, speed, tables, ids, model, model_rows), ids
 
-    def _inspect(self, live: list[str], actions: np.ndarray) -> tuple[InspectionResult, str]:
+    def _inspect(self, live: list[str], actions: np.ndarray | list[float]) -> tuple[InspectionResult, str]:
         env = self.unwrapped
         gathered = self._route_scene() if self.method == "tables" else None
         if gathered is None:
@@ -300,7 +300,7 @@ class SafetyWrapper(ParallelEnv):
         agent_rows = [agent_row[a] for a in live]
         cav_ids = [int(env.cav_ids[row]) for row in agent_rows]
         row_of = {vid: k for k, vid in enumerate(vehicle_ids)}
-        cav_index = np.array([row_of[vid] for vid in cav_ids], dtype=int)
+        cav_rows = [row_of[vid] for vid in cav_ids]
         observations = env.observe()
         observed = observations.row_ids.tolist()
         # N_i: the vehicles CAV i observes, (N_cav, N) bool as nested lists (inspect_routes reads them as such)
@@ -313,7 +313,7 @@ class SafetyWrapper(ParallelEnv):
                 if k is not None:
                     line[k] = True
             visible.append(line)
-        stand_in = self._stand_in(scene, cav_index)
+        stand_in = self._stand_in(scene, cav_rows)
         if self.prior == "attention" and self._attention_fn is not None:
             attention = np.asarray(self._attention_fn(observations.matrices), dtype=float)[agent_rows]
             order = game_prior(attention, observations.row_ids[agent_rows], observations.row_distances[agent_rows],
@@ -321,24 +321,26 @@ class SafetyWrapper(ParallelEnv):
                                tie_break=np.array(stand_in, dtype=float)).order
             used = "attention"
         else:  # = score_order(stand_in) = level_rank(cav_ids, time-to-conflict prior)
-            order, used = np.array(order_floats(stand_in), dtype=np.intp), "stand_in"
+            order, used = order_floats(stand_in), "stand_in"
         if isinstance(scene, RouteScene):
-            return inspect_routes(actions, cav_index, order, scene, self.config, visible=visible), used
-        return inspect(actions, cav_index, order, scene, self.config, visible=np.array(visible, dtype=bool)), used
+            actions = actions if isinstance(actions, list) else np.asarray(actions, dtype=float).reshape(-1).tolist()
+            return inspect_routes(actions, cav_rows, order, scene, self.config, visible=visible), used
+        return inspect(np.asarray(actions, dtype=float), np.array(cav_rows, dtype=int), np.asarray(order, dtype=int),
+                       scene, self.config, visible=np.array(visible, dtype=bool)), used
 
     @staticmethod
-    def _stand_in(scene: Scene | RouteScene, cav_index: np.ndarray) -> list[float]:
+    def _stand_in(scene: Scene | RouteScene, cav_rows: list[int]) -> list[float]:
         """The time-to-conflict prior's score per CAV (on 2 m path samples, or on the route tables' cells).
 
-        :func:`~sb3_magaddpg.safety.game_prior.fcfs_score` on Python floats (the same values).
+        :func:`~sb3_magaddpg.safety.game_prior.fcfs_score` on Python floats (the same values); ``cav_rows``:
+        the CAVs' scene rows.
         """
         if isinstance(scene, RouteScene):
             route, s, speed = scene.lists()
-            rows = cav_index.tolist()
-            zone = scene.tables.zone_distance_lists([route[k] for k in rows], [s[k] for k in rows])
-            return fcfs_floats(zone, [speed[k] for k in rows])
-        zone = conflict_zone_distance(scene.path_xy[cav_index], scene.path_s[cav_index], ds=2.0)
-        return fcfs_floats(np.asarray(zone, dtype=float).tolist(), scene.speed[cav_index].tolist())
+            zone = scene.tables.zone_distance_lists([route[k] for k in cav_rows], [s[k] for k in cav_rows])
+            return fcfs_floats(zone, [speed[k] for k in cav_rows])
+        zone = conflict_zone_distance(scene.path_xy[cav_rows], scene.path_s[cav_rows], ds=2.0)
+        return fcfs_floats(np.asarray(zone, dtype=float).tolist(), scene.speed[cav_rows].tolist())
 
 
 def safety_wrappers(env: Any) -> list[SafetyWrapper]:

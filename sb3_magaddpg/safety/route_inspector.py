@@ -75,17 +75,19 @@ class RouteScene:
     @classmethod
     def from_lists(cls, route: list[int], s: list[float], speed: list[float], tables: RouteTables, ids: list[int],
                    model: Callable[[np.ndarray], tuple[IDMParams, np.ndarray, np.ndarray]],
-                   model_rows: Callable[[list[int]], list[tuple[float, ...]]] | None = None) -> RouteScene:
+                   model_rows: Callable[[list[int]], list[tuple[float, ...]]] | None = None,
+                   accel: list[float] | None = None) -> RouteScene:
         """A scene of N vehicles from lists of their route ids, arc lengths, speeds (floats) and ids.
 
         The lists are kept for the inspector; the arrays ``route``, ``s``, ``speed``, ``ids`` are made on
-        first access.
+        first access. ``accel``: per vehicle, its IDM a (what ``model`` would give; read by the cull
+        before any model), default unknown.
         """
         scene = _ListRouteScene.__new__(_ListRouteScene)
         scene.tables = tables
         scene.idm = scene.leader_gap = scene.leader_speed = None
         scene.model, scene.model_rows = model, model_rows
-        scene._lists, scene._ids = (route, s, speed), ids
+        scene._lists, scene._ids, scene._accel = (route, s, speed), ids, accel
         return scene
 
     def lists(self) -> tuple[list[int], list[float], list[float]]:
@@ -94,6 +96,18 @@ class RouteScene:
         if lists is None:
             lists = self._lists = (self.route.tolist(), self.s.tolist(), self.speed.tolist())
         return lists
+
+    def accel_bounds(self, rows: list[int], limit: float) -> list[float]:
+        """Upper bounds of the rows' IDM accelerations in the prediction: their a (``idm.acc_max``, or the list
+        given to :meth:`from_lists`), capped at ``limit`` (the prediction's clip); ``limit`` where unknown."""
+        given = self.__dict__.get("_accel")
+        if given is not None:
+            values = [given[k] for k in rows]
+        elif self.idm is not None:
+            values = np.asarray(self.idm.acc_max, dtype=float)[rows].tolist() if rows else []
+        else:
+            return [limit] * len(rows)
+        return [a if 0.0 < a < limit else limit for a in values]
 
     def hv_model_rows(self, rows: list[int]) -> list[tuple[float, ...]]:
         """:meth:`hv_model` per row as Python floats ``(v0, a, b, time_headway, d0, delta, gap, leader speed)``."""
@@ -202,26 +216,46 @@ def inspect_routes(
     slots = tables.slot_lists(route_cav, [route_list[k] for k in others])  # (N_cav, N)
     seen = visible if visible is None or isinstance(visible, list) else np.asarray(visible, dtype=bool).tolist()
     if config.cull:
+        # the cell ranges each vehicle can reach over the horizon: a CAV under its candidates, an HV by IDM, whose
+        # acceleration never exceeds its a (<= the clip): s + v H + a H^2 / 2 at most, or the speed bound's
         horizon_s = config.horizon * config.dt
-        hv_reach = [min(v * horizon_s + 0.5 * config.idm_accel_bound * horizon_s**2,
-                        max(config.speed_max, v) * horizon_s) for v in (speed_list[k] for k in hv_rows)]
+        hv_speed = [speed_list[k] for k in hv_rows]
+        hv_accel = scene.accel_bounds(hv_rows, config.idm_accel_bound)
+        hv_free = [v * horizon_s + 0.5 * a * horizon_s**2 for v, a in zip(hv_speed, hv_accel, strict=True)]
+        hv_reach = [min(x, max(config.speed_max, v) * horizon_s) for x, v in zip(hv_free, hv_speed, strict=True)]
         s0 = [s_list[k] for k in others]
         lo = tables.cell_list(s0)
-        hi = tables.cell_list([x + r for x, r in zip(s0, s_rel[:, :, -1].max(axis=1).tolist() + hv_reach,
-                                                     strict=True)])
+        end = s_rel[:, :, -1]
+        hi = tables.cell_list([x + r for x, r in zip(s0, end.max(axis=1).tolist() + hv_reach, strict=True)])
+        braking = end.min(axis=1).tolist()  # each CAV's least travel (its full braking)
+        resolution = tables.resolution
     boxes = tables.conflicts.rows  # per grid: base, first cell on a, first cell on b, rows, cols
+    diagonals = tables.conflicts.diagonals  # per grid: the range of cell b - cell a over its True cells
     near_cav, hv_near = [], []
     for i in range(n_cav):
         line = slots[i]
         if config.cull:
-            a_lo, a_hi = lo[i], hi[i]
+            a_lo, a_hi, a_s, a_brake = lo[i], hi[i], s0[i], braking[i]
             near = []
             for j in range(len(others)):
                 if j >= n_cav and seen is not None and not seen[i][others[j]]:
                     near.append(False)
                     continue
-                _, a0, b0, rows, cols = boxes[line[j]]
-                near.append(a_lo < a0 + rows and a_hi >= a0 and lo[j] < b0 + cols and hi[j] >= b0)
+                slot, b_lo, b_hi = line[j], lo[j], hi[j]
+                _, a0, b0, rows, cols = boxes[slot]
+                d_lo, d_hi = diagonals[slot]
+                if not (a_lo < a0 + rows and a_hi >= a0 and b_lo < b0 + cols and b_hi >= b0 and b_lo - a_hi <= d_hi):
+                    near.append(False)  # the cell ranges miss the grid's box, or b stays too far behind a
+                    continue
+                # the pair's offset b - a stays below the grid's (the bands of routes sharing a lane: b too far
+                # ahead)? For an HV, b - a is at most s_b + v H + a H^2 / 2 - (s_a + CAV i's full braking), the
+                # larger of its values now and at the horizon (a convex bound minus a concave travel), plus
+                # one cell for the rounding of both to cells
+                if j >= n_cav:
+                    gap = max(s0[j] - a_s, s0[j] + hv_free[j - n_cav] - a_s - a_brake)
+                    near.append(gap / resolution + 1.0 >= d_lo)
+                else:
+                    near.append(b_hi - a_lo >= d_lo)
         else:
             near = [j < n_cav or seen is None or seen[i][others[j]] for j in range(len(others))]
         near[i] = False

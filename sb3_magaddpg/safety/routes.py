@@ -84,6 +84,7 @@ class _FlatStore:
         # (or diagonal offset), the bordered grid's last row and column, its row stride, sheared (0 / 1);
         # id 0: everything on index 0, the fill value
         self._layout: list[tuple[int, int, int, int, int, int, int]] = [(0, 0, 0, 0, 0, 1, 0)]
+        self._diagonals: list[tuple[int, int]] = [(1, 0)]  # per grid: the range of ib - ia over its non-fill cells
         self._size = 1
         self._refresh()
 
@@ -104,15 +105,18 @@ class _FlatStore:
         grid = np.asarray(grid)
         rows, cols = grid.shape
         stored, first, shear = grid, lo_b, 0
-        if diagonal:
-            ia, ib = np.nonzero(grid != self.fill)
-            if ia.size:
-                offset = ib - ia  # (lo_b + ib) - (lo_a + ia), less lo_b - lo_a
-                width = int(offset.max() - offset.min()) + 1
-                if width * rows < rows * cols:
-                    stored = np.full((rows, width), self.fill, dtype=self.dtype)
-                    stored[ia, offset - offset.min()] = grid[ia, ib]
-                    first, shear = lo_b - lo_a + int(offset.min()), 1
+        ia, ib = np.nonzero(grid != self.fill)
+        offset = ib - ia  # (lo_b + ib) - (lo_a + ia), less lo_b - lo_a
+        if ia.size:
+            self._diagonals.append((lo_b - lo_a + int(offset.min()), lo_b - lo_a + int(offset.max())))
+        else:
+            self._diagonals.append((1, 0))  # (an empty range)
+        if diagonal and ia.size:
+            width = int(offset.max() - offset.min()) + 1
+            if width * rows < rows * cols:
+                stored = np.full((rows, width), self.fill, dtype=self.dtype)
+                stored[ia, offset - offset.min()] = grid[ia, ib]
+                first, shear = lo_b - lo_a + int(offset.min()), 1
         padded = np.full((stored.shape[0] + 2, stored.shape[1] + 2), self.fill, dtype=self.dtype)
         padded[1:-1, 1:-1] = stored
         values = padded.ravel()
@@ -138,6 +142,12 @@ class _FlatStore:
         + lb + 1``.
         """
         return self._rows
+
+    @property
+    def diagonals(self) -> list[tuple[int, int]]:
+        """Per stored grid: the smallest and largest diagonal offset ``ib - ia`` (full-grid cells) of its non-fill
+        cells (id 0, or no such cell: an empty range)."""
+        return self._diagonals
 
     @property
     def size(self) -> int:

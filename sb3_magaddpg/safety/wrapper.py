@@ -285,7 +285,10 @@ class SafetyWrapper(ParallelEnv):
                           for row, value in zip(rows, values, strict=True)]
             return values
 
-        return RouteScene.from_lists(route, s, speed, tables, ids, model, model_rows), ids
+        # each vehicle's IDM a (the cull's bound on its predicted acceleration): as model_rows gives it
+        accel = [_STATIC_IDM[1] if k in static_rows else getattr(v, "COMFORT_ACC_MAX", math.inf)
+                 for k, v in enumerate(env.road.vehicles)]
+        return RouteScene.from_lists(route, s, speed, tables, ids, model, model_rows, accel=accel), ids
 
     def _inspect(self, live: list[str], actions: np.ndarray | list[float]) -> tuple[InspectionResult, str]:
         env = self.unwrapped

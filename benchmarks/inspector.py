@@ -17,10 +17,9 @@
     python benchmarks/inspector.py --episodes 100 --part collisions
     python benchmarks/inspector.py --part overhead --steps 1000 [--vec]
 
-``--boundary cells`` (part (c) only, a what-if the package does not ship): the grid lookups without
-the exact circle test of the cells within 0.5 m of the conflict distance, as a conflict test decided
-on the nearest 0.5 m cells would run. The wrapper only monitors in part (c), so the states are the
-same; the figure is the cost of that coarser test, not its decisions.
+``--boundary cells``: ``InspectorConfig(boundary="cells")``, the route tables' test of the pairs within
+one 0.5 m cell of the conflict distance on the cell centres instead of the exact circle test (parts (a)
+with ``--method tables``, and (c)).
 """
 
 from __future__ import annotations
@@ -31,7 +30,6 @@ import time
 import numpy as np
 
 from sb3_magaddpg.envs import make_parallel_env, make_vec_env
-from sb3_magaddpg.safety.routes import RouteTables
 from sb3_magaddpg.safety.wrapper import SafetyWrapper, safety_wrappers
 
 SCENARIO_IDS = {"heterogeneous": "sb3_magaddpg/Intersection-Heterogeneous-v0",
@@ -172,12 +170,6 @@ def overhead(steps: int, traffic: str, seed: int, warmup: int = 3000, vec: bool 
     return {"plain_ms": plain_ms, "extra_ms": extra_ms, "share": extra_ms / plain_ms}
 
 
-def _cells_only(self: RouteTables, route: np.ndarray, s: np.ndarray, cells: np.ndarray, slots: np.ndarray,
-                rows_a: np.ndarray, rows_b: np.ndarray) -> np.ndarray:
-    """``RouteTables.trajectory_conflicts`` without the exact test of the boundary cells (``--boundary cells``)."""
-    return self.conflicts.lookup(slots[:, None], cells[rows_a], cells[rows_b]) == 1
-
-
 def wrapped_safety(env: object) -> SafetyWrapper:
     """The SafetyWrapper of a wrapped parallel env or VecEnv."""
     found = safety_wrappers(env)
@@ -198,17 +190,15 @@ def main() -> None:
                         help="InspectorConfig.substeps override (default: one conflict sample per simulation frame)")
     parser.add_argument("--vec", action="store_true", help="part (c) on the SB3 VecEnv instead of the parallel env")
     parser.add_argument("--method", default="paths", choices=("paths", "tables"), help="part (a)'s inspector")
-    parser.add_argument("--boundary", default="exact", choices=("exact", "cells"),
-                        help="part (c): 'cells' times the grid lookups without the exact boundary test (a what-if)")
+    parser.add_argument("--boundary", default=None, choices=("exact", "cells"),
+                        help="InspectorConfig.boundary override (the route tables' test near the conflict distance)")
     args = parser.parse_args()
-    if args.boundary == "cells":
-        if args.part != "overhead":
-            parser.error("--boundary cells is a what-if of part (c): use it with --part overhead")
-        RouteTables.trajectory_conflicts = _cells_only
     kwargs: dict = {"safety_method": args.method}
     overrides = {"lower_ranked": args.lower_ranked} if args.lower_ranked else {}
     if args.substeps:
         overrides["substeps"] = args.substeps
+    if args.boundary:
+        overrides["boundary"] = args.boundary
     if overrides:
         kwargs["safety_inspector_config"] = overrides
     if args.part in ("all", "collisions"):

@@ -249,3 +249,59 @@ def test_boundary_test_on_floats_equals_the_array_version(monkeypatch):
             floats = routes.tables.trajectory_conflicts(*args)
             patch.setattr(routes_module, "EXACT_SCALAR_LIMIT", 0)
             np.testing.assert_array_equal(floats, routes.tables.trajectory_conflicts(*args))
+
+
+def test_cell_boundary_is_the_circle_test_on_positions_rounded_to_cells():
+    # boundary="cells": the pairs within one cell of the conflict distance are decided on the cell centres, so
+    # the flag is the two-circle test with both vehicles moved to the centres of their cells
+    tables = RouteTables()
+    arc = ((1.0, 0.0, 0.0, 12.0, 1.0, 0.0, 0.5 * np.pi * 12.0),)
+    straight = ((0.0, 5.0, -50.0, 0.0, 1.0, 0.0, 100.0),)
+    a, b = tables.route_id(arc), tables.route_id(straight)
+    slot = tables.conflict_slots(np.array(a), np.array(b))
+    rng = np.random.default_rng(4)
+    s_a, s_b = rng.uniform(0.0, 19.0, 4000), rng.uniform(35.0, 65.0, 4000)
+    got = tables.in_conflict(slot, a, s_a, b, s_b, exact=False)
+    exact = tables.in_conflict(slot, a, s_a, b, s_b)
+    quarter = tables.length / 4.0
+    rounded = [cell_centres(tables, x) for x in (s_a, s_b)]
+    centres = [route_xy(tables.rows[r], x[:, None] + np.array([quarter, -quarter])) for r, x in zip((a, b), rounded,
+                                                                                                   strict=True)]
+    diff = centres[0][:, :, None] - centres[1][:, None]
+    distance = np.sqrt((diff**2).sum(-1)).min(axis=(1, 2))
+    want = distance < tables.threshold
+    tie = np.abs(distance - tables.threshold) < 1e-9
+    np.testing.assert_array_equal(got[~tie], want[~tie])
+    assert got.any() and not got.all() and (got != exact).any()  # the band was hit, and decided otherwise
+    assert np.all(np.abs(distance[got != exact] - tables.threshold) <= tables.resolution)
+
+
+def cell_centres(tables: RouteTables, s: np.ndarray) -> np.ndarray:
+    """The arc lengths of the centres of the cells of ``s``."""
+    from sb3_magaddpg.safety.routes import S_MIN
+
+    return S_MIN + tables.resolution * tables.cell(s)
+
+
+def test_cell_boundary_inspector_decides_mostly_as_the_exact_one():
+    import dataclasses
+
+    same = total = corrected = 0
+    for env, _, _ in env_states(150, seed=25):
+        live = list(env.agents)
+        actions = np.random.default_rng(total).uniform(-1.0, 1.0, len(live))
+        exact, _ = env._inspect(live, actions)
+        env.config, exact_config = dataclasses.replace(env.config, boundary="cells"), env.config
+        cells, _ = env._inspect(live, actions)
+        env.config = exact_config
+        same += int((cells.actions == exact.actions).sum())
+        corrected += int(exact.corrected.sum())
+        total += len(live)
+    assert corrected > 10 and same >= 0.95 * total
+
+
+def test_unknown_boundary_is_refused():
+    from sb3_magaddpg.safety.inspector import InspectorConfig
+
+    with pytest.raises(ValueError, match="boundary"):
+        InspectorConfig(boundary="nearest")

@@ -46,10 +46,11 @@ def test_without_inspector_the_course_crashes():
     assert crashed
 
 
-@pytest.mark.parametrize("method", ["paths", "tables"])
+@pytest.mark.parametrize("method", ["paths", "tables", "tables-cells"])
 @pytest.mark.parametrize("prior", ["stand_in", "attention"])
 def test_lower_ranked_cav_is_corrected_and_nobody_crashes(prior, method):
-    env = collision_course(safety=True, safety_prior=prior, safety_method=method)
+    boundary = {"safety_inspector_config": {"boundary": "cells"}} if method == "tables-cells" else {}
+    env = collision_course(safety=True, safety_prior=prior, safety_method=method.split("-")[0], **boundary)
     first = None
     for _ in range(40):
         if not env.agents:

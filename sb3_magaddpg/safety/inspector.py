@@ -61,6 +61,7 @@ from sb3_magaddpg.safety.prediction import (
 )
 
 LowerRanked = Literal["yield", "proposed", "ignore"]
+Boundary = Literal["exact", "cells"]
 
 
 @dataclass
@@ -136,6 +137,10 @@ class InspectorConfig:
     :param lower_ranked: how a CAV sees the CAVs ranked below it ("yield", "proposed" or "ignore")
     :param cull: skip the vehicle pairs that ``may_conflict`` proves cannot conflict (same result;
         ``False`` computes every pair, the reference of the tests)
+    :param boundary: the route-table inspector's test of a pair within one 0.5 m cell of the conflict
+        distance: ``"exact"`` (the two-circle test on the interpolated positions) or ``"cells"`` (on both
+        positions rounded to their cells: cheaper, the conflict distance then holds to +-0.5 m); the
+        path inspector always tests exactly
     """
 
     horizon: int = 5
@@ -148,12 +153,15 @@ class InspectorConfig:
     margin: float = DEFAULT_MARGIN
     lower_ranked: LowerRanked = "yield"
     cull: bool = True
+    boundary: Boundary = "exact"
 
     def __post_init__(self) -> None:
         if self.horizon < 1 or self.substeps < 1 or self.dt <= 0:
             raise ValueError("InspectorConfig: horizon and substeps must be >= 1 and dt > 0")
         if self.lower_ranked not in ("yield", "proposed", "ignore"):
             raise ValueError(f"InspectorConfig.lower_ranked: unknown value {self.lower_ranked!r}")
+        if self.boundary not in ("exact", "cells"):
+            raise ValueError(f"InspectorConfig.boundary: unknown value {self.boundary!r} (use 'exact' or 'cells')")
         if not self.candidates or max(abs(c) for c in self.candidates) > 1.0:
             raise ValueError("InspectorConfig.candidates must be a non-empty set of actions in [-1, 1]")
 

@@ -297,7 +297,8 @@ def inspect_routes(
     assumed = {"yield": [braking for _, braking in usual], "proposed": [0] * n_cav,
                "ignore": [None] * n_cav}[config.lower_ranked]
     expected = [[0 if rank_of[j] < rank_of[i] else assumed[j] for j in range(n_cav)] for i in range(n_cav)]
-    lookups = _PairLookups(tables, bank_route, bank_s, cells, config.substeps, n_c, hv_pairs, cav_pairs, expected)
+    lookups = _PairLookups(tables, bank_route, bank_s, cells, config.substeps, n_c, hv_pairs, cav_pairs, expected,
+                           exact=config.boundary == "exact")
 
     chosen, ci_before, ci_after, rank = decide(candidates, order_list, near_cav, usual, lookups.conflicts(),
                                                config.lower_ranked)
@@ -335,20 +336,22 @@ class _PairLookups:
     i under candidate c is row ``i * C + c``. The pairs, per CAV i: ``hv_pairs[i]``, the (bank row, grid) of
     each HV it may meet; ``cav_pairs[i]``, the (j, grid) of each other CAV j it may meet. ``expected[i][j]``:
     the candidate of CAV j that :func:`decide` is expected to assume when it inspects CAV i (None: none).
+    ``exact``: the boundary samples' test (``InspectorConfig.boundary``).
     """
 
     def __init__(self, tables: RouteTables, bank_route: np.ndarray, bank_s: np.ndarray, cells: np.ndarray,
                  substeps: int, n_c: int, hv_pairs: list[list[tuple[int, int]]],
-                 cav_pairs: list[list[tuple[int, int]]], expected: list[list[int | None]]) -> None:
+                 cav_pairs: list[list[tuple[int, int]]], expected: list[list[int | None]], exact: bool = True) -> None:
         self.tables, self.bank_route, self.bank_s, self.cells = tables, bank_route, bank_s, cells
-        self.substeps, self.n_c = substeps, n_c
+        self.substeps, self.n_c, self.exact = substeps, n_c, exact
         self.hv_pairs, self.cav_pairs, self.expected = hv_pairs, cav_pairs, expected
 
     def points(self, rows_a: np.ndarray, rows_b: np.ndarray, slots: np.ndarray) -> np.ndarray:
         """Conflict points (Q,) (policy steps with a conflict) of trajectory pairs ``(rows_a[q], rows_b[q])``."""
         if rows_a.size == 0:
             return np.zeros(0, dtype=int)
-        flags = self.tables.trajectory_conflicts(self.bank_route, self.bank_s, self.cells, slots, rows_a, rows_b)
+        flags = self.tables.trajectory_conflicts(self.bank_route, self.bank_s, self.cells, slots, rows_a, rows_b,
+                                                 self.exact)
         return _per_step(flags, self.substeps).sum(axis=-1)
 
     def conflicts(self) -> CandidateConflicts:

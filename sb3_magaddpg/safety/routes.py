@@ -4,14 +4,18 @@ Every vehicle drives a known route (a fixed sequence of lanes, ``traffic.route_l
 centre line, so whether two vehicles conflict is a function of their two arc lengths along their
 routes only. :class:`RouteTables` registers each route by its geometry (the lanes' closed-form
 parameters, so routes are shared by every env and reset with the same layout) and precomputes, lazily
-per pair of routes, a boolean grid over ``(s_a, s_b)`` sampled every ``resolution`` metres: True
-where a footprint circle of a vehicle at ``s_a`` on route a and one of a vehicle at ``s_b`` on route
-b are closer than ``r_a + r_b + margin`` (exactly the test of :mod:`~sb3_magaddpg.safety.conflict`,
-circles at ``s +- L/4`` on the route). A lookup rounds both arc lengths to the nearest cell, so it
-equals the 2-D test except where the pair is within ``resolution`` metres (the distance is
-1-Lipschitz in each arc length) of the conflict distance. Grids are built in blocks (only block
-pairs whose bounding circles are close are computed) and stored cropped to their True cells, all in
-one flat array, so a step's lookups of all pairs, candidates and samples are one fancy index.
+per pair of routes, a grid over ``(s_a, s_b)`` sampled every ``resolution`` metres of the test whether
+a footprint circle of a vehicle at ``s_a`` on route a and one of a vehicle at ``s_b`` on route b are
+closer than ``r_a + r_b + margin`` (the test of :mod:`~sb3_magaddpg.safety.conflict`, circles at
+``s +- L/4`` on the route). A lookup rounds both arc lengths to the nearest cell, which moves the pair's
+distance by at most ``resolution`` (it is 1-Lipschitz in each arc length), so the grid holds
+``CONFLICT`` where the cell centres are closer than the conflict distance less ``resolution``, and in
+the band within ``resolution`` of it ``NEAR_IN`` / ``NEAR_OUT`` (the cell centres inside / outside the
+conflict distance). The band's samples are decided by the exact test (``exact=True``, the default) or
+by the cell centres (``exact=False``: the test on both positions rounded to the 0.5 m cells, the
+inspector's ``boundary="cells"``). Grids are built in blocks (only block pairs whose bounding circles
+are close are computed) and stored cropped to their non-zero cells, all in one flat array, so a step's
+lookups of all pairs, candidates and samples are one fancy index.
 
 The same machinery keeps, per pair of routes, the stand-in prior's distance to the first conflict
 zone (:meth:`RouteTables.zone_distance`, see ``game_prior.conflict_zone_distance``).
@@ -41,6 +45,9 @@ BLOCK = 64  # cells per block of the block-wise grid construction
 ZONE_SCALAR_LIMIT = 5  # up to this many vehicles, zone_distance looks up on Python ints (numpy's per-call overhead)
 POSITIONS_SCALAR_LIMIT = 24  # up to this many points, positions interpolates on Python floats (the same reason)
 EXACT_SCALAR_LIMIT = 4  # up to this many boundary samples, trajectory_conflicts tests them on Python floats
+# conflict grid values: no conflict, conflict, and the band within one cell of the conflict distance with the
+# cell centres outside / inside it (odd = a conflict of the cell centres: ``value & 1``)
+NONE, CONFLICT, NEAR_OUT, NEAR_IN = 0, 1, 2, 3
 LaneRow = tuple[float, ...]  # (kind, x0 | cx, y0 | cy, ux | radius, uy | direction, start_phase, length)
 _STRAIGHT, _CIRCULAR = 0.0, 1.0
 
@@ -373,9 +380,9 @@ class RouteTables:
 
     @_timed_build
     def _build_conflict(self, ra: int, rb: int) -> None:
-        # 1 = conflict, 2 = within ``resolution`` of the conflict distance (checked exactly), 0 = none
         d = _close_cells(self._circles[ra], self._circles[rb], self.threshold + self.band)
-        grid = np.where(d < self.threshold - self.band, 1, np.where(d < self.threshold + self.band, 2, 0))
+        grid = np.where(d < self.threshold - self.band, CONFLICT, np.where(
+            d < self.threshold + self.band, np.where(d < self.threshold, NEAR_IN, NEAR_OUT), NONE))
         grid = grid.astype(np.int8)
         box = _crop(grid > 0)
         cropped = None if box is None else grid[box[0] : box[1], box[2] : box[3]]
@@ -389,15 +396,18 @@ class RouteTables:
         self._slot_lists[rb][ra] = int(self._conflict_slot[rb, ra])
 
     def in_conflict(self, slots: np.ndarray, route_a: np.ndarray, s_a: np.ndarray, route_b: np.ndarray,
-                    s_b: np.ndarray) -> np.ndarray:
+                    s_b: np.ndarray, exact: bool = True) -> np.ndarray:
         """Conflict flags of vehicles at ``s_a`` on ``route_a`` and at ``s_b`` on ``route_b`` (all broadcast).
 
         ``slots = conflict_slots(route_a, route_b)``. Cells within ``resolution`` of the conflict
-        distance are decided by the exact two-circle test on positions interpolated between cells.
+        distance are decided by the exact two-circle test on positions interpolated between cells, or with
+        ``exact=False`` by the cell centres.
         """
         value = self.conflicts.lookup(slots, self.cell(s_a), self.cell(s_b))
-        flags = np.array(value == 1)
-        check = np.asarray(value == 2)
+        if not exact:
+            return np.array((value & 1) != 0)
+        flags = np.array(value == CONFLICT)
+        check = np.asarray(value >= NEAR_OUT)
         if check.any():
             shape = value.shape
             pick = [np.broadcast_to(x, shape)[check] for x in (route_a, s_a, route_b, s_b)]
@@ -405,17 +415,19 @@ class RouteTables:
         return flags
 
     def trajectory_conflicts(self, route: np.ndarray, s: np.ndarray, cells: np.ndarray, slots: np.ndarray,
-                             rows_a: np.ndarray, rows_b: np.ndarray) -> np.ndarray:
+                             rows_a: np.ndarray, rows_b: np.ndarray, exact: bool = True) -> np.ndarray:
         """Conflict flags (Q, K) of trajectory ``rows_a[q]`` against ``rows_b[q]``, sample by sample.
 
         The trajectories are rows of ``s`` (R, K) (arc lengths at the K time samples) on routes
         ``route`` (R,), ``cells = cell(s)``; ``slots`` (Q,) the pairs' grids (``conflict_slots``).
-        Equal to ``in_conflict(slots[q], route[a], s[a], route[b], s[b])`` row by row, for many
+        Equal to ``in_conflict(slots[q], route[a], s[a], route[b], s[b], exact)`` row by row, for many
         pairs in one lookup.
         """
         value = self.conflicts.lookup(slots[:, None], cells[rows_a], cells[rows_b])
-        flags = value == 1
-        check = value == 2
+        if not exact:  # the band decided by the cell centres
+            return (value & 1).view(bool)
+        flags = value == CONFLICT
+        check = value >= NEAR_OUT
         checks = np.count_nonzero(check)
         if checks:
             q, k = check.nonzero()

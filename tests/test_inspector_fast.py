@@ -74,13 +74,17 @@ def test_fast_paths_give_the_full_computation_on_random_scenes(lower_ranked):
     assert corrected > 20 and skipped > 20  # both kinds of scenes were exercised
 
 
-def test_fast_paths_on_env_states():
-    env = make_parallel_env(traffic="heterogeneous", safety=True, safety_inspector=False)
-    env.reset(seed=11)
-    rng = np.random.default_rng(0)
+@pytest.mark.parametrize("lanes, config, steps", [(1, {}, 40), (1, {"hv_arrival_rate": 1.0}, 150),
+                                                   (2, {"hv_arrival_rate": 1.0}, 150)])
+def test_fast_paths_on_env_states(lanes, config, steps):
+    # dense traffic on one and two lanes: many HVs on the CAVs' lanes, whose grids are the bands the cull's
+    # offset test drops
+    env = make_parallel_env(traffic="heterogeneous", lanes=lanes, safety=True, safety_inspector=False, **config)
+    env.reset(seed=11 + lanes)
+    rng = np.random.default_rng(lanes)
     full_config = dataclasses.replace(env.config, cull=False)
     conflicts = 0
-    for _ in range(40):
+    for _ in range(steps):
         if not env.agents:
             env.reset()
         live = list(env.agents)

@@ -188,35 +188,6 @@ def test_sheared_grids_read_as_the_dense_grid():
         assert store.diagonals[slot] == (offset.min(), offset.max())
 
 
-@pytest.mark.parametrize("lanes", [1, 2])
-def test_route_cull_drops_only_pairs_without_conflicts(lanes):
-    # the cull (boxes, the pairs' offsets along the bands of shared lanes, the HVs' own acceleration bound)
-    # against every pair computed, in dense traffic; the wrapper's inspector config with and without it
-    import dataclasses
-
-    env = make_parallel_env(traffic="heterogeneous", lanes=lanes, safety=True, safety_inspector=False,
-                            hv_arrival_rate=1.0)
-    env.reset(seed=30 + lanes)
-    rng = np.random.default_rng(lanes)
-    culled_config = env.config
-    full_config = dataclasses.replace(culled_config, cull=False)
-    conflicts = 0
-    for _ in range(150):
-        if not env.agents:
-            env.reset()
-        live = list(env.agents)
-        actions = rng.uniform(-1.0, 1.0, len(live))
-        culled, _ = env._inspect(live, actions)
-        env.config = full_config
-        full, _ = env._inspect(live, actions)
-        env.config = culled_config
-        for field in ("actions", "corrected", "rank", "ci_before", "ci_after"):
-            np.testing.assert_array_equal(getattr(culled, field), getattr(full, field), err_msg=field)
-        conflicts += int(full.ci_before.max() > 0)
-        env.step({a: np.array([actions[k]], dtype=np.float32) for k, a in enumerate(live)})
-    assert conflicts > 10
-
-
 def test_slot_lists_equal_the_slot_array():
     for _, routes, _ in env_states(30, seed=23):
         tables, route = routes.tables, routes.route

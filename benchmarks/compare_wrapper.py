@@ -1,0 +1,113 @@
+"""The safety wrapper's own time per step: this checkout against an earlier commit, in one process.
+
+Part (c) of ``benchmarks/inspector.py`` gives the wrapper's share of an env step, which moves by a few
+points between runs as the VM's speed wanders. To compare two versions of the inspector, this script
+imports the package of an earlier commit next to the checkout's (``git archive`` into a temporary
+directory, the package renamed ``sb3_magaddpg_<commit>``), builds a monitoring ``SafetyWrapper`` from
+each (``safety_inspector=False``: all the inspector's work, the policy's actions executed) and steps
+both through the same random-policy heterogeneous states, alternating which goes first. Per state it
+times each wrapper's step without its env step, checks that both decided the same (actions,
+corrections, ranks, CI), and prints the medians and the median of the per-state ratios:
+
+    python benchmarks/compare_wrapper.py 3318159 [--steps 3000] [--warmup 3000]
+
+The earlier commit must have the same env (its states are checked to be equal) and a ``SafetyWrapper``
+with ``last_result``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import pathlib
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+import sb3_magaddpg.envs as current_envs
+
+FIELDS = ("actions", "corrected", "rank", "ci_before", "ci_after")
+
+
+def import_commit(commit: str, into: pathlib.Path) -> object:
+    """The ``envs`` module of the package at ``commit``, imported as ``sb3_magaddpg_<commit>.envs``."""
+    root = pathlib.Path(__file__).resolve().parents[1]
+    sha = subprocess.run(["git", "rev-parse", "--short", commit], cwd=root, check=True, capture_output=True,
+                         text=True).stdout.strip()
+    name = f"sb3_magaddpg_{sha}"
+    archive = subprocess.run(["git", "archive", sha, "sb3_magaddpg"], cwd=root, check=True, capture_output=True)
+    subprocess.run(["tar", "-x", "-C", str(into)], input=archive.stdout, check=True)
+    (into / "sb3_magaddpg").rename(into / name)
+    for path in (into / name).rglob("*.py"):
+        path.write_text(path.read_text(encoding="utf-8").replace("sb3_magaddpg", name), encoding="utf-8")
+    sys.path.insert(0, str(into))
+    return importlib.import_module(f"{name}.envs")
+
+
+def timed_inner_step(wrapper: object, timings: dict[str, float], key: str) -> None:
+    """Make ``wrapper``'s env record how long its own step takes in ``timings[key]``."""
+    step = wrapper.env.step
+
+    def inner(actions: dict) -> tuple:
+        start = time.perf_counter()
+        out = step(actions)
+        timings[key] = time.perf_counter() - start
+        return out
+
+    wrapper.env.step = inner
+
+
+def compare(commit: str, steps: int, warmup: int, seed: int) -> None:
+    """Step both wrappers on the same states and print their own times per step."""
+    with tempfile.TemporaryDirectory() as tmp:
+        old_envs = import_commit(commit, pathlib.Path(tmp))
+        envs = {name: module.make_parallel_env(traffic="heterogeneous", safety=True, safety_inspector=False)
+                for name, module in (("current", current_envs), (commit, old_envs))}
+        inner: dict[str, float] = {}
+        for name, env in envs.items():
+            timed_inner_step(env, inner, name)
+        episode = seed
+        for env in envs.values():
+            env.reset(seed=episode)
+        rng = np.random.default_rng(seed)
+        own: dict[str, list[float]] = {name: [] for name in envs}
+        first = envs["current"]
+        for n in range(steps + warmup):
+            if not first.agents:
+                episode += 1
+                for env in envs.values():
+                    env.reset(seed=episode)
+            actions = {agent: rng.uniform(-1.0, 1.0, 1).astype(np.float32) for agent in first.agents}
+            for name in (list(envs) if n % 2 else list(envs)[::-1]):
+                start = time.perf_counter()
+                envs[name].step(actions)
+                if n >= warmup:
+                    own[name].append(time.perf_counter() - start - inner[name])
+            results = [env.last_result for env in envs.values()]
+            if (results[0] is None) != (results[1] is None) or (results[0] is not None and not all(
+                    np.array_equal(getattr(results[0], f), getattr(results[1], f)) for f in FIELDS)):
+                raise RuntimeError(f"compare: the two inspectors decided differently at step {n}")
+            positions = [[tuple(v.position) for v in env.unwrapped.road.vehicles] for env in envs.values()]
+            if positions[0] != positions[1]:
+                raise RuntimeError(f"compare: the two envs left each other's trajectory at step {n}")
+    now, then = np.array(own["current"]), np.array(own[commit])
+    print(f"wrapper's own time per step over {steps} states after {warmup} warm-up, the same decisions: "
+          f"{commit} {1e3 * np.median(then):.3f} ms, this checkout {1e3 * np.median(now):.3f} ms; "
+          f"median of the per-state ratios {np.median(now / then):.3f}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("commit", help="the earlier commit to compare with")
+    parser.add_argument("--steps", type=int, default=3000)
+    parser.add_argument("--warmup", type=int, default=3000)
+    parser.add_argument("--seed", type=int, default=1000)
+    args = parser.parse_args()
+    compare(args.commit, args.steps, args.warmup, args.seed)
+
+
+if __name__ == "__main__":
+    main()

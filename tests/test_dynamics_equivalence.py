@@ -4,9 +4,9 @@ The same initial state is driven twice for 10 s at 10 Hz:
 
 - fast path: our ``IntersectionRoad`` (array neighbour search, collision pre-check, yielding check
   every 0.5 s) with ``HumanVehicle`` / ``CAVehicle`` (float fast paths, lane tracked along the route);
-- reference: highway-env's plain ``Road`` (its ``act`` / ``step``, ``neighbour_vehicles``, collision
-  checks) with stock ``IDMVehicle`` (same per-vehicle IDM parameters as instance attributes) and a
-  ``ControlledVehicle`` taking the scripted acceleration and steering with highway-env's
+- reference: highway-env's plain ``Road`` (its ``act`` / ``step``, collision checks, ``neighbour_vehicles``
+  across connected lanes on each vehicle's route) with stock ``IDMVehicle`` (same per-vehicle IDM parameters
+  as instance attributes) and a ``ControlledVehicle`` taking the scripted acceleration and steering with highway-env's
   ``steering_control``; every vehicle's lane comes from ``get_closest_lane_index`` over the whole network.
 
 HVs: a following pair going straight S -> N (IDM car following), one straight N -> S, one right turn
@@ -26,6 +26,7 @@ from highway_env.vehicle.kinematics import Vehicle
 from sb3_magaddpg.envs.road import ACCESS_LENGTH, make_intersection_network, route_lanes
 from sb3_magaddpg.envs.traffic import IntersectionRoad
 from sb3_magaddpg.envs.vehicles import CAVehicle, HumanVehicle
+from tests.reference_roads import RouteConnectedRoad
 
 TOLERANCE = 1e-6  # [m], [rad], [m/s]: the two paths compute the same formulas (float vs numpy rounding)
 DT = 0.1  # [s] 10 Hz, the env's simulation frequency
@@ -60,7 +61,7 @@ def _place(road: Road, arm: int, distance: float) -> tuple[np.ndarray, float]:
 def _build(fast: bool) -> tuple[Road, list[Vehicle], list[Vehicle]]:
     network = make_intersection_network(1)
     rng = np.random.default_rng(0)
-    road = IntersectionRoad(network, rng) if fast else Road(network=network, vehicles=[], np_random=rng)
+    road = IntersectionRoad(network, rng) if fast else RouteConnectedRoad(network=network, vehicles=[], np_random=rng)
     hvs, cavs = [], []
     for arm, turn, distance, speed, style, delta in HVS:
         position, heading = _place(road, arm, distance)

@@ -3,14 +3,24 @@
 from __future__ import annotations
 
 import numpy as np
-from highway_env.road.road import Road
 
 from sb3_magaddpg.envs import make_parallel_env
+from tests.reference_roads import reference_neighbours
 
 
 def test_leaders_between_steps_match_highway_env_after_spawns_and_removals() -> None:
-    """After every env step (HVs spawned and removed, CAVs leaving), the leader search equals highway-env's."""
-    env = make_parallel_env(traffic="heterogeneous", seed=3, hv_arrival_rate=1.0)
+    """After every env step (HVs spawned and removed, CAVs leaving), the leader search equals highway-env's.
+
+    highway-env's connected-lane search on each vehicle's route (``tests/reference_roads.py``), 1 and 3 lanes.
+    """
+    checked = 0
+    for lanes in (1, 3):
+        checked += _check(lanes)
+    assert checked > 2000
+
+
+def _check(lanes: int) -> int:
+    env = make_parallel_env(traffic="heterogeneous", lanes=lanes, seed=3, hv_arrival_rate=1.0)
     rng = np.random.default_rng(0)
     checked = 0
     for episode in range(6):
@@ -20,6 +30,6 @@ def test_leaders_between_steps_match_highway_env_after_spawns_and_removals() -> 
             env.step({a: rng.uniform(-1, 1, size=1).astype(np.float32) for a in env.agents})
             for vehicle in road.vehicles:
                 if vehicle.lane_index:
-                    assert road.neighbour_vehicles(vehicle) == Road.neighbour_vehicles(road, vehicle)
+                    assert road.neighbour_vehicles(vehicle) == reference_neighbours(road, vehicle)
                     checked += 1
-    assert checked > 1000
+    return checked

@@ -1,134 +1,148 @@
-"""The junction's road: highway-env's ``Road`` with cheaper code on the hot paths.
+"""The junction's road: highway-env's ``Road`` with its per-frame work on cached lane projections, and the HVs' rules.
 
-- ``neighbour_vehicles`` (IDM leader/follower search): all vehicles projected onto a lane once per frame,
-  then a sorted search (plain floats for small counts, arrays above); ``front_vehicle``, the leader and the
-  gap to it from the same projection (the safety inspector's HV models);
-- collisions are pre-checked on centre distances, the exact polygon test runs on close pairs only;
-- yielding (highway-env's ``RegulatedRoad`` rule) predicts every vehicle along its route at constant
-  speed for ``yield_horizon`` seconds with lane geometry instead of deep copies of the road.
-
-The yielding rule keeps its meaning: twice a second, for every pair of vehicles whose constant-speed
-predictions come within a vehicle length and whose (1.5 L x 0.9 W) rectangles overlap at the same
-time, the vehicle of lower lane priority (or, at equal priority, the one behind) yields: an HV's
-target speed becomes 0 until the next check. CAVs never yield: their agent decides.
+- **Leaders across connected lanes** (``neighbour_vehicles``, ``front_vehicle``): the vehicles on a lane and on the
+  lanes of the vehicle's route just after and just before it are projected once per frame and sorted; the
+  leader is the nearest vehicle ahead in that chain, whatever segment it is on. This is highway-env's
+  ``Road.neighbour_vehicles`` with ``neighbour_vehicles_connected_lanes`` (its PR #667) restricted to the route:
+  highway-env chains every lane leaving the end node, and on this junction the lane leaving an exit lane's end
+  is the same arm's approach lane, in the other direction, so oncoming HVs became leaders at a zero gap.
+  ``connected_lanes=False`` searches the vehicle's own lane only (highway-env's default).
+- **Collisions** are pre-checked on centre distances, the exact polygon test runs on close pairs only.
+- **Yielding** (``enforce_road_rules``), twice a second: every vehicle is predicted along its route at
+  constant speed for ``yield_horizon`` seconds (highway-env's ``RegulatedRoad`` prediction, with lane geometry
+  instead of deep copies of the road); for each pair whose predictions overlap, the rule of
+  :mod:`sb3_magaddpg.envs.conflicts` decides who yields: a vehicle inside the pair's conflict area, or one
+  that can no longer stop before it, has the right of way whatever the lane priorities; between vehicles that
+  can both still stop the route priority decides. A yielding HV drives its IDM towards a virtual stopped
+  vehicle at the entry of the conflict area and keeps yielding to a committed vehicle until it has cleared.
+  CAVs never yield: their agent decides. ``yield_rule="lane_priority"`` is highway-env's rule instead (the
+  lane priority the vehicles are on now decides; the HV's target speed becomes 0 until the next check).
 """
 
 from __future__ import annotations
 
 import math
 from bisect import bisect_left
+from typing import Any
 
 import numpy as np
+from highway_env.road.lane import AbstractLane
 from highway_env.road.road import LaneIndex, Road, RoadNetwork
 from highway_env.vehicle.kinematics import Vehicle
 
-from sb3_magaddpg.envs.geometry import (
-    lane_local_coordinates,
-    local_xy,
-    local_xy_many,
-    on_lane_mask,
-    point_at,
-    rotated_rectangles_overlap,
+from sb3_magaddpg.envs.conflicts import ConflictSide, conflict_entry, yielding_side
+from sb3_magaddpg.envs.geometry import local_xy, local_xy_many, rotated_rectangles_overlap
+from sb3_magaddpg.envs.routes import (  # noqa: F401  (re-exported: the road's route geometry)
+    RoutePath,
+    connected_on_route,
+    positions_along_route,
+    route_ahead,
+    route_path,
+    route_priority,
+    shares_lane_ahead,
 )
 
-
-def route_ahead(vehicle: Vehicle) -> list[LaneIndex]:
-    """The lanes a vehicle will drive, starting with its current lane, with every lane id resolved."""
-    graph = vehicle.road.network.graph
-    current = vehicle.lane_index
-    path = [current]
-    route = list(getattr(vehicle, "route", None) or [])
-    start = next((k + 1 for k, index in enumerate(route) if index[:2] == current[:2]), 0)
-    lane_id = current[2]
-    for _from, _to, _id in route[start:]:
-        if _from != path[-1][1]:
-            break
-        n = len(graph[_from][_to])
-        if _id is None:
-            _id = lane_id if lane_id < n else 0
-        path.append((_from, _to, _id))
-        lane_id = _id
-    return path
-
-
-def positions_along_route(vehicle: Vehicle, distances: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """World positions (K, 2) and headings (K,) at ``distances`` (K,) metres ahead along the route.
-
-    Past the end of the route the last lane is extended, as highway-env's
-    ``position_heading_along_route`` does.
-    """
-    network = vehicle.road.network
-    lanes = [network.get_lane(index) for index in route_ahead(vehicle)]
-    s0 = local_xy(lanes[0], float(vehicle.position[0]), float(vehicle.position[1]))[0]
-    last = len(lanes) - 1
-    points = []
-    for distance in np.asarray(distances, dtype=float).tolist():
-        s, k = s0 + distance, 0
-        while k < last and s > lanes[k].length:  # the route's next lane, as position_heading_along_route
-            s -= lanes[k].length
-            k += 1
-        points.append(point_at(lanes[k], s))
-    array = np.array(points, dtype=float).reshape(-1, 3)
-    return array[:, :2], array[:, 2]
+YIELD_RULES = ("committed", "lane_priority")
+MIN_LOOK_AHEAD = 15.0  # [m] the shortest route stretch the yielding rule looks at, even at a standstill
 
 
 class IntersectionRoad(Road):
-    """A road whose per-frame work (neighbour search, collisions, yielding) is done with arrays.
+    """The junction's road: cached neighbour search across connected lanes, collision pre-check, yielding rule.
 
     :param network: the road network
     :param np_random: the env's random generator
     :param record_history: keep past states for rendering trajectories
     :param yield_horizon: T_h, how far ahead [s] HVs predict the others at constant speed
-    :param regulation_frequency: how often [Hz] the yielding rule runs (highway-env: 2 Hz)
+    :param regulation_frequency: how often [Hz] the yielding rule runs (highway-env: 2 Hz); its period is the
+        HVs' response time
+    :param connected_lanes: search leaders on the connected lanes too (highway-env's
+        ``neighbour_vehicles_connected_lanes``)
+    :param yield_rule: ``"committed"`` (see the module doc) or ``"lane_priority"`` (highway-env's rule)
     """
 
     PREDICTION_STEP = 0.25  # [s] as highway-env's RegulatedRoad.is_conflict_possible
-    SCALAR_LIMIT = 24  # up to this many vehicles, lane projections are computed on floats
 
     def __init__(self, network: RoadNetwork, np_random: np.random.Generator, record_history: bool = False,
-                 yield_horizon: float = 3.0, regulation_frequency: int = 2) -> None:
-        super().__init__(network=network, vehicles=[], np_random=np_random, record_history=record_history)
+                 yield_horizon: float = 3.0, regulation_frequency: int = 2, connected_lanes: bool = True,
+                 yield_rule: str = "committed") -> None:
+        super().__init__(network=network, vehicles=[], np_random=np_random, record_history=record_history,
+                         neighbour_vehicles_connected_lanes=connected_lanes)
+        if yield_rule not in YIELD_RULES:
+            raise ValueError(f"yield_rule must be one of {YIELD_RULES}, got {yield_rule!r}")
         self.yield_horizon = yield_horizon
         self.regulation_frequency = regulation_frequency
+        self.connected_lanes = connected_lanes
+        self.yield_rule = yield_rule
         self.steps = 0
-        self._positions: np.ndarray | None = None
-        self._positions_list: list[list[float]] = []
-        self._projections: dict[LaneIndex, tuple[np.ndarray, list[float], list[int]]] = {}
+        self._positions_list: list[list[float]] | None = None
+        self._lane_coordinates: dict[int, list[tuple[float, float]]] = {}
+        self._projections: dict[tuple, tuple[list[float], list[float], list[int]]] = {}
         self._index: dict[int, int] = {}
+        self._chains: dict[tuple, list[tuple[AbstractLane, float]]] = {}
 
     # -- per-frame cache of positions ------------------------------------------------------------
     def invalidate(self) -> None:
         """Drop the cached positions and lane projections: call it after adding, removing or moving vehicles."""
-        self._positions = None
+        self._positions_list = None
+        self._lane_coordinates = {}
         self._projections = {}
 
-    def _ensure_positions(self) -> np.ndarray:
-        if self._positions is None or len(self._positions) != len(self.vehicles):
-            self._positions = np.array([v.position for v in self.vehicles], dtype=float).reshape(-1, 2)
-            self._positions_list = self._positions.tolist()
+    def _ensure_positions(self) -> list[list[float]]:
+        if self._positions_list is None or len(self._positions_list) != len(self.vehicles):
+            self._positions_list = [v.position.tolist() for v in self.vehicles]
             self._index = {id(v): k for k, v in enumerate(self.vehicles)}
+            self._lane_coordinates = {}
             self._projections = {}
-        return self._positions
+        return self._positions_list
 
-    def _projection(self, lane_index: LaneIndex) -> tuple[np.ndarray, list[float], list[int]]:
-        """All vehicles' longitudinal coordinates on the lane, and the on-lane ones sorted by it (values, rows)."""
-        projection = self._projections.get(lane_index)
-        if projection is None:
+    def _coordinates(self, lane: AbstractLane) -> list[tuple[float, float]]:
+        """Every vehicle's (longitudinal, lateral) coordinates on ``lane``, this frame."""
+        coordinates = self._lane_coordinates.get(id(lane))
+        if coordinates is None:
+            coordinates = local_xy_many(lane, self._ensure_positions())
+            self._lane_coordinates[id(lane)] = coordinates
+        return coordinates
+
+    def _chain(self, lane_index: LaneIndex, vehicle: Vehicle) -> list[tuple[AbstractLane, float]]:
+        """The lanes searched for neighbours on ``lane_index`` with the offsets into its coordinate, in order.
+
+        highway-env's order and offsets: the lane itself; then, with connected lanes, the route's next lane at
+        offset ``+length`` and the route's previous lane at offset ``-(its length)``.
+        """
+        following, preceding = connected_on_route(vehicle, lane_index) if self.connected_lanes else (None, None)
+        key = (lane_index, following, preceding)
+        chain = self._chains.get(key)
+        if chain is None:
             lane = self.network.get_lane(lane_index)
-            positions = self._ensure_positions()
-            if len(positions) > self.SCALAR_LIMIT:
-                s, lat = lane_local_coordinates(lane, positions)
-                on_lane = np.flatnonzero(on_lane_mask(lane, s, lat, margin=1.0))
-                order = on_lane[np.argsort(s[on_lane], kind="stable")]
-                projection = (s.tolist(), s[order].tolist(), order.tolist())
-            else:  # a few vehicles: plain floats beat numpy's per-call overhead
-                coordinates = local_xy_many(lane, self._positions_list)
-                half_width, length = lane.width / 2 + 1.0, lane.length
-                margin = lane.VEHICLE_LENGTH
-                on_lane = sorted((c[0], k) for k, c in enumerate(coordinates)
-                                 if abs(c[1]) <= half_width and -margin <= c[0] < length + margin)
-                projection = ([c[0] for c in coordinates], [c[0] for c in on_lane], [c[1] for c in on_lane])
-            self._projections[lane_index] = projection
+            chain = [(lane, 0.0)]
+            if following is not None:
+                chain.append((self.network.get_lane(following), lane.length))
+            if preceding is not None:
+                before = self.network.get_lane(preceding)
+                chain.append((before, -before.length))
+            self._chains[key] = chain
+        return chain
+
+    def _projection(self, chain: list[tuple[AbstractLane, float]]) -> tuple[list[float], list[float], list[int]]:
+        """Vehicles' coordinates on the chain's first lane, and those on the chain sorted by coordinate (values, rows).
+
+        A vehicle counts on the first lane of the chain it is on (1 m lateral margin, highway-env's
+        ``on_lane(margin=1)``), its coordinate offset into the lane's frame.
+        """
+        key = tuple(id(lane) for lane, _ in chain)
+        projection = self._projections.get(key)
+        if projection is None:
+            own = self._coordinates(chain[0][0])
+            matched: list[tuple[float, int]] = []
+            for k in range(len(own)):
+                for lane, offset in chain:
+                    s, r = self._coordinates(lane)[k]
+                    if abs(r) <= lane.width / 2 + 1.0 and -lane.VEHICLE_LENGTH <= s < lane.length + lane.VEHICLE_LENGTH:
+                        matched.append((s + offset, k))
+                        break
+            matched.sort()
+            projection = ([c[0] for c in own], [m[0] for m in matched], [m[1] for m in matched])
+            self._projections[key] = projection
         return projection
 
     def validate(self) -> None:
@@ -138,7 +152,7 @@ class IntersectionRoad(Road):
         calls this once per decision, before its first frame, for whatever ran in between (the caches
         built there for the same state, the safety inspector's leader searches, are then reused).
         """
-        if self._positions is None:
+        if self._positions_list is None:
             return
         vehicles, cached, index = self.vehicles, self._positions_list, self._index
         if len(cached) != len(vehicles) or any(
@@ -150,62 +164,44 @@ class IntersectionRoad(Road):
         for vehicle in self.vehicles:
             vehicle.act()
 
+    def _neighbours(self, vehicle: Vehicle, lane_index: LaneIndex) -> tuple[int, int, list[int]]:
+        """Positions in the sorted projection of the vehicle's front and rear neighbours (-1: none), and its rows."""
+        self._ensure_positions()
+        s_all, s_sorted, rows = self._projection(self._chain(lane_index, vehicle))
+        k = self._index.get(id(vehicle))
+        if k is None or self.vehicles[k] is not vehicle:
+            k = -1
+            s = local_xy(self.network.get_lane(lane_index), float(vehicle.position[0]), float(vehicle.position[1]))[0]
+        else:
+            s = s_all[k]
+        first = bisect_left(s_sorted, s)
+        front = next((p for p in range(first, len(rows)) if rows[p] != k), -1)
+        rear = next((p for p in range(first - 1, -1, -1) if rows[p] != k), -1)
+        return front, rear, rows
+
     def neighbour_vehicles(
         self, vehicle: Vehicle, lane_index: LaneIndex = None
     ) -> tuple[Vehicle | None, Vehicle | None]:
         """The vehicles just ahead of and just behind ``vehicle``, projected on ``lane_index`` (its lane by default).
 
-        Same result as highway-env's ``Road.neighbour_vehicles``: among the vehicles on the lane (1 m lateral
-        margin), the nearest with a longitudinal coordinate >= the vehicle's, and the nearest with a smaller one.
+        Same result as highway-env's ``Road.neighbour_vehicles`` (with the same ``connected_lanes`` setting) on the
+        lanes of the vehicle's route: among the vehicles on the lane or its connected lanes (1 m lateral margin),
+        the nearest with a coordinate >= the vehicle's, and the nearest with a smaller one.
         """
         lane_index = lane_index or vehicle.lane_index
         if not lane_index or vehicle is None:
             return None, None
-        s_all, s_sorted, rows = self._projection(lane_index)
-        k = self._index.get(id(vehicle))
-        if k is None or k >= len(self.vehicles) or self.vehicles[k] is not vehicle:
-            k = -1
-            s = self.network.get_lane(lane_index).local_coordinates(vehicle.position)[0]
-        else:
-            s = s_all[k]
-        first = bisect_left(s_sorted, s)
-        v_front = v_rear = None
-        for position in range(first, len(rows)):
-            if rows[position] != k:
-                v_front = self.vehicles[rows[position]]
-                break
-        for position in range(first - 1, -1, -1):
-            if rows[position] != k:
-                v_rear = self.vehicles[rows[position]]
-                break
-        return v_front, v_rear
+        front, rear, rows = self._neighbours(vehicle, lane_index)
+        return (self.vehicles[rows[front]] if front >= 0 else None, self.vehicles[rows[rear]] if rear >= 0 else None)
 
     def front_vehicle(self, vehicle: Vehicle) -> tuple[Vehicle | None, float]:
-        """The vehicle just ahead of ``vehicle`` on its lane and the gap to it, ``inf`` if none.
+        """The leader on the vehicle's own lane (connected lanes included) and the gap to it, ``inf`` if none.
 
-        ``front = neighbour_vehicles(vehicle)[0]`` and ``gap = vehicle.lane_distance_to(front)``, the same
-        floats: with the lane projection on floats (up to ``SCALAR_LIMIT`` vehicles), the gap is the
-        difference of the two vehicles' coordinates in it.
+        The HVs' IDM inputs: ``neighbour_vehicles(vehicle)[0]`` and ``vehicle.lane_distance_to(leader)``, the gap
+        centre to centre along the vehicle's lane (extended past its end for a leader on the next segment).
         """
-        lane_index = vehicle.lane_index
-        if not lane_index:
-            return None, math.inf
-        s_all, s_sorted, rows = self._projection(lane_index)
-        vehicles = self.vehicles
-        k = self._index.get(id(vehicle))
-        if k is None or k >= len(vehicles) or vehicles[k] is not vehicle:
-            front, _ = self.neighbour_vehicles(vehicle)
-            return front, (math.inf if front is None else vehicle.lane_distance_to(front))
-        s = s_all[k]
-        for position in range(bisect_left(s_sorted, s), len(rows)):
-            row = rows[position]
-            if row != k:
-                front = vehicles[row]
-                lane = vehicle.lane
-                if len(vehicles) <= self.SCALAR_LIMIT and lane is self.network.get_lane(lane_index):
-                    return front, s_all[row] - s  # = local_xy(lane, front) - local_xy(lane, vehicle)
-                return front, vehicle.lane_distance_to(front)
-        return None, math.inf
+        front, _ = self.neighbour_vehicles(vehicle)
+        return front, (math.inf if front is None else vehicle.lane_distance_to(front))
 
     def step(self, dt: float) -> None:
         self.steps += 1
@@ -222,20 +218,11 @@ class IntersectionRoad(Road):
         n = len(vehicles)
         if n < 2:
             return
-        positions = self._ensure_positions()
-        if n > self.SCALAR_LIMIT:
-            diagonals = np.array([v.diagonal for v in vehicles])
-            speeds = np.array([v.speed for v in vehicles])
-            distance = np.linalg.norm(positions[:, None, :] - positions[None, :, :], axis=-1)
-            reach = (diagonals[:, None] + diagonals[None, :]) / 2 + speeds[:, None] * dt
-            close_i, close_j = np.nonzero(np.triu(distance <= reach, k=1))
-            pairs = zip(close_i.tolist(), close_j.tolist(), strict=True)
-        else:
-            points = self._positions_list
-            half_diagonals = [v.diagonal / 2 for v in vehicles]
-            pairs = [(i, j) for i in range(n - 1) for j in range(i + 1, n)
-                     if math.hypot(points[j][0] - points[i][0], points[j][1] - points[i][1])
-                     <= half_diagonals[i] + half_diagonals[j] + vehicles[i].speed * dt + 1e-9]
+        points = self._ensure_positions()
+        half_diagonals = [v.diagonal / 2 for v in vehicles]
+        pairs = [(i, j) for i in range(n - 1) for j in range(i + 1, n)
+                 if math.hypot(points[j][0] - points[i][0], points[j][1] - points[i][1])
+                 <= half_diagonals[i] + half_diagonals[j] + abs(vehicles[i].speed) * dt + 1e-9]
         for i, j in pairs:
             vehicles[i].handle_collisions(vehicles[j], dt)
 
@@ -245,7 +232,7 @@ class IntersectionRoad(Road):
         n, k = len(self.vehicles), len(times)
         positions, headings = np.empty((n, k, 2)), np.empty((n, k))
         for i, vehicle in enumerate(self.vehicles):
-            positions[i], headings[i] = positions_along_route(vehicle, vehicle.speed * times)
+            positions[i], headings[i] = positions_along_route(vehicle, max(vehicle.speed, 0.0) * times)
         return positions, headings
 
     def conflicting_pairs(self) -> list[tuple[int, int]]:
@@ -269,23 +256,99 @@ class IntersectionRoad(Road):
         return sorted({(int(i), int(j)) for i, j in zip(cand_i[hit], cand_j[hit], strict=True)})
 
     @staticmethod
-    def yielding_vehicle(v1: Vehicle, v2: Vehicle) -> Vehicle:
-        """Who yields: the lower lane priority, or at equal priority the vehicle behind (highway-env's rule)."""
+    def lane_priority_yielder(v1: Vehicle, v2: Vehicle) -> Vehicle:
+        """highway-env's rule: the lower priority of the current lanes yields, tie: the one behind the one behind."""
         if v1.lane.priority > v2.lane.priority:
             return v2
         if v1.lane.priority < v2.lane.priority:
             return v1
         return v1 if v1.front_distance_to(v2) > v2.front_distance_to(v1) else v2
 
+    def look_ahead(self, vehicle: Vehicle) -> float:
+        """The stretch of route [m] the yielding rule looks at: the distance covered in the horizon, plus a length."""
+        return max(max(vehicle.speed, 0.0) * self.yield_horizon, MIN_LOOK_AHEAD) + Vehicle.LENGTH
+
+    def conflict_side(self, vehicle: Vehicle, entry: float, other: Vehicle) -> ConflictSide:
+        """``vehicle`` as the yielding rule sees it beside ``other``, ``entry`` metres from their conflict area.
+
+        Braking limit: a CAV's ``max_braking``, an HV's ``ACC_MAX`` (the bound on every IDM command). Response
+        time: an HV's is the rule's period (it acts at the next check), a CAV's 0 (its inspector acts at once).
+        """
+        is_cav = getattr(vehicle, "is_cav", False)
+        braking = float(getattr(vehicle, "max_braking", 0.0) or getattr(vehicle, "ACC_MAX", 6.0))
+        response = 0.0 if is_cav else 1.0 / self.regulation_frequency
+        return ConflictSide(entry=entry, speed=max(float(vehicle.speed), 0.0), braking=braking,
+                            response_time=response, priority=route_priority(vehicle),
+                            lead=float(vehicle.front_distance_to(other)))
+
+    def yield_decision(self, a: Vehicle, b: Vehicle, paths: dict[int, RoutePath] | None = None,
+                       ) -> tuple[Vehicle, Vehicle, float] | None:
+        """Who yields in the pair ``(a, b)`` by the committed rule: ``(yielding, other, entry distance)`` or ``None``.
+
+        ``None`` when one follows the other on a shared lane (car following is IDM's job) or their routes do not
+        meet within the looked-at stretches. ``paths`` caches the vehicles' route stretches for one check.
+        """
+        if shares_lane_ahead(a, b):
+            return None
+        paths = {} if paths is None else paths
+        for vehicle in (a, b):
+            if id(vehicle) not in paths:
+                paths[id(vehicle)] = route_path(vehicle, self.look_ahead(vehicle))
+        path_a, path_b = paths[id(a)], paths[id(b)]
+        entry_a, entry_b = conflict_entry(path_a, path_b), conflict_entry(path_b, path_a)
+        side = yielding_side(self.conflict_side(a, entry_a, b), self.conflict_side(b, entry_b, a))
+        if side is None:
+            return None
+        return (a, b, entry_a) if side == 0 else (b, a, entry_b)
+
+    def yield_decisions(self, pairs: list[tuple[int, int]] | None = None) -> list[tuple[Vehicle, Vehicle, float]]:
+        """The committed rule on the conflicting pairs (``conflicting_pairs()`` by default), CAVs included.
+
+        Each decision is ``(yielding vehicle, the vehicle it yields to, its distance to their conflict area)``.
+        """
+        vehicles = self.vehicles
+        paths: dict[int, RoutePath] = {}
+        decisions = []
+        for i, j in self.conflicting_pairs() if pairs is None else pairs:
+            decision = self.yield_decision(vehicles[i], vehicles[j], paths)
+            if decision is not None:
+                decisions.append(decision)
+        return decisions
+
+    def _still_blocked(self, vehicle: Vehicle, other: Any, paths: dict[int, RoutePath]) -> float | None:
+        """The entry distance if ``vehicle`` must keep yielding to ``other`` (still committed), else None."""
+        if not any(v is other for v in self.vehicles) or shares_lane_ahead(vehicle, other):
+            return None
+        for v in (vehicle, other):
+            if id(v) not in paths:
+                paths[id(v)] = route_path(v, self.look_ahead(v))
+        entry = conflict_entry(paths[id(vehicle)], paths[id(other)])
+        other_side = self.conflict_side(other, conflict_entry(paths[id(other)], paths[id(vehicle)]), vehicle)
+        if math.isinf(entry) or entry <= 0.0 or math.isinf(other_side.entry) or not other_side.committed:
+            return None
+        return entry
+
     def enforce_road_rules(self) -> None:
-        """Release the HVs that yielded at the last check, then make the HVs in new conflicts yield."""
+        """Release the HVs that yielded at the last check, then make the HVs in conflicts yield (see the module doc)."""
+        yielded = {}
         for vehicle in self.vehicles:
             if getattr(vehicle, "is_yielding", False):
-                vehicle.target_speed = vehicle.desired_speed
-                vehicle.is_yielding = False
-        for i, j in self.conflicting_pairs():
-            yielding = self.yielding_vehicle(self.vehicles[i], self.vehicles[j])
+                yielded[id(vehicle)] = getattr(vehicle, "yield_to", None)
+                vehicle.release()
+        if self.yield_rule == "lane_priority":
+            for i, j in self.conflicting_pairs():
+                yielding = self.lane_priority_yielder(self.vehicles[i], self.vehicles[j])
+                if getattr(yielding, "YIELDS", False) and not yielding.crashed:
+                    yielding.yield_target_speed()
+            return
+        paths: dict[int, RoutePath] = {}
+        for yielding, other, entry in self.yield_decisions():
             if getattr(yielding, "YIELDS", False) and not yielding.crashed:
-                yielding.target_speed = 0.0
-                yielding.is_yielding = True
-                yielding.yield_timer = 0
+                yielding.yield_before(entry, other)
+        for vehicle in self.vehicles:  # keep waiting for a committed vehicle until it has cleared the area
+            other = yielded.get(id(vehicle))
+            if other is None or getattr(vehicle, "yield_to", None) is other or vehicle.crashed:
+                continue
+            entry = self._still_blocked(vehicle, other, paths)
+            if entry is not None:
+                vehicle.yield_before(entry, other)

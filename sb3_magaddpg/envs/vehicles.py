@@ -76,8 +76,20 @@ class RouteTrackingMixin:
         if road.record_history:
             self.history.appendleft(self.create_from(self))
 
+    distance_travelled: float = 0.0  # [m] along the route since the vehicle was placed
+
     def _integrate(self, dt: float) -> None:
-        """``Vehicle.step``: the kinematic bicycle model (paper eq. 3) for one time step."""
+        """``Vehicle.step``: the kinematic bicycle model (paper eq. 3) for one time step.
+
+        A crashed vehicle stays where it is: after the collision's separating impact it does not move again.
+        """
+        if self.crashed:
+            if self.impact is not None:
+                self.position += self.impact
+                self.impact = None
+            self.speed = 0.0
+            self.on_state_update()
+            return
         self.clip_actions()
         beta = math.atan(0.5 * math.tan(self.action["steering"]))
         speed, heading = self.speed, self.heading
@@ -90,6 +102,7 @@ class RouteTrackingMixin:
             self.impact = None
         self.heading = heading + speed * math.sin(beta) / (self.LENGTH / 2) * dt
         self.speed = speed + self.action["acceleration"] * dt
+        self.distance_travelled += speed * dt
         self.on_state_update()
 
     def clip_actions(self) -> None:
@@ -188,9 +201,10 @@ class CAVehicle(RouteTrackingMixin, ControlledVehicle):
     is_cav = True
 
     def __init__(self, road: Road, position: np.ndarray, heading: float = 0, speed: float = 0,
-                 route: list[LaneIndex] | None = None, max_speed: float = 12.0) -> None:
+                 route: list[LaneIndex] | None = None, max_speed: float = 12.0, max_braking: float = 3.0) -> None:
         super().__init__(road, position, heading, speed, route=route)
         self.max_speed = max_speed
+        self.max_braking = max_braking  # [m/s^2] the braking limit (the action -1 times a_max)
         self.acceleration_command = 0.0
         self.arrived = False
 
@@ -220,8 +234,11 @@ class HumanVehicle(RouteTrackingMixin, IDMVehicle):
     The style's parameters are instance attributes, read by highway-env's IDM from ``self``:
     ``TIME_WANTED`` = T, ``COMFORT_ACC_MAX`` = a, ``COMFORT_ACC_MIN`` = -b and
     ``DISTANCE_WANTED`` = d0 + vehicle length (Table I's d0 is a bumper gap, highway-env's a centre gap).
-    HVs yield (target speed 0) when the road's constant-speed prediction finds a conflict with a
-    vehicle of higher priority.
+    The leader is the nearest vehicle ahead on the lane or the next segment (the road's connected-lane
+    search), the gap measured along the road. When the road's yielding rule makes it yield before a conflict
+    area (:meth:`yield_before`), its IDM also follows a virtual stopped vehicle whose rear is at the area's
+    entry, so it stops ``d0`` short of it. Speeds stay >= 0; every command is bounded by ``ACC_MAX`` (6 m/s^2,
+    its braking limit).
     """
 
     is_cav = False
@@ -235,6 +252,29 @@ class HumanVehicle(RouteTrackingMixin, IDMVehicle):
         self.target_speed = desired_speed
         self.is_yielding = False
         self.yield_timer = 0
+        self.yield_to: Any = None  # the vehicle it yields to
+        self.yield_stop: float | None = None  # its distance_travelled at the conflict area's entry
+
+    # -- yielding (set by the road's rule) -----------------------------------------------------------
+    def yield_before(self, entry: float, other: Any) -> None:
+        """Yield to ``other``: stop before the conflict area that starts ``entry`` metres ahead along the route."""
+        stop = self.distance_travelled + max(entry, 0.0)
+        if self.yield_stop is None or stop < self.yield_stop:
+            self.yield_stop, self.yield_to = stop, other
+        self.is_yielding = True
+
+    def yield_target_speed(self) -> None:
+        """highway-env's yield: target speed 0 until the next check (the ``lane_priority`` rule)."""
+        self.target_speed = 0.0
+        self.is_yielding = True
+        self.yield_timer = 0
+
+    def release(self) -> None:
+        """End the yield of the last check."""
+        self.target_speed = self.desired_speed
+        self.is_yielding = False
+        self.yield_to = None
+        self.yield_stop = None
 
     def act(self, action: Any = None) -> None:
         """``IDMVehicle.act``: MOBIL lane decision, lane-following steering, IDM acceleration."""
@@ -245,43 +285,82 @@ class HumanVehicle(RouteTrackingMixin, IDMVehicle):
             self.change_lane_policy()
         steering = _clip(self.steering_control(self.target_lane_index), -self.MAX_STEERING_ANGLE,
                          self.MAX_STEERING_ANGLE)
-        front, rear = self.road.neighbour_vehicles(self, self.lane_index)
-        acceleration = self.acceleration(self, front, rear)
+        acceleration = self._lane_acceleration(self.lane_index)
         if self.lane_index != self.target_lane_index:  # changing lane: respect both lanes
-            front, rear = self.road.neighbour_vehicles(self, self.target_lane_index)
-            acceleration = min(acceleration, self.acceleration(self, front, rear))
+            acceleration = min(acceleration, self._lane_acceleration(self.target_lane_index))
+        if self.yield_stop is not None:  # a virtual stopped vehicle with its rear at the conflict area's entry
+            gap = self.yield_stop - self.distance_travelled + self.LENGTH
+            acceleration = min(acceleration, self.idm_acceleration(self.speed, self.target_speed_of(self), gap,
+                                                                   self.speed))
         self.action = {"steering": steering, "acceleration": _clip(acceleration, -self.ACC_MAX, self.ACC_MAX)}
+
+    def _lane_acceleration(self, lane_index: LaneIndex) -> float:
+        """IDM behind the leader on ``lane_index`` (connected lanes included), highway-env's gap on the own lane."""
+        front, rear = self.road.neighbour_vehicles(self, lane_index)
+        return self.acceleration(self, front, rear)
 
     def step(self, dt: float) -> None:
         self.timer += dt
+        self._dt = dt
         self._integrate(dt)
 
-    def acceleration(self, ego_vehicle: Any, front_vehicle: Any = None, rear_vehicle: Any = None) -> float:
-        """IDM acceleration (paper eq. 4) of ``ego_vehicle`` behind ``front_vehicle``, with this HV's parameters."""
-        if not ego_vehicle or not isinstance(ego_vehicle, Vehicle):
-            return 0
-        target_speed = getattr(ego_vehicle, "target_speed", 0)
-        lane = ego_vehicle.lane
-        if lane and lane.speed_limit is not None:
-            target_speed = _clip(target_speed, 0, lane.speed_limit)
-        acceleration = self.COMFORT_ACC_MAX * (
-            1 - (max(ego_vehicle.speed, 0) / abs(not_zero(target_speed))) ** self.DELTA)
-        if front_vehicle:
-            d = ego_vehicle.lane_distance_to(front_vehicle)
-            acceleration -= self.COMFORT_ACC_MAX * (self.desired_gap(ego_vehicle, front_vehicle) / not_zero(d)) ** 2
+    def clip_actions(self) -> None:
+        super().clip_actions()
+        dt = getattr(self, "_dt", None)
+        if dt and self.speed + self.action["acceleration"] * dt < 0.0:  # no reversing
+            self.action["acceleration"] = -self.speed / dt
+
+    def idm_acceleration(self, speed: float, target_speed: float, gap: float, approach_rate: float) -> float:
+        """IDM (paper eq. 4) with this HV's parameters, the one formula every HV command comes from.
+
+        :param speed: the follower's speed [m/s]
+        :param target_speed: its desired speed v0 [m/s]
+        :param gap: centre-to-centre distance to the leader [m] (``inf``: free road)
+        :param approach_rate: the closing speed dv [m/s]
+        """
+        acceleration = self.COMFORT_ACC_MAX * (1 - (max(speed, 0) / abs(not_zero(target_speed))) ** self.DELTA)
+        if math.isfinite(gap):
+            acceleration -= self.COMFORT_ACC_MAX * (self.idm_desired_gap(speed, approach_rate) / not_zero(gap)) ** 2
         return acceleration
 
-    def desired_gap(self, ego_vehicle: Any, front_vehicle: Any = None, projected: bool = True) -> float:
-        """IDM desired gap (paper eq. 5) d0 + v T + v dv / (2 sqrt(a b))."""
+    def idm_desired_gap(self, speed: float, approach_rate: float) -> float:
+        """IDM desired gap (paper eq. 5) d0 + v T + v dv / (2 sqrt(a b)), centre to centre."""
         ab = -self.COMFORT_ACC_MAX * self.COMFORT_ACC_MIN
+        return self.DISTANCE_WANTED + speed * self.TIME_WANTED + speed * approach_rate / (2 * math.sqrt(ab))
+
+    @staticmethod
+    def target_speed_of(vehicle: Any) -> float:
+        """The vehicle's desired speed, capped by its lane's speed limit (highway-env's IDM)."""
+        target_speed = getattr(vehicle, "target_speed", 0)
+        lane = vehicle.lane
+        if lane and lane.speed_limit is not None:
+            target_speed = _clip(target_speed, 0, lane.speed_limit)
+        return target_speed
+
+    @staticmethod
+    def approach_rate(ego: Any, front: Any) -> float:
+        """The closing speed projected on the ego's heading (highway-env's ``desired_gap(projected=True)``)."""
+        c, s = math.cos(ego.heading), math.sin(ego.heading)
+        vf, hf = front.speed, front.heading
+        return (ego.speed * c - vf * math.cos(hf)) * c + (ego.speed * s - vf * math.sin(hf)) * s
+
+    def acceleration(self, ego_vehicle: Any, front_vehicle: Any = None, rear_vehicle: Any = None) -> float:
+        """IDM acceleration of ``ego_vehicle`` behind ``front_vehicle`` with this HV's parameters (highway-env's API).
+
+        Used by MOBIL; the gap is ``ego_vehicle.lane_distance_to(front_vehicle)``.
+        """
+        if not ego_vehicle or not isinstance(ego_vehicle, Vehicle):
+            return 0
+        gap, rate = math.inf, 0.0
+        if front_vehicle:
+            gap, rate = ego_vehicle.lane_distance_to(front_vehicle), self.approach_rate(ego_vehicle, front_vehicle)
+        return self.idm_acceleration(ego_vehicle.speed, self.target_speed_of(ego_vehicle), gap, rate)
+
+    def desired_gap(self, ego_vehicle: Any, front_vehicle: Any = None, projected: bool = True) -> float:
+        """highway-env's ``desired_gap``: :meth:`idm_desired_gap` for ``ego_vehicle`` behind ``front_vehicle``."""
         speed = ego_vehicle.speed
-        if projected:
-            c, s = math.cos(ego_vehicle.heading), math.sin(ego_vehicle.heading)
-            vf, hf = front_vehicle.speed, front_vehicle.heading
-            dv = (speed * c - vf * math.cos(hf)) * c + (speed * s - vf * math.sin(hf)) * s
-        else:
-            dv = speed - front_vehicle.speed
-        return self.DISTANCE_WANTED + speed * self.TIME_WANTED + speed * dv / (2 * math.sqrt(ab))
+        rate = self.approach_rate(ego_vehicle, front_vehicle) if projected else speed - front_vehicle.speed
+        return self.idm_desired_gap(ego_vehicle.speed, rate)
 
     def set_style(self, style: str) -> None:
         """Apply a driver style of the paper's Table I."""

@@ -11,8 +11,9 @@ action is ``acceleration / cav_max_acceleration`` clipped to [-1, 1].
 
 **IDM** (:func:`idm_policy`): each CAV follows its leader on its current lane
 (``road.neighbour_vehicles``) and yields by the HVs' own rule: the road's constant-speed prediction
-over ``T_h`` (``road.conflicting_pairs()``), and for each conflicting pair ``road.yielding_vehicle()``
-(lower lane priority yields, at equal priority the one behind). When the yielding vehicle is the CAV,
+over ``T_h`` (``road.conflicting_pairs()``), and for each conflicting pair ``road.yield_decision()``
+(a vehicle committed to the conflict area has the right of way; otherwise the lower route priority
+yields). When the yielding vehicle is the CAV,
 its target speed is 0 for that decision (IDM's free-road term with v0 = 0 saturates: full braking,
 ``-cav_max_acceleration``, and no creeping once stopped). CAV-CAV pairs follow the same rule. Read
 literally the rule releases a yielding vehicle as soon as its own slowed-down constant-speed prediction
@@ -111,7 +112,11 @@ def conflicting_pairs(road: Any, speeds: dict[int, float] | None = None) -> list
 
 def yielding_cavs(road: Any, cav_cav_pairs: bool = True, hv_pairs: bool = True,
                   speeds: dict[int, float] | None = None) -> set[int]:
-    """Python ids of the CAVs that the HVs' constant-speed yielding rule makes yield now.
+    """Python ids of the CAVs that the HVs' yielding rule makes yield now.
+
+    The road's own rule (``road.yield_decision``: a vehicle committed to the conflict area has the right of way,
+    between vehicles that can both stop the route priority decides; with ``yield_rule="lane_priority"``,
+    highway-env's lane-priority rule) on the pairs whose constant-speed predictions over T_h conflict.
 
     :param road: the env's ``IntersectionRoad``
     :param cav_cav_pairs: include CAV-CAV conflicts
@@ -126,8 +131,12 @@ def yielding_cavs(road: Any, cav_cav_pairs: bool = True, hv_pairs: bool = True,
             continue
         if (a.is_cav and b.is_cav and not cav_cav_pairs) or (a.is_cav != b.is_cav and not hv_pairs):
             continue
-        loser = road.yielding_vehicle(a, b)
-        if loser.is_cav and not loser.crashed:
+        if getattr(road, "yield_rule", "committed") == "lane_priority":  # the rule of the v0 world
+            loser = road.lane_priority_yielder(a, b)
+        else:
+            decision = road.yield_decision(a, b)
+            loser = None if decision is None else decision[0]
+        if loser is not None and loser.is_cav and not loser.crashed:
             out.add(id(loser))
     return out
 

@@ -1,18 +1,22 @@
-"""The yielding rule (highway-env's ``RegulatedRoad``) on hand-made conflicts, and its vectorised prediction.
+"""The HVs' yielding rule on hand-made conflicts, its vectorised constant-speed prediction, plausible HVs.
 
 Priorities on the 1-lane junction: vertical road (arms 0, 2) 1, horizontal road (arms 1, 3) 3, left turns
-one level below their road.
+one level below their road. A vehicle inside a conflict area, or unable to stop before it, has the right of
+way; otherwise the route priority decides (``sb3_magaddpg/envs/conflicts.py``).
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 import pytest
 from highway_env import utils
 from highway_env.road.regulation import RegulatedRoad
 
+from sb3_magaddpg.envs.conflicts import ConflictSide, stopping_distance, yielding_side
 from sb3_magaddpg.envs.geometry import rotated_rectangles_overlap
-from sb3_magaddpg.envs.road import ACCESS_LENGTH, make_intersection_network, route_lanes
+from sb3_magaddpg.envs.road import ACCESS_LENGTH, box_half_size, make_intersection_network, route_lanes
 from sb3_magaddpg.envs.traffic import IntersectionRoad
 from sb3_magaddpg.envs.vehicles import CAVehicle, HumanVehicle
 
@@ -44,23 +48,50 @@ def _stock_pairs(road: IntersectionRoad) -> list[tuple[int, int]]:
             if RegulatedRoad.is_conflict_possible(vehicles[i], vehicles[j])]
 
 
-def test_lower_priority_hv_yields(road: IntersectionRoad) -> None:
+def test_lower_priority_hv_yields_before_the_conflict_area(road: IntersectionRoad) -> None:
     vertical = _add(road, 0, "straight", 10.0, 8.0)  # priority 1
     horizontal = _add(road, 1, "straight", 10.0, 8.0)  # priority 3, reaches the crossing at the same time
     assert road.conflicting_pairs() == [(0, 1)] == _stock_pairs(road)
     road.enforce_road_rules()
+    assert vertical.is_yielding and vertical.yield_to is horizontal
+    assert vertical.target_speed == vertical.desired_speed  # it stops before the area, not wherever it is
+    entry = vertical.yield_stop - vertical.distance_travelled
+    assert 10.0 < entry < 10.0 + box_half_size(1)  # the area starts in the box, before the crossing lane's far side
+    assert not horizontal.is_yielding
+
+
+def test_the_yielding_hv_stops_short_of_the_area_and_goes_after(road: IntersectionRoad) -> None:
+    vertical = _add(road, 0, "straight", 15.0, 8.0)
+    _add(road, 1, "straight", 12.0, 8.0)
+    for _ in range(120):
+        road.act()
+        road.step(0.1)
+        assert vertical.speed >= 0.0
+    assert not any(v.crashed for v in road.vehicles)
+    assert vertical.lane_index[0].startswith(("ir", "il"))  # it went once the crossing was clear
+
+
+def test_legacy_lane_priority_rule(road: IntersectionRoad) -> None:
+    """``yield_rule="lane_priority"``: highway-env's rule, target speed 0 until the next check."""
+    road.yield_rule = "lane_priority"
+    vertical = _add(road, 0, "straight", 10.0, 8.0)
+    horizontal = _add(road, 1, "straight", 10.0, 8.0)
+    road.enforce_road_rules()
     assert vertical.is_yielding and vertical.target_speed == 0.0
-    assert not horizontal.is_yielding and horizontal.target_speed == horizontal.desired_speed
+    assert not horizontal.is_yielding
+    road.vehicles.remove(horizontal)
+    road.enforce_road_rules()
+    assert not vertical.is_yielding and vertical.target_speed == vertical.desired_speed
 
 
-def test_equal_priority_the_one_behind_yields(road: IntersectionRoad) -> None:
+def test_following_is_left_to_idm(road: IntersectionRoad) -> None:
     behind = _add(road, 0, "straight", 40.0, 9.0)
-    ahead = _add(road, 0, "straight", 30.0, 2.0)  # same lane, the gap closes within the horizon
-    assert behind.lane.priority == ahead.lane.priority
+    _add(road, 0, "straight", 30.0, 2.0)  # same lane, the gap closes within the horizon
     assert road.conflicting_pairs() == [(0, 1)] == _stock_pairs(road)
     road.enforce_road_rules()
-    assert behind.is_yielding and behind.target_speed == 0.0
-    assert not ahead.is_yielding
+    assert not behind.is_yielding
+    front, gap = road.front_vehicle(behind)
+    assert front is road.vehicles[1] and gap == pytest.approx(10.0)
 
 
 def test_no_conflict_no_yield(road: IntersectionRoad) -> None:
@@ -74,42 +105,103 @@ def test_no_conflict_no_yield(road: IntersectionRoad) -> None:
     assert all(v.target_speed == v.desired_speed for v in road.vehicles)
 
 
-def test_cavs_never_yield(road: IntersectionRoad) -> None:
-    cav = _add(road, 0, "straight", 10.0, 8.0, cav=True)  # lower priority than the HV
-    hv = _add(road, 1, "straight", 10.0, 8.0)
+def test_a_lower_priority_cav_that_can_still_stop_is_not_yielded_to(road: IntersectionRoad) -> None:
+    cav = _add(road, 0, "straight", 10.0, 8.0, cav=True)  # minor road, 10 m out: can stop (8^2 / 6 < 10)
+    hv = _add(road, 1, "straight", 10.0, 8.0)  # priority road
     cav.acceleration_command = 1.5
     assert road.conflicting_pairs() == [(0, 1)]
     road.enforce_road_rules()
-    assert not getattr(cav, "is_yielding", False) and cav.acceleration_command == 1.5
-    assert not hv.is_yielding  # the HV has priority: nobody yields
-    # the other way round, the HV of lower priority yields to the CAV
-    road.vehicles.clear()
-    hv = _add(road, 0, "straight", 10.0, 8.0)
-    cav = _add(road, 1, "straight", 10.0, 8.0, cav=True)
+    assert not getattr(cav, "is_yielding", False) and cav.acceleration_command == 1.5  # CAVs never yield
+    assert not hv.is_yielding
+
+
+def test_an_hv_yields_to_a_cav_that_can_no_longer_stop(road: IntersectionRoad) -> None:
+    cav = _add(road, 0, "straight", 3.0, 8.0, cav=True)  # minor road, 3 m out at 8 m/s: cannot stop (8^2 / 6)
+    hv = _add(road, 1, "straight", 8.0, 9.0)  # priority road, can still stop (9 * 0.5 + 9^2 / 12 < its entry)
+    assert road.conflicting_pairs() == [(0, 1)]
     road.enforce_road_rules()
-    assert hv.is_yielding and not getattr(cav, "is_yielding", False)
+    assert hv.is_yielding and hv.yield_to is cav
 
 
-def test_yield_is_released_at_the_next_check(road: IntersectionRoad) -> None:
-    vertical = _add(road, 0, "straight", 10.0, 8.0)
-    horizontal = _add(road, 1, "straight", 10.0, 8.0)
-    road.enforce_road_rules()
-    assert vertical.is_yielding
-    road.vehicles.remove(horizontal)
-    road.enforce_road_rules()
-    assert not vertical.is_yielding and vertical.target_speed == vertical.desired_speed
-
-
-def test_yielding_runs_at_the_regulation_frequency(road: IntersectionRoad) -> None:
-    vertical = _add(road, 0, "straight", 10.0, 8.0)
-    _add(road, 1, "straight", 10.0, 8.0)
-    road.act()
-    road.step(0.1)  # frame 1 of 5 at 10 Hz: no check yet (2 Hz)
-    assert not vertical.is_yielding
-    for _ in range(4):
+def test_an_hv_yields_to_a_cav_inside_the_area_and_waits_until_it_clears(road: IntersectionRoad) -> None:
+    cav = _add(road, 1, "left", 0.0, 0.0, cav=True)  # priority road's left turn, will stand in the box
+    hv = _add(road, 2, "straight", 30.0, 9.0)  # minor road, crossing the turn
+    turn = road.network.get_lane(("ir1", "il2", 0))
+    cav.position[:] = turn.position(10.0, 0.0)
+    cav.heading = turn.heading_at(10.0)
+    cav.route = cav.route[1:]
+    cav.on_state_update()
+    road.invalidate()
+    for _ in range(80):
         road.act()
         road.step(0.1)
-    assert vertical.is_yielding
+    assert not hv.crashed and hv.speed < 0.1 and hv.yield_to is cav  # still waiting after 8 s
+    cav.acceleration_command = 2.0  # the CAV goes; the HV follows once the area is clear
+    for _ in range(100):
+        road.act()
+        road.step(0.1)
+    assert not hv.crashed and not cav.crashed and hv.lane_index[0].startswith(("ir", "il"))
+
+
+def test_an_hv_brakes_for_a_leader_that_just_moved_onto_the_next_segment(road: IntersectionRoad) -> None:
+    leader = _add(road, 0, "straight", 0.0, 0.0, cav=True)  # will be placed just past the stop line, standing
+    follower = _add(road, 0, "straight", 12.0, 8.0)
+    box = road.network.get_lane(("ir0", "il2", 0))
+    leader.position[:] = box.position(6.0, 0.0)  # past the 5 m the own-lane search looks beyond the lane end
+    leader.on_state_update()
+    road.invalidate()
+    assert leader.lane_index[:2] == ("ir0", "il2") and follower.lane_index[:2] == ("o0", "ir0")
+    front, gap = road.front_vehicle(follower)
+    assert front is leader and gap == pytest.approx(18.0)
+    road.connected_lanes = False  # highway-env's default search: the leader on the next segment is invisible
+    road._chains.clear()
+    road.invalidate()
+    assert road.front_vehicle(follower)[0] is None
+    road.connected_lanes = True
+    road._chains.clear()
+    road.invalidate()
+    follower.act()
+    assert follower.action["acceleration"] < -follower.COMFORT_ACC_MAX  # it brakes for it, harder than comfortable
+    for _ in range(60):
+        road.act()
+        road.step(0.1)
+    assert not follower.crashed and follower.speed == pytest.approx(0.0, abs=1e-6)
+
+
+def test_hv_speeds_never_go_negative(road: IntersectionRoad) -> None:
+    hv = _add(road, 0, "straight", 30.0, 0.5)
+    _add(road, 0, "straight", 24.5, 0.0)  # a standing leader closer than the jam distance: IDM brakes hard
+    for _ in range(10):
+        road.act()
+        road.step(0.1)
+        assert hv.speed >= 0.0
+    assert hv.speed == 0.0
+
+
+def test_a_crashed_vehicle_stays_where_it_is(road: IntersectionRoad) -> None:
+    hv = _add(road, 0, "straight", 30.0, 8.0)
+    hv.crashed = True
+    position = hv.position.copy()
+    for _ in range(20):
+        road.act()
+        road.step(0.1)
+    assert hv.speed == 0.0 and np.array_equal(hv.position, position)
+
+
+def test_the_rule_on_pairs() -> None:
+    """:func:`yielding_side` case by case: inside, committed, both committed, priority."""
+    def side(entry: float, speed: float, priority: int = 1, lead: float = 0.0) -> ConflictSide:
+        return ConflictSide(entry=entry, speed=speed, braking=6.0, response_time=0.5, priority=priority, lead=lead)
+
+    assert yielding_side(side(0.0, 0.0), side(20.0, 9.0, priority=3)) == 1  # inside beats priority
+    assert yielding_side(side(20.0, 9.0, priority=3), side(0.0, 0.0)) == 0
+    assert yielding_side(side(3.0, 9.0), side(30.0, 9.0, priority=3)) == 1  # cannot stop (4.5 + 6.75 > 3)
+    assert yielding_side(side(30.0, 9.0), side(25.0, 9.0, priority=3)) == 0  # both can stop: priority
+    assert yielding_side(side(5.0, 9.0), side(8.0, 9.0)) == 1  # both committed: the later arrival yields
+    assert yielding_side(side(0.0, 2.0, lead=-3.0), side(0.0, 2.0, lead=3.0)) == 0  # both inside: the one behind
+    assert yielding_side(side(math.inf, 9.0), side(0.0, 0.0)) is None
+    assert stopping_distance(9.0, 6.0, 0.5) == pytest.approx(4.5 + 6.75)
+    assert side(11.0, 9.0).committed and not side(11.5, 9.0).committed
 
 
 @pytest.mark.parametrize(("arm", "turn", "distance", "lateral"), [

@@ -1,7 +1,7 @@
 """Command line of sb3-magaddpg: ``python train_cli.py [subcommand] [options]``.
 
 ``train`` (the default when the first argument is an option) runs rl-zoo3's training with our
-algorithms, e.g. ``python train_cli.py --algo magaddpg --env sb3_magaddpg/Intersection-CAVOnly-v0``;
+algorithms, e.g. ``python train_cli.py --algo magaddpg --env sb3_magaddpg/Intersection-CAVOnly-v1``;
 ``python train_cli.py train --help`` lists rl-zoo3's flags. ``evaluate`` runs a model on the unseen
 scenario seeds (``python train_cli.py evaluate --help``), ``record`` writes an episode GIF with the attention
 and the inspector's corrections drawn, ``demo`` a random-policy rollout, ``aggregate`` the grid's

@@ -36,7 +36,7 @@ def main(argv: list[str] | None = None) -> None:
     th.set_num_threads(1)
     models = {}
     for name, (algo, policy_kwargs) in VARIANTS.items():
-        env = make_vec_env("sb3_magaddpg/Intersection-CAVOnly-v0", seed=0)
+        env = make_vec_env("sb3_magaddpg/Intersection-CAVOnly-v1", seed=0)
         model = algo("MlpPolicy", env, learning_starts=args.fill, batch_size=128, seed=0, device="cpu",
                      policy_kwargs=policy_kwargs)
         model.learn(args.fill)

@@ -32,9 +32,9 @@ import numpy as np
 from sb3_magaddpg.envs import make_parallel_env, make_vec_env
 from sb3_magaddpg.safety.wrapper import SafetyWrapper, safety_wrappers
 
-SCENARIO_IDS = {"heterogeneous": "sb3_magaddpg/Intersection-Heterogeneous-v0",
-                "homogeneous": "sb3_magaddpg/Intersection-Homogeneous-v0",
-                "cav_only": "sb3_magaddpg/Intersection-CAVOnly-v0"}
+SCENARIO_IDS = {"heterogeneous": "sb3_magaddpg/Intersection-Heterogeneous-v1",
+                "homogeneous": "sb3_magaddpg/Intersection-Homogeneous-v1",
+                "cav_only": "sb3_magaddpg/Intersection-CAVOnly-v1"}
 
 
 def run_episode(env, seed: int) -> dict[str, float]:

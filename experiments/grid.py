@@ -43,11 +43,11 @@ from sb3_magaddpg.evaluation.cli import current_commit
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIO_IDS = {
-    "cavonly": "sb3_magaddpg/Intersection-CAVOnly-v0",
-    "homogeneous": "sb3_magaddpg/Intersection-Homogeneous-v0",
-    "heterogeneous": "sb3_magaddpg/Intersection-Heterogeneous-v0",
-    "twolane": "sb3_magaddpg/Intersection-TwoLane-v0",
-    "threelane": "sb3_magaddpg/Intersection-ThreeLane-v0",
+    "cavonly": "sb3_magaddpg/Intersection-CAVOnly-v1",
+    "homogeneous": "sb3_magaddpg/Intersection-Homogeneous-v1",
+    "heterogeneous": "sb3_magaddpg/Intersection-Heterogeneous-v1",
+    "twolane": "sb3_magaddpg/Intersection-TwoLane-v1",
+    "threelane": "sb3_magaddpg/Intersection-ThreeLane-v1",
 }
 ALGOS = ("maddpg", "attention_maddpg", "magaddpg")
 CURVE_PREFIXES = ("rollout/", "train/", "safety/")

@@ -1,6 +1,6 @@
 """Training from the command line on rl-zoo3's machinery, with our algorithms, envs and configs.
 
-``python train_cli.py --algo magaddpg --env sb3_magaddpg/Intersection-CAVOnly-v0 [rl-zoo3 flags]``
+``python train_cli.py --algo magaddpg --env sb3_magaddpg/Intersection-CAVOnly-v1 [rl-zoo3 flags]``
 
 What differs from plain ``python -m rl_zoo3.train``:
 

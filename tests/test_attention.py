@@ -8,11 +8,13 @@ import torch as th
 from gymnasium import spaces
 
 from sb3_magaddpg.common.attention import EgoAttentionExtractor
+from sb3_magaddpg.envs import make_parallel_env
+from sb3_magaddpg.envs.config import OBSERVATION_FEATURES
 from sb3_magaddpg.envs.vec_env import parallel_env_to_vec_env
 from sb3_magaddpg.maddpg import MAGADDPG, AttentionMADDPG
 from tests.toy_envs import VehicleMatrixEnv
 
-N_VEHICLES, N_FEATURES = 15, 7
+N_VEHICLES, N_FEATURES = 15, len(OBSERVATION_FEATURES)
 SPACE = spaces.Box(-1.0, 1.0, shape=(N_VEHICLES, N_FEATURES), dtype=np.float32)
 
 
@@ -38,6 +40,15 @@ def test_architecture_follows_the_paper(extractor: EgoAttentionExtractor) -> Non
     assert [m.out_features for m in extractor.decoder if isinstance(m, th.nn.Linear)] == [64, 64]
     assert extractor.n_heads == 2 and extractor.n_heads * extractor.head_dim == 128
     assert extractor.features_dim == 64
+
+
+def test_encoder_reads_the_feature_count_from_the_observation_space() -> None:
+    env_space = make_parallel_env(traffic="cav_only", seed=0).observation_space("cav_0")
+    assert env_space.shape == (N_VEHICLES, len(OBSERVATION_FEATURES))
+    for space in (env_space, spaces.Box(-1.0, 1.0, shape=(N_VEHICLES, 5), dtype=np.float32)):
+        extractor = EgoAttentionExtractor(space)
+        assert extractor.encoder[0].in_features == space.shape[1]
+        assert extractor(th.zeros(2, *space.shape)).shape == (2, 64)
 
 
 def test_attention_weights_per_agent_after_forward(extractor: EgoAttentionExtractor) -> None:

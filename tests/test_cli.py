@@ -14,8 +14,8 @@ import train_cli
 from sb3_magaddpg import MAGADDPG
 
 ROOT = Path(__file__).resolve().parent.parent
-ENV_ID = "sb3_magaddpg/Intersection-CAVOnly-v0"
-RUN = "sb3_magaddpg-Intersection-CAVOnly-v0"
+ENV_ID = "sb3_magaddpg/Intersection-CAVOnly-v1"
+RUN = "sb3_magaddpg-Intersection-CAVOnly-v1"
 FAST = ["-params", "learning_starts:64", "train_freq:16", "batch_size:32", "--log-interval", "1"]
 
 

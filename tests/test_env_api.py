@@ -7,6 +7,8 @@ from pettingzoo.test import parallel_api_test
 
 import sb3_magaddpg  # noqa: F401  (registers the ids)
 from sb3_magaddpg.envs import SCENARIOS, make_parallel_env, make_vec_env
+from sb3_magaddpg.envs.config import OBSERVATION_FEATURES
+from sb3_magaddpg.envs.road import is_priority_arm, make_intersection_network
 
 
 @pytest.mark.parametrize(("traffic", "lanes"), [("cav_only", 1), ("homogeneous", 1), ("heterogeneous", 1),
@@ -19,7 +21,7 @@ def test_agents_and_spaces():
     env = make_parallel_env(seed=0)
     assert env.possible_agents == ["cav_0", "cav_1", "cav_2", "cav_3"]
     assert env.action_space("cav_0").shape == (1,)
-    assert env.observation_space("cav_0").shape == (15, 7)
+    assert env.observation_space("cav_0").shape == (15, 8)
     unwrapped = env.unwrapped
     assert unwrapped.config["policy_frequency"] == 2
     assert len(unwrapped.controlled_vehicles) == 4
@@ -30,7 +32,7 @@ def test_agents_and_spaces():
 def test_gymnasium_ids(env_id):
     env = gymnasium.make(env_id)
     obs, info = env.reset(seed=0)
-    assert obs.shape == (4, 15, 7)
+    assert obs.shape == (4, 15, 8)
     obs, reward, terminated, truncated, info = env.step(np.zeros((4, 1), dtype=np.float32))
     assert env.observation_space.contains(obs)
     assert len(info["agents"]) == 4
@@ -91,7 +93,7 @@ def test_bad_config_names_the_key(overrides, word):
 
 
 def test_bad_actions():
-    env = gymnasium.make("sb3_magaddpg/Intersection-CAVOnly-v0")
+    env = gymnasium.make("sb3_magaddpg/Intersection-CAVOnly-v1")
     env.reset(seed=0)
     with pytest.raises(ValueError, match="NaN"):
         env.step(np.array([[np.nan], [0.0], [0.0], [0.0]]))
@@ -123,7 +125,7 @@ def test_no_reversing():
 
 def test_vec_env_slots_seeding_and_episode_ends():
     def rollout(seed):
-        venv = make_vec_env("sb3_magaddpg/Intersection-Heterogeneous-v0", n_envs=2, seed=seed)
+        venv = make_vec_env("sb3_magaddpg/Intersection-Heterogeneous-v1", n_envs=2, seed=seed)
         assert venv.num_envs == 8
         obs = venv.reset()
         rng = np.random.default_rng(1)
@@ -167,7 +169,7 @@ def test_render_rgb_array_headless():
 
 
 def test_episode_lengths_do_not_count_padding_steps():
-    venv = make_vec_env("sb3_magaddpg/Intersection-CAVOnly-v0", n_envs=1, seed=3)
+    venv = make_vec_env("sb3_magaddpg/Intersection-CAVOnly-v1", n_envs=1, seed=3)
     venv.reset()
     rng = np.random.default_rng(0)
     active_steps = np.zeros(4, dtype=int)
@@ -181,3 +183,56 @@ def test_episode_lengths_do_not_count_padding_steps():
                 active_steps[i] = 0
                 checked += 1
     assert checked >= 8
+
+
+PRIORITY = OBSERVATION_FEATURES.index("priority_road")
+
+
+@pytest.mark.parametrize("lanes", [1, 2, 3])
+def test_priority_road_is_the_horizontal_one(lanes):
+    network = make_intersection_network(lanes)
+    assert [is_priority_arm(network, arm) for arm in range(4)] == [False, True, False, True]  # S, W, N, E
+
+
+def test_priority_road_feature_by_approach_arm():
+    """1 for vehicles from the west and east arms, 0 from the south and north ones, 0 on empty rows."""
+    assert OBSERVATION_FEATURES[-1] == "priority_road"
+    env = make_parallel_env(seed=3, initial_hv_count=10)
+    u = env.unwrapped
+    seen_lanes, hv_rows = set(), 0
+    rng = np.random.default_rng(0)
+    for _ in range(3):  # episodes
+        arm_of = {cav.vehicle_id: cav.arm for cav in u.controlled_vehicles}
+        while env.agents:
+            for v in u.road.vehicles:  # every HV enters on its approach lane o{c} -> ir{c}: note its arm there
+                if v.vehicle_id not in arm_of:
+                    assert v.lane_index[0].startswith("o")
+                    arm_of[v.vehicle_id] = int(v.lane_index[0][1:])
+            lane_of = {v.vehicle_id: v.lane_index[0].rstrip("0123") for v in u.road.vehicles}
+            observations = u.observe()
+            for k in range(4):
+                ids, rows = observations.row_ids[k], observations.matrices[k]
+                assert not rows[ids < 0].any()  # empty rows are zeros, the new column too
+                if ids[0] >= 0:
+                    assert rows[0, PRIORITY] == (1.0 if k in (1, 3) else 0.0)  # cav_k comes from arm k
+                for row, vid in enumerate(ids):
+                    if vid >= 0:
+                        assert rows[row, PRIORITY] == (1.0 if arm_of[vid] in (1, 3) else 0.0), (k, row, vid)
+                        if row >= 4:
+                            hv_rows += 1
+                            seen_lanes.add(lane_of[vid])
+            env.step({a: rng.uniform(-0.2, 1.0, 1).astype(np.float32) for a in env.agents})
+        env.reset()
+    assert hv_rows > 100 and seen_lanes == {"o", "ir", "il"}  # HVs on approaches, in the box, on exits
+
+
+def test_priority_road_feature_is_absolute():
+    """Not relative to the ego and not rotated: the same in the "world" and "approach" frames."""
+    approach = make_parallel_env(seed=5).unwrapped.observe()
+    world = make_parallel_env(seed=5, observation_frame="world").unwrapped.observe()
+    np.testing.assert_array_equal(approach.row_ids, world.row_ids)
+    np.testing.assert_array_equal(approach.matrices[..., PRIORITY], world.matrices[..., PRIORITY])
+    assert not np.allclose(approach.matrices[..., 1:5], world.matrices[..., 1:5])  # the frames do differ
+    present = approach.row_ids >= 0
+    values = approach.matrices[..., PRIORITY][present]
+    assert set(values.tolist()) == {0.0, 1.0}  # both roads seen from every CAV's rows

@@ -66,7 +66,7 @@ def test_success_and_collision_rates():
 
 
 def test_evaluation_run_writes_the_files(tmp_path):
-    records = run_evaluation(random_policy(0), "sb3_magaddpg/Intersection-CAVOnly-v0", episodes=3, seed=123,
+    records = run_evaluation(random_policy(0), "sb3_magaddpg/Intersection-CAVOnly-v1", episodes=3, seed=123,
                              progress=False)
     assert [r.seed for r in records] == [123, 124, 125]
     summary = write_outputs(tmp_path, records, {"model": "random"})
@@ -95,7 +95,7 @@ def test_evaluate_cli_rejects_a_corrupt_checkpoint(tmp_path):
 def test_evaluate_cli_with_a_reference_policy(tmp_path):
     from train_cli import main
 
-    main(["evaluate", "--policy", "random", "--env", "sb3_magaddpg/Intersection-CAVOnly-v0", "--episodes", "2",
+    main(["evaluate", "--policy", "random", "--env", "sb3_magaddpg/Intersection-CAVOnly-v1", "--episodes", "2",
           "--seed", "50", "--out", str(tmp_path), "--no-progress"])
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["seeds"] == [50, 51] and summary["env_config"]["traffic"] == "cav_only"
@@ -105,7 +105,7 @@ def test_training_refuses_evaluation_seeds():
     from train_cli import main
 
     with pytest.raises(SystemExit, match="--seed must be"):
-        main(["--algo", "maddpg", "--env", "sb3_magaddpg/Intersection-CAVOnly-v0", "--seed", "10000000"])
+        main(["--algo", "maddpg", "--env", "sb3_magaddpg/Intersection-CAVOnly-v1", "--seed", "10000000"])
 
 
 def test_load_model_keeps_the_attention_for_the_prior(tmp_path):
@@ -113,7 +113,7 @@ def test_load_model_keeps_the_attention_for_the_prior(tmp_path):
     from sb3_magaddpg.evaluation.cli import load_model
     from sb3_magaddpg.maddpg import MADDPG, AttentionMADDPG
 
-    venv = make_vec_env("sb3_magaddpg/Intersection-CAVOnly-v0", n_envs=1, seed=0)
+    venv = make_vec_env("sb3_magaddpg/Intersection-CAVOnly-v1", n_envs=1, seed=0)
     for cls, has_attention in ((MADDPG, False), (AttentionMADDPG, True)):
         cls("MlpPolicy", venv, seed=0).save(tmp_path / f"{cls.__name__}.zip")
         loaded = load_model(tmp_path / f"{cls.__name__}.zip")

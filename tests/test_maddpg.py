@@ -11,7 +11,7 @@ import torch as th
 from sb3_magaddpg import MADDPG, MAGADDPG, AttentionMADDPG
 from sb3_magaddpg.envs.vec_env import parallel_env_to_vec_env
 from sb3_magaddpg.maddpg import CentralizedCritic
-from tests.toy_envs import StampEnv, VehicleMatrixEnv
+from tests.toy_envs import N_FEATURES, StampEnv, VehicleMatrixEnv
 
 ALGOS = [MADDPG, AttentionMADDPG, MAGADDPG]
 
@@ -37,19 +37,19 @@ def test_centralized_critic_input_shapes() -> None:
     critic = model.critic
     assert isinstance(critic, CentralizedCritic) and critic.n_agents == 2
     first = critic.qf0[0]
-    assert first.in_features == 2 * (6 * 7) + 2 * 1  # joint observation (flattened) + joint action
-    obs, actions = th.zeros(5, 2, 6, 7), th.zeros(5, 2, 1)
+    assert first.in_features == 2 * (6 * N_FEATURES) + 2 * 1  # joint observation (flattened) + joint action
+    obs, actions = th.zeros(5, 2, 6, N_FEATURES), th.zeros(5, 2, 1)
     assert critic(obs, actions)[0].shape == (5, 1)
     assert critic.q1_forward(obs, actions).shape == (5, 1)
     assert model.actor(obs[:, 0]).shape == (5, 1)  # the shared actor reads one agent's observation
-    assert small(AttentionMADDPG).critic.qf0[0].in_features == 2 * (6 * 7) + 2  # default: MADDPG's critic
+    assert small(AttentionMADDPG).critic.qf0[0].in_features == 2 * (6 * N_FEATURES) + 2  # default: MADDPG's critic
     attention = small(AttentionMADDPG, policy_kwargs={"critic_features": "attention"}).critic
     assert attention.qf0[0].in_features == 2 * 64 + 2  # per-agent attention features + actions
 
 
 def test_critic_depends_on_the_other_agents_action() -> None:
     critic = small(MADDPG).critic
-    obs = th.randn(4, 2, 6, 7)
+    obs = th.randn(4, 2, 6, N_FEATURES)
     a = th.zeros(4, 2, 1)
     b = a.clone()
     b[:, 1] = 1.0
@@ -110,7 +110,8 @@ class RecordingInspector:
 def test_magaddpg_hands_the_live_attention_to_the_safety_wrapper(tmp_path: Path) -> None:
     inspector = RecordingInspector()
     model = small(MAGADDPG, safety_wrapper=inspector)
-    obs = vehicle_env(1).reset()
+    obs = np.random.default_rng(0).uniform(-1, 1, size=(2, 6, N_FEATURES)).astype(np.float32)
+    obs[..., 0] = 1.0  # every row present: an ego alone gets all the attention whatever the actor
     assert inspector.attention_fn is not None
     assert np.allclose(inspector.attention_fn(obs), model.attention_weights(obs))
     before = inspector.attention_fn(obs)
@@ -124,7 +125,7 @@ def test_magaddpg_attaches_to_the_safety_wrappers_of_its_env() -> None:
     from sb3_magaddpg.envs import make_vec_env
     from sb3_magaddpg.safety.wrapper import safety_wrappers
 
-    venv = make_vec_env("sb3_magaddpg/Intersection-CAVOnly-v0", n_envs=2, seed=0, safety=True)
+    venv = make_vec_env("sb3_magaddpg/Intersection-CAVOnly-v1", n_envs=2, seed=0, safety=True)
     model = MAGADDPG("MlpPolicy", venv, learning_starts=50, seed=0)
     assert model.n_attached == 2
     assert len(safety_wrappers(venv)) == 2
@@ -152,7 +153,7 @@ def test_time_outs_bootstrap_and_terminations_do_not() -> None:
 @pytest.mark.parametrize("algo", [MADDPG, AttentionMADDPG])
 def test_pre_activation_is_the_actor_before_its_tanh(algo: type[MADDPG]) -> None:
     model = small(algo)
-    obs = th.randn(5, 6, 7)
+    obs = th.randn(5, 6, N_FEATURES)
     obs[..., 0] = 1.0
     with th.no_grad():
         assert th.allclose(th.tanh(model.pre_activation(obs)), model.actor(obs), atol=1e-6)
@@ -160,18 +161,20 @@ def test_pre_activation_is_the_actor_before_its_tanh(algo: type[MADDPG]) -> None
 
 def test_actor_reg_pulls_the_actor_away_from_its_bounds() -> None:
     """A huge penalty dominates the critic's gradient: the actor's pre-activations shrink towards 0."""
-    obs = th.randn(64, 6, 7)
+    obs = th.randn(64, 6, N_FEATURES)
     obs[..., 0] = 1.0
-    sizes = {}
+    sizes, start = {}, {}
     for reg in (0.0, 100.0):
         model = small(MADDPG, actor_reg=reg, learning_rate=1e-2)
         with th.no_grad():  # start the actor at its bound, as a saturated one
             model.actor.mu[-2].bias.fill_(5.0)
             model.actor_target.mu[-2].bias.fill_(5.0)
+            start[reg] = model.pre_activation(obs).abs().mean().item()
         model.learn(400)
         with th.no_grad():
             sizes[reg] = model.pre_activation(obs).abs().mean().item()
-    assert sizes[100.0] < 1.0 < sizes[0.0]
+    assert start[0.0] == start[100.0] > 4.0  # the same saturated start
+    assert sizes[100.0] < 0.4 * start[100.0] and sizes[0.0] > 4 * start[0.0]
 
 
 def test_actor_reg_is_checked_and_saved(tmp_path: Path) -> None:
@@ -186,7 +189,7 @@ def test_actor_reg_is_checked_and_saved(tmp_path: Path) -> None:
 
 def test_attention_policy_with_a_flattening_critic(tmp_path: Path) -> None:
     model = small(AttentionMADDPG)
-    assert model.critic.qf0[0].in_features == 2 * (6 * 7) + 2  # joint observation flattened + actions
+    assert model.critic.qf0[0].in_features == 2 * (6 * N_FEATURES) + 2  # joint observation flattened + actions
     assert model.actor.features_extractor.__class__.__name__ == "EgoAttentionExtractor"
     model.learn(64)
     model.save(tmp_path / "m.zip")

@@ -32,7 +32,7 @@ def _training_log(directory: Path) -> None:
     from sb3_magaddpg.callbacks import EpisodeStatsCallback
     from sb3_magaddpg.envs import make_vec_env
 
-    venv = make_vec_env("sb3_magaddpg/Intersection-CAVOnly-v0", n_envs=1, seed=0)
+    venv = make_vec_env("sb3_magaddpg/Intersection-CAVOnly-v1", n_envs=1, seed=0)
     model = MADDPG("MlpPolicy", venv, buffer_size=2_000, learning_starts=200, train_freq=100, gradient_steps=1,
                    seed=0, device="cpu")
     model.set_logger(configure(str(directory / "tensorboard" / "maddpg_1"), ["tensorboard"]))
@@ -40,10 +40,10 @@ def _training_log(directory: Path) -> None:
 
 
 def test_notebook_on_small_artifacts(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    records = run_evaluation(random_policy(0), "sb3_magaddpg/Intersection-Heterogeneous-v0", episodes=2,
+    records = run_evaluation(random_policy(0), "sb3_magaddpg/Intersection-Heterogeneous-v1", episodes=2,
                              progress=False)
     write_outputs(tmp_path / "eval" / "random_heterogeneous", records,
-                  {"env_id": "sb3_magaddpg/Intersection-Heterogeneous-v0", "model": "policy:random"})
+                  {"env_id": "sb3_magaddpg/Intersection-Heterogeneous-v1", "model": "policy:random"})
     _training_log(tmp_path)
     text = _run(tmp_path, monkeypatch)
     assert "1 TensorBoard event files, 0 exported curve files, 1 evaluation summaries" in text
@@ -54,9 +54,9 @@ def test_notebook_on_small_artifacts(tmp_path: Path, monkeypatch: pytest.MonkeyP
 
 def test_notebook_on_grid_artifacts(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """experiments/grid.py's files: exported curves of two seeds (drawn as one mean), gzipped trajectories."""
-    records = run_evaluation(random_policy(0), "sb3_magaddpg/Intersection-CAVOnly-v0", episodes=1, progress=False)
+    records = run_evaluation(random_policy(0), "sb3_magaddpg/Intersection-CAVOnly-v1", episodes=1, progress=False)
     cell = tmp_path / "maddpg_cavonly_seed0"
-    write_outputs(cell, records, {"env_id": "sb3_magaddpg/Intersection-CAVOnly-v0", "model": "policy:random"})
+    write_outputs(cell, records, {"env_id": "sb3_magaddpg/Intersection-CAVOnly-v1", "model": "policy:random"})
     with (cell / "trajectories.csv").open("rb") as src, gzip.open(cell / "trajectories.csv.gz", "wb") as dst:
         shutil.copyfileobj(src, dst)
     (cell / "trajectories.csv").unlink()

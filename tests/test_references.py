@@ -9,7 +9,7 @@ from sb3_magaddpg.envs import make_parallel_env
 from sb3_magaddpg.evaluation import fcfs_policy, idm_policy, random_policy, run_evaluation, summarize
 from sb3_magaddpg.evaluation.references import box_paths, box_phase, conflict_matrix
 
-CAV_ONLY = "sb3_magaddpg/Intersection-CAVOnly-v0"
+CAV_ONLY = "sb3_magaddpg/Intersection-CAVOnly-v1"
 
 
 def _success(policy, episodes: int = 10) -> float:

@@ -123,7 +123,7 @@ def test_attention_source_is_called_with_live_observations():
     env.set_attention_source(attention)
     expected = env.unwrapped.observe().matrices.copy()
     _, _, _, _, infos = env.step(full_throttle(env))
-    assert len(calls) == 1 and calls[0].shape == (4, 15, 7)
+    assert len(calls) == 1 and calls[0].shape == (4, 15, 8)
     np.testing.assert_array_equal(calls[0], expected)
     assert infos["cav_0"]["safety"]["prior"] == "attention"
     env.set_attention_source(None)
@@ -140,7 +140,7 @@ def test_config_from_env_and_kwargs_through_make_vec_env():
     assert cfg.dt == pytest.approx(0.5) and cfg.substeps == 5
     with pytest.raises(ValueError, match="prior"):
         make_parallel_env(traffic="cav_only", safety=True, safety_prior="telepathy")
-    venv = make_vec_env("sb3_magaddpg/Intersection-CAVOnly-v0", n_envs=2, seed=0, safety=True)
+    venv = make_vec_env("sb3_magaddpg/Intersection-CAVOnly-v1", n_envs=2, seed=0, safety=True)
     assert len(safety_wrappers(venv)) == 2
     assert attach_attention_source(venv, lambda obs: np.ones(obs.shape[:2]) / obs.shape[1]) == 2
     venv.reset()

@@ -17,6 +17,10 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
+from sb3_magaddpg.envs.config import OBSERVATION_FEATURES
+
+N_FEATURES = len(OBSERVATION_FEATURES)  # the intersection's observation columns
+
 
 class StampEnv(ParallelEnv):
     """``n_agents`` agents; agent ``k``'s observation is ``[k, t, episode_id, 1]``.
@@ -165,7 +169,7 @@ class SpeakerListenerEnv(ParallelEnv):
 
 
 class VehicleMatrixEnv(ParallelEnv):
-    """Agents observe random ``(n_vehicles, 7)`` matrices shaped like the intersection's (presence first).
+    """Agents observe random ``(n_vehicles, N_FEATURES)`` matrices shaped like the intersection's (presence first).
 
     Ego row first, a random number of present vehicles, empty rows zero. Reward ``-action^2``; the episode
     is truncated after ``max_steps``. For attention-policy plumbing tests (save/load, hooks), not learning.
@@ -187,13 +191,13 @@ class VehicleMatrixEnv(ParallelEnv):
         self._t = 0
 
     def observation_space(self, agent: str) -> gymnasium.Space:
-        return spaces.Box(-1.0, 1.0, shape=(self.n_vehicles, 7), dtype=np.float32)
+        return spaces.Box(-1.0, 1.0, shape=(self.n_vehicles, N_FEATURES), dtype=np.float32)
 
     def action_space(self, agent: str) -> gymnasium.Space:
         return spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
 
     def _matrix(self) -> np.ndarray:
-        obs = self._rng.uniform(-1, 1, size=(self.n_vehicles, 7)).astype(np.float32)
+        obs = self._rng.uniform(-1, 1, size=(self.n_vehicles, N_FEATURES)).astype(np.float32)
         present = int(self._rng.integers(1, self.n_vehicles + 1))
         obs[:, 0] = np.arange(self.n_vehicles) < present
         obs[present:] = 0.0

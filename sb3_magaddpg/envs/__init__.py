@@ -14,16 +14,16 @@ from sb3_magaddpg.envs.vec_env import parallel_env_to_vec_env
 
 # gymnasium id -> the config overrides it stands for
 SCENARIOS: dict[str, dict[str, Any]] = {
-    "sb3_magaddpg/Intersection-CAVOnly-v0": {"traffic": "cav_only", "lanes": 1},
-    "sb3_magaddpg/Intersection-Homogeneous-v0": {"traffic": "homogeneous", "lanes": 1},
-    "sb3_magaddpg/Intersection-Heterogeneous-v0": {"traffic": "heterogeneous", "lanes": 1},
-    "sb3_magaddpg/Intersection-TwoLane-v0": {"traffic": "heterogeneous", "lanes": 2},
-    "sb3_magaddpg/Intersection-ThreeLane-v0": {"traffic": "heterogeneous", "lanes": 3},
+    "sb3_magaddpg/Intersection-CAVOnly-v1": {"traffic": "cav_only", "lanes": 1},
+    "sb3_magaddpg/Intersection-Homogeneous-v1": {"traffic": "homogeneous", "lanes": 1},
+    "sb3_magaddpg/Intersection-Heterogeneous-v1": {"traffic": "heterogeneous", "lanes": 1},
+    "sb3_magaddpg/Intersection-TwoLane-v1": {"traffic": "heterogeneous", "lanes": 2},
+    "sb3_magaddpg/Intersection-ThreeLane-v1": {"traffic": "heterogeneous", "lanes": 3},
 }
 
 
 def register_envs() -> None:
-    """Register the gymnasium ids of :data:`SCENARIOS` (the joint env: (4, rows, 7) obs, (4, 1) actions)."""
+    """Register the gymnasium ids of :data:`SCENARIOS` (the joint env: (4, rows, 8) obs, (4, 1) actions)."""
     for env_id, overrides in SCENARIOS.items():
         if env_id not in gymnasium.registry:
             gymnasium.register(env_id, entry_point="sb3_magaddpg.envs.intersection:CAVIntersectionEnv",
@@ -62,7 +62,7 @@ def make_parallel_env(traffic: str = "heterogeneous", lanes: int = 1, seed: int 
     return parallel
 
 
-def make_vec_env(env_id: str = "sb3_magaddpg/Intersection-Heterogeneous-v0", n_envs: int = 1,
+def make_vec_env(env_id: str = "sb3_magaddpg/Intersection-Heterogeneous-v1", n_envs: int = 1,
                  seed: int | None = None, monitor: bool = True, **config: Any) -> VecEnv:
     """The documented SB3 VecEnv factory: ``n_envs`` copies of a scenario, one slot per CAV (SuperSuit).
 

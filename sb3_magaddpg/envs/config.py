@@ -21,7 +21,7 @@ DRIVER_STYLES: dict[str, dict[str, float]] = {
     "timid": {"jam_distance": 3.69, "time_headway": 1.27, "max_acceleration": 1.36, "max_deceleration": 1.99},
 }
 
-OBSERVATION_FEATURES = ("presence", "x", "y", "vx", "vy", "cos_h", "sin_h")
+OBSERVATION_FEATURES = ("presence", "x", "y", "vx", "vy", "cos_h", "sin_h", "priority_road")
 
 
 def default_config() -> dict[str, Any]:

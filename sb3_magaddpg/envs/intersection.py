@@ -2,7 +2,7 @@
 
 A highway-env ``AbstractEnv`` (its road network, vehicle classes and rendering), with its own
 spawning, observation, reward and episode logic. The joint interface is gymnasium's: the action
-is a ``(4, 1)`` array of normalised accelerations, the observation a ``(4, rows, 7)`` array, and
+is a ``(4, 1)`` array of normalised accelerations, the observation a ``(4, rows, 8)`` array, and
 ``info["agents"]`` holds one dict per CAV. :func:`sb3_magaddpg.envs.make_parallel_env` turns it
 into a PettingZoo parallel env.
 """
@@ -23,6 +23,8 @@ from sb3_magaddpg.envs.road import (
     ACCESS_LENGTH,
     ROUTE_TURNS,
     allowed_start_lanes,
+    approach_arm,
+    is_priority_arm,
     make_intersection_network,
     route_lanes,
 )
@@ -65,7 +67,7 @@ class CAVAccelerationAction(ActionType):
 
 
 class CAVMatrixObservation(ObservationType):
-    """The observation matrices of the 4 CAVs, ``(4, vehicles_count, 7)``; see ``observation.py``."""
+    """The observation matrices of the 4 CAVs, ``(4, vehicles_count, 8)``; see ``observation.py``."""
 
     def space(self) -> spaces.Box:
         rows = self.env.config["vehicles_count"]
@@ -179,14 +181,21 @@ class CAVIntersectionEnv(AbstractEnv):
 
     # -- observation --------------------------------------------------------------------------------
     def vehicle_arrays(self) -> VehicleArrays:
-        """Every vehicle on the road as arrays."""
+        """Every vehicle on the road as arrays.
+
+        ``priority_road``: whether the vehicle's approach arm is on the priority road (a CAV's ``arm``;
+        an HV's from its lane and route turn, see :func:`sb3_magaddpg.envs.road.approach_arm`).
+        """
         vehicles = self.road.vehicles
+        priority_arms = [is_priority_arm(self.road.network, arm) for arm in range(4)]
         return VehicleArrays(
             ids=np.array([v.vehicle_id for v in vehicles], dtype=np.int64),
             positions=np.array([v.position for v in vehicles], dtype=float).reshape(-1, 2),
             velocities=np.array([v.velocity for v in vehicles], dtype=float).reshape(-1, 2),
             headings=np.array([v.heading for v in vehicles], dtype=float),
             is_cav=np.array([v.is_cav for v in vehicles], dtype=bool),
+            priority_road=np.array([priority_arms[v.arm if v.is_cav else approach_arm(v.lane_index, v.turn)]
+                                    for v in vehicles], dtype=bool),
         )
 
     def observe(self) -> Observations:

@@ -3,10 +3,16 @@
 Row 0 is the ego CAV, rows 1-3 the other CAVs in a fixed order (the CAV of the next arm
 counter-clockwise first: they share their states by V2V, at any distance), then the HVs within the
 perception range L, nearest first; rows of absent vehicles are zeros. Features are
-``[presence, x, y, vx, vy, cos_h, sin_h]``: the ego row in the junction's frame, the other rows
-relative to the ego (position and velocity differences), all divided by ``features_range`` and
-clipped to [-1, 1]. With ``observation_frame = "approach"`` every CAV sees the junction rotated so
-that its own arm is the south one: one shared policy then faces the same task from every arm.
+``[presence, x, y, vx, vy, cos_h, sin_h, priority_road]``: the ego row in the junction's frame, the
+other rows relative to the ego (position and velocity differences), all divided by
+``features_range`` and clipped to [-1, 1]. With ``observation_frame = "approach"`` every CAV sees the
+junction rotated so that its own arm is the south one: one shared policy then faces the same task
+from every arm.
+
+``priority_road`` (not in the paper's rows) is 1 for a vehicle that comes from an arm of the priority
+road (west, east) and 0 for one from the minor road (south, north), in every frame and for every row
+alike (not relative to the ego): the rotation alone would make a CAV on the priority road look like
+one on the minor road, though their task differs (the HVs' right of way depends on the road).
 
 Alongside each matrix the env keeps the identity of every row (``row_ids``, -1 for empty rows) and
 the distance of every row's vehicle to the ego (``row_distances``): the game prior needs both.
@@ -30,6 +36,7 @@ class VehicleArrays:
     velocities: np.ndarray  # (N, 2)
     headings: np.ndarray  # (N,)
     is_cav: np.ndarray  # (N,) bool
+    priority_road: np.ndarray  # (N,) bool: the vehicle's approach arm is on the priority road
 
 
 @dataclass
@@ -97,6 +104,7 @@ def build_observations(state: VehicleArrays, cav_ids: list[int], cav_arms: list[
     features[..., 1:5] = np.clip(np.concatenate([pos, vel], axis=-1) / scale, -1.0, 1.0)
     features[..., 5] = np.cos(heading)
     features[..., 6] = np.sin(heading)
+    features[..., 7] = state.priority_road[take]
     features[~valid] = 0.0
     matrices[present] = features
     row_ids[present] = np.where(valid, state.ids[take], -1)

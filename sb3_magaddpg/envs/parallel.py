@@ -27,7 +27,7 @@ class IntersectionParallelEnv(ParallelEnv):
     :param env: the joint highway-env env (available as ``.unwrapped``)
     """
 
-    metadata = {"render_modes": ["rgb_array"], "name": "sb3_magaddpg_intersection_v0", "is_parallelizable": True}
+    metadata = {"render_modes": ["rgb_array"], "name": "sb3_magaddpg_intersection_v1", "is_parallelizable": True}
 
     def __init__(self, env: CAVIntersectionEnv) -> None:
         self.env = env

@@ -81,11 +81,37 @@ def make_intersection_network(lanes: int) -> RoadNetwork:
 
 
 ROUTE_TURNS = ("straight", "left", "right")
+_TURN_ARMS = {"straight": 2, "left": 1, "right": -1}  # exit arm - origin arm (mod 4) of each turn
 
 
 def exit_arm(origin: int, turn: str) -> int:
     """The arm a vehicle leaves by, coming from arm ``origin`` and turning ``turn``."""
-    return (origin + {"straight": 2, "left": 1, "right": -1}[turn]) % 4
+    return (origin + _TURN_ARMS[turn]) % 4
+
+
+def is_priority_arm(network: RoadNetwork, arm: int) -> bool:
+    """Whether arm ``arm`` is on the priority road: its approach lanes have the highest priority of the four arms.
+
+    Read from the lanes' ``priority`` (the right-of-way of highway-env's yielding rule); on this network
+    the horizontal road, arms 1 (west) and 3 (east).
+    """
+    def approach_priority(c: int) -> int:
+        return max(lane.priority for lane in network.graph[f"o{c}"][f"ir{c}"])
+
+    return approach_priority(arm) == max(approach_priority(c) for c in range(4))
+
+
+def approach_arm(lane_index: LaneIndex, turn: str) -> int:
+    """The arm a vehicle on lane ``lane_index`` of the route ``turn`` came from.
+
+    On the approach (``o{c} -> ir{c}``) and in the box (``ir{c} -> il{d}``) the lane names it; on the
+    exit lane ``il{d} -> o{d}`` it is the arm the turn leads from to ``d``. (The lane index, not the
+    route: highway-env drops the lanes already driven from a vehicle's ``route``.)
+    """
+    _from = lane_index[0]
+    if _from.startswith("il"):
+        return (int(_from[2:]) - _TURN_ARMS[turn]) % 4
+    return int(_from[2:] if _from.startswith("ir") else _from[1:])
 
 
 def route_lanes(origin: int, turn: str, lane: int, lanes: int) -> list[LaneIndex]:

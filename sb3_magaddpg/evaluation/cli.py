@@ -77,7 +77,7 @@ def evaluate(argv: list[str]) -> dict[str, Any]:
     source.add_argument("--model", help="a trained model .zip")
     source.add_argument("--policy", choices=list(REFERENCE_POLICIES),
                         help="a reference policy instead of a model (docs/evaluation.md)")
-    parser.add_argument("--env", default="sb3_magaddpg/Intersection-Heterogeneous-v0", choices=list(SCENARIOS))
+    parser.add_argument("--env", default="sb3_magaddpg/Intersection-Heterogeneous-v1", choices=list(SCENARIOS))
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--seed", type=int, default=EVALUATION_SEED,
                         help=f"first scenario seed (then seed+1, ...); default {EVALUATION_SEED}, "

@@ -112,7 +112,7 @@ def record_episode(policy: Policy, env_id: str, seed: int, out: str | Path, atte
     :param env_id: a scenario id of :data:`sb3_magaddpg.envs.SCENARIOS`
     :param seed: the scenario seed
     :param out: the ``.gif`` path
-    :param attention_fn: ``(n, rows, 7) observations -> (n, rows)`` attention weights, or ``None`` (no lines)
+    :param attention_fn: ``(n, rows, 8) observations -> (n, rows)`` attention weights, or ``None`` (no lines)
     :param safety: run with the safety inspector (corrections are ringed)
     :param max_steps: stop after this many decisions (default: the whole episode)
     :param min_weight: attention weights below this are not drawn
@@ -165,7 +165,7 @@ def record(argv: list[str]) -> Path:
     source = parser.add_mutually_exclusive_group(required=True)
     source.add_argument("--model", help="a trained model .zip")
     source.add_argument("--policy", choices=list(REFERENCE_POLICIES), help="a reference policy instead of a model")
-    parser.add_argument("--env", default="sb3_magaddpg/Intersection-Heterogeneous-v0", choices=list(SCENARIOS))
+    parser.add_argument("--env", default="sb3_magaddpg/Intersection-Heterogeneous-v1", choices=list(SCENARIOS))
     parser.add_argument("--seed", type=int, default=EVALUATION_SEED, help="the scenario seed")
     parser.add_argument("--out", required=True, help="output .gif")
     parser.add_argument("--safety", action="store_true", help="run with the safety inspector, ring corrections")

@@ -113,7 +113,7 @@ class SafetyWrapper(ParallelEnv):
 
     # -- the policy's attention --------------------------------------------------------------------
     def set_attention_source(self, attention_fn: AttentionFn | None) -> None:
-        """Attach the live actor's attention: ``(4, rows, 7)`` observations -> ``(4, rows)`` head-averaged weights.
+        """Attach the live actor's attention: ``(4, rows, 8)`` observations -> ``(4, rows)`` head-averaged weights.
 
         Called on every step with the CAVs' current observations, so the prior follows the current
         weights. ``None`` detaches it (back to the stand-in). Not pickled: attach it after the env (or

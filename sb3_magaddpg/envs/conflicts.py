@@ -34,23 +34,31 @@ VEHICLE_LENGTH, VEHICLE_WIDTH = 5.0, 2.0  # [m] highway-env's Vehicle.LENGTH, Ve
 FOOTPRINT_MARGIN = 0.5  # [m] added on every side of a vehicle's rectangle in the conflict-area test
 
 
-def conflict_entry(a: RoutePath, b: RoutePath, margin: float = FOOTPRINT_MARGIN) -> float:
-    """Distance [m] along ``a`` to its conflict area with ``b`` (0: inside now, ``inf``: the paths do not meet).
+def conflict_entries(a: RoutePath, b: RoutePath, margin: float = FOOTPRINT_MARGIN) -> tuple[float, float]:
+    """Distances [m] along ``a`` and along ``b`` to their conflict area (0: inside now, ``inf``: the paths do not meet).
 
-    The first sample of ``a`` at which a footprint (vehicle rectangle grown by ``margin``) overlaps the
-    footprint at any sample of ``b``.
+    ``a``'s entry is its first sample at which a footprint (vehicle rectangle grown by ``margin``) overlaps the
+    footprint at any sample of ``b``; ``b``'s the same the other way round (one overlap test serves both).
     """
     length, width = VEHICLE_LENGTH + 2 * margin, VEHICLE_WIDTH + 2 * margin
     reach = math.hypot(length, width)  # centres farther apart than the diagonal cannot overlap
+    low_a, high_a, low_b, high_b = a.points.min(0), a.points.max(0), b.points.min(0), b.points.max(0)
+    if np.any(low_a > high_b + reach) or np.any(low_b > high_a + reach):  # the paths' boxes are apart
+        return math.inf, math.inf
     delta = a.points[:, None, :] - b.points[None, :, :]
     close_a, close_b = np.nonzero(delta[..., 0] ** 2 + delta[..., 1] ** 2 <= reach ** 2)
     if close_a.size == 0:
-        return math.inf
+        return math.inf, math.inf
     hit = rotated_rectangles_overlap(a.points[close_a], a.headings[close_a], b.points[close_b],
                                      b.headings[close_b], length, width)
     if not hit.any():
-        return math.inf
-    return float(a.distances[close_a[hit].min()])
+        return math.inf, math.inf
+    return float(a.distances[close_a[hit].min()]), float(b.distances[close_b[hit].min()])
+
+
+def conflict_entry(a: RoutePath, b: RoutePath, margin: float = FOOTPRINT_MARGIN) -> float:
+    """Distance [m] along ``a`` to its conflict area with ``b`` (0: inside now, ``inf``: the paths do not meet)."""
+    return conflict_entries(a, b, margin)[0]
 
 
 def stopping_distance(speed: float, braking: float, response_time: float = 0.0) -> float:

@@ -98,6 +98,24 @@ def lane_frame(lane: AbstractLane) -> tuple:
     return frame
 
 
+def on_lane_bounds(lane: AbstractLane, margin: float = 1.0) -> tuple[float, float, float, float]:
+    """An axis-aligned box (x_min, y_min, x_max, y_max) holding every point ``lane.on_lane(margin=margin)`` accepts.
+
+    The centre line sampled every metre, grown by the half width plus ``margin`` and by one vehicle length (the
+    lane counts that far beyond either end). Cached on the lane.
+    """
+    key = ("_on_lane_bounds", margin)
+    bounds = lane.__dict__.get(key)
+    if bounds is None:
+        s = np.linspace(0.0, lane.length, max(2, math.ceil(lane.length) + 1))
+        points = np.array([lane.position(x, 0.0) for x in s])
+        grow = lane.width / 2 + margin + lane.VEHICLE_LENGTH + 0.5  # + half a sample's chord on arcs
+        bounds = (float(points[:, 0].min() - grow), float(points[:, 1].min() - grow),
+                  float(points[:, 0].max() + grow), float(points[:, 1].max() + grow))
+        lane.__dict__[key] = bounds
+    return bounds
+
+
 def wrap_to_pi(angle: float) -> float:
     """``highway_env.utils.wrap_to_pi`` on a float."""
     return ((angle + math.pi) % (2 * math.pi)) - math.pi

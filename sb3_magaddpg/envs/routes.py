@@ -87,7 +87,7 @@ class RoutePath:
     distances: np.ndarray  # (K,) metres ahead along the route, increasing from 0
 
 
-def route_path(vehicle: Vehicle, length: float, spacing: float = 0.5) -> RoutePath:
+def route_path(vehicle: Vehicle, length: float, spacing: float = 1.0) -> RoutePath:
     """The route ahead of ``vehicle`` over ``length`` metres, one sample every ``spacing`` metres."""
     distances = np.arange(0.0, length + spacing / 2, spacing)
     points, headings = positions_along_route(vehicle, distances)

@@ -30,8 +30,8 @@ from highway_env.road.lane import AbstractLane
 from highway_env.road.road import LaneIndex, Road, RoadNetwork
 from highway_env.vehicle.kinematics import Vehicle
 
-from sb3_magaddpg.envs.conflicts import ConflictSide, conflict_entry, yielding_side
-from sb3_magaddpg.envs.geometry import local_xy, local_xy_many, rotated_rectangles_overlap
+from sb3_magaddpg.envs.conflicts import ConflictSide, conflict_entries, yielding_side
+from sb3_magaddpg.envs.geometry import local_xy, on_lane_bounds, rotated_rectangles_overlap
 from sb3_magaddpg.envs.routes import (  # noqa: F401  (re-exported: the road's route geometry)
     RoutePath,
     connected_on_route,
@@ -75,8 +75,7 @@ class IntersectionRoad(Road):
         self.yield_rule = yield_rule
         self.steps = 0
         self._positions_list: list[list[float]] | None = None
-        self._lane_coordinates: dict[int, list[tuple[float, float]]] = {}
-        self._projections: dict[tuple, tuple[list[float], list[float], list[int]]] = {}
+        self._projections: dict[int, tuple[list[float], list[int], set[int]]] = {}
         self._index: dict[int, int] = {}
         self._chains: dict[tuple, list[tuple[AbstractLane, float]]] = {}
 
@@ -84,24 +83,14 @@ class IntersectionRoad(Road):
     def invalidate(self) -> None:
         """Drop the cached positions and lane projections: call it after adding, removing or moving vehicles."""
         self._positions_list = None
-        self._lane_coordinates = {}
         self._projections = {}
 
     def _ensure_positions(self) -> list[list[float]]:
         if self._positions_list is None or len(self._positions_list) != len(self.vehicles):
             self._positions_list = [v.position.tolist() for v in self.vehicles]
             self._index = {id(v): k for k, v in enumerate(self.vehicles)}
-            self._lane_coordinates = {}
             self._projections = {}
         return self._positions_list
-
-    def _coordinates(self, lane: AbstractLane) -> list[tuple[float, float]]:
-        """Every vehicle's (longitudinal, lateral) coordinates on ``lane``, this frame."""
-        coordinates = self._lane_coordinates.get(id(lane))
-        if coordinates is None:
-            coordinates = local_xy_many(lane, self._ensure_positions())
-            self._lane_coordinates[id(lane)] = coordinates
-        return coordinates
 
     def _chain(self, lane_index: LaneIndex, vehicle: Vehicle) -> list[tuple[AbstractLane, float]]:
         """The lanes searched for neighbours on ``lane_index`` with the offsets into its coordinate, in order.
@@ -109,6 +98,10 @@ class IntersectionRoad(Road):
         highway-env's order and offsets: the lane itself; then, with connected lanes, the route's next lane at
         offset ``+length`` and the route's previous lane at offset ``-(its length)``.
         """
+        cached = vehicle.__dict__.get("_neighbour_chain")
+        if (cached is not None and cached[0] == lane_index and cached[1] is self
+                and cached[2] is vehicle.route and cached[3] == self.connected_lanes):
+            return cached[4]
         following, preceding = connected_on_route(vehicle, lane_index) if self.connected_lanes else (None, None)
         key = (lane_index, following, preceding)
         chain = self._chains.get(key)
@@ -121,28 +114,30 @@ class IntersectionRoad(Road):
                 before = self.network.get_lane(preceding)
                 chain.append((before, -before.length))
             self._chains[key] = chain
+        vehicle.__dict__["_neighbour_chain"] = (lane_index, self, vehicle.route, self.connected_lanes, chain)
         return chain
 
-    def _projection(self, chain: list[tuple[AbstractLane, float]]) -> tuple[list[float], list[float], list[int]]:
-        """Vehicles' coordinates on the chain's first lane, and those on the chain sorted by coordinate (values, rows).
+    def _projection(self, lane: AbstractLane) -> tuple[list[float], list[int], set[int]]:
+        """The vehicles on ``lane`` sorted by their coordinate on it: values, rows (into ``vehicles``), the row set.
 
-        A vehicle counts on the first lane of the chain it is on (1 m lateral margin, highway-env's
-        ``on_lane(margin=1)``), its coordinate offset into the lane's frame.
+        "On the lane" is highway-env's ``on_lane(margin=1)``: 1 m of lateral margin, one vehicle length beyond
+        either end. Vehicles outside the lane's bounding box are not projected.
         """
-        key = tuple(id(lane) for lane, _ in chain)
-        projection = self._projections.get(key)
+        projection = self._projections.get(id(lane))
         if projection is None:
-            own = self._coordinates(chain[0][0])
-            matched: list[tuple[float, int]] = []
-            for k in range(len(own)):
-                for lane, offset in chain:
-                    s, r = self._coordinates(lane)[k]
-                    if abs(r) <= lane.width / 2 + 1.0 and -lane.VEHICLE_LENGTH <= s < lane.length + lane.VEHICLE_LENGTH:
-                        matched.append((s + offset, k))
-                        break
-            matched.sort()
-            projection = ([c[0] for c in own], [m[0] for m in matched], [m[1] for m in matched])
-            self._projections[key] = projection
+            x_min, y_min, x_max, y_max = on_lane_bounds(lane)
+            positions = self._ensure_positions()
+            near = [k for k, (x, y) in enumerate(positions) if x_min <= x <= x_max and y_min <= y <= y_max]
+            half_width, low, high = lane.width / 2 + 1.0, -lane.VEHICLE_LENGTH, lane.length + lane.VEHICLE_LENGTH
+            on_lane = []
+            for k in near:
+                s, r = local_xy(lane, *positions[k])
+                if abs(r) <= half_width and low <= s < high:
+                    on_lane.append((s, k))
+            on_lane.sort()
+            rows = [m[1] for m in on_lane]
+            projection = ([m[0] for m in on_lane], rows, set(rows))
+            self._projections[id(lane)] = projection
         return projection
 
     def validate(self) -> None:
@@ -164,20 +159,41 @@ class IntersectionRoad(Road):
         for vehicle in self.vehicles:
             vehicle.act()
 
-    def _neighbours(self, vehicle: Vehicle, lane_index: LaneIndex) -> tuple[int, int, list[int]]:
-        """Positions in the sorted projection of the vehicle's front and rear neighbours (-1: none), and its rows."""
+    def _neighbours(self, vehicle: Vehicle, lane_index: LaneIndex) -> tuple[int, int]:
+        """Rows (into ``vehicles``) of the vehicle's front and rear neighbours on the lane's chain (-1: none).
+
+        A vehicle counts on the first lane of the chain it is on, its coordinate offset into the lane's frame
+        (highway-env's loop over the chain with ``break``); each lane's sorted projection is searched by bisection.
+        """
         self._ensure_positions()
-        s_all, s_sorted, rows = self._projection(self._chain(lane_index, vehicle))
+        chain = self._chain(lane_index, vehicle)
         k = self._index.get(id(vehicle))
         if k is None or self.vehicles[k] is not vehicle:
             k = -1
-            s = local_xy(self.network.get_lane(lane_index), float(vehicle.position[0]), float(vehicle.position[1]))[0]
+        own = chain[0][0]
+        if own is vehicle.lane and hasattr(vehicle, "lane_coordinate"):
+            s = vehicle.lane_coordinate()  # kept from its last lane choice: local_xy(own, position)[0]
         else:
-            s = s_all[k]
-        first = bisect_left(s_sorted, s)
-        front = next((p for p in range(first, len(rows)) if rows[p] != k), -1)
-        rear = next((p for p in range(first - 1, -1, -1) if rows[p] != k), -1)
-        return front, rear, rows
+            s = local_xy(own, float(vehicle.position[0]), float(vehicle.position[1]))[0]
+        front_value, front, rear_value, rear = math.inf, -1, -math.inf, -1
+        earlier: list[set[int]] = []
+        for lane, offset in chain:
+            values, rows, members = self._projection(lane)
+            first = bisect_left(values, s - offset)
+            for position in range(first, len(rows)):
+                row = rows[position]
+                if row != k and not any(row in seen for seen in earlier):
+                    if values[position] + offset < front_value:
+                        front_value, front = values[position] + offset, row
+                    break
+            for position in range(first - 1, -1, -1):
+                row = rows[position]
+                if row != k and not any(row in seen for seen in earlier):
+                    if values[position] + offset > rear_value:
+                        rear_value, rear = values[position] + offset, row
+                    break
+            earlier.append(members)
+        return front, rear
 
     def neighbour_vehicles(
         self, vehicle: Vehicle, lane_index: LaneIndex = None
@@ -191,8 +207,8 @@ class IntersectionRoad(Road):
         lane_index = lane_index or vehicle.lane_index
         if not lane_index or vehicle is None:
             return None, None
-        front, rear, rows = self._neighbours(vehicle, lane_index)
-        return (self.vehicles[rows[front]] if front >= 0 else None, self.vehicles[rows[rear]] if rear >= 0 else None)
+        front, rear = self._neighbours(vehicle, lane_index)
+        return (self.vehicles[front] if front >= 0 else None, self.vehicles[rear] if rear >= 0 else None)
 
     def front_vehicle(self, vehicle: Vehicle) -> tuple[Vehicle | None, float]:
         """The leader on the vehicle's own lane (connected lanes included) and the gap to it, ``inf`` if none.
@@ -295,19 +311,20 @@ class IntersectionRoad(Road):
             if id(vehicle) not in paths:
                 paths[id(vehicle)] = route_path(vehicle, self.look_ahead(vehicle))
         path_a, path_b = paths[id(a)], paths[id(b)]
-        entry_a, entry_b = conflict_entry(path_a, path_b), conflict_entry(path_b, path_a)
+        entry_a, entry_b = conflict_entries(path_a, path_b)
         side = yielding_side(self.conflict_side(a, entry_a, b), self.conflict_side(b, entry_b, a))
         if side is None:
             return None
         return (a, b, entry_a) if side == 0 else (b, a, entry_b)
 
-    def yield_decisions(self, pairs: list[tuple[int, int]] | None = None) -> list[tuple[Vehicle, Vehicle, float]]:
+    def yield_decisions(self, pairs: list[tuple[int, int]] | None = None, paths: dict[int, RoutePath] | None = None,
+                        ) -> list[tuple[Vehicle, Vehicle, float]]:
         """The committed rule on the conflicting pairs (``conflicting_pairs()`` by default), CAVs included.
 
         Each decision is ``(yielding vehicle, the vehicle it yields to, its distance to their conflict area)``.
         """
         vehicles = self.vehicles
-        paths: dict[int, RoutePath] = {}
+        paths = {} if paths is None else paths
         decisions = []
         for i, j in self.conflicting_pairs() if pairs is None else pairs:
             decision = self.yield_decision(vehicles[i], vehicles[j], paths)
@@ -322,8 +339,8 @@ class IntersectionRoad(Road):
         for v in (vehicle, other):
             if id(v) not in paths:
                 paths[id(v)] = route_path(v, self.look_ahead(v))
-        entry = conflict_entry(paths[id(vehicle)], paths[id(other)])
-        other_side = self.conflict_side(other, conflict_entry(paths[id(other)], paths[id(vehicle)]), vehicle)
+        entry, other_entry = conflict_entries(paths[id(vehicle)], paths[id(other)])
+        other_side = self.conflict_side(other, other_entry, vehicle)
         if math.isinf(entry) or entry <= 0.0 or math.isinf(other_side.entry) or not other_side.committed:
             return None
         return entry
@@ -341,8 +358,8 @@ class IntersectionRoad(Road):
                 if getattr(yielding, "YIELDS", False) and not yielding.crashed:
                     yielding.yield_target_speed()
             return
-        paths: dict[int, RoutePath] = {}
-        for yielding, other, entry in self.yield_decisions():
+        paths: dict[int, RoutePath] = {}  # each vehicle's route stretch, once per check
+        for yielding, other, entry in self.yield_decisions(paths=paths):
             if getattr(yielding, "YIELDS", False) and not yielding.crashed:
                 yielding.yield_before(entry, other)
         for vehicle in self.vehicles:  # keep waiting for a committed vehicle until it has cleared the area

@@ -41,7 +41,7 @@ def default_config() -> dict[str, Any]:
         "offscreen_rendering": True,
         "manual_control": False,
         "real_time_rendering": False,
-        "neighbour_vehicles_connected_lanes": False,
+        "neighbour_vehicles_connected_lanes": True,  # HVs' leaders on the next lane segment too (highway-env PR #667)
         # scenario
         "lanes": 1,  # lanes per direction on every arm: 1, 2 or 3
         "traffic": "heterogeneous",  # cav_only | homogeneous | heterogeneous
@@ -53,6 +53,7 @@ def default_config() -> dict[str, Any]:
         "hv_speed": [6.0, 9.0],  # [m/s] initial speed range of HVs
         "hv_desired_speed": 9.0,  # [m/s] IDM desired speed v0
         "yield_horizon": 3.0,  # [s] T_h: HVs predict others at constant speed this far ahead
+        "hv_yield_rule": "committed",  # committed (v1) | lane_priority (highway-env's rule, the v0 world)
         "max_vehicles": 40,  # no new HV arrives while this many vehicles are on the road
         # CAVs
         "cav_spawn_distance": [25.0, 50.0],  # [m] distance before the junction box at reset
@@ -161,6 +162,12 @@ def validate_config(config: dict[str, Any]) -> dict[str, Any]:
         raise ValueError("config['reward_speed_range'] must have v_min < v_max")
     _check_probabilities("style_probabilities", config["style_probabilities"], 3)
     _check_probabilities("hv_route_probabilities", config["hv_route_probabilities"], 3)
+    if config["hv_yield_rule"] not in ("committed", "lane_priority"):
+        raise ValueError(
+            f"config['hv_yield_rule'] must be 'committed' or 'lane_priority', got {config['hv_yield_rule']!r}")
+    if not isinstance(config["neighbour_vehicles_connected_lanes"], bool):
+        raise ValueError("config['neighbour_vehicles_connected_lanes'] must be True or False, got "
+                         f"{config['neighbour_vehicles_connected_lanes']!r}")
     if config["observation_frame"] not in ("approach", "world"):
         raise ValueError(
             f"config['observation_frame'] must be 'approach' or 'world', got {config['observation_frame']!r}")

@@ -104,7 +104,9 @@ class CAVIntersectionEnv(AbstractEnv):
     def _reset(self) -> None:
         cfg = self.config
         self.road = IntersectionRoad(make_intersection_network(cfg["lanes"]), self.np_random,
-                                     record_history=cfg["show_trajectories"], yield_horizon=cfg["yield_horizon"])
+                                     record_history=cfg["show_trajectories"], yield_horizon=cfg["yield_horizon"],
+                                     connected_lanes=cfg["neighbour_vehicles_connected_lanes"],
+                                     yield_rule=cfg["hv_yield_rule"])
         self._next_id = 0
         self.controlled_vehicles = []
         for arm in range(N_CAVS):
@@ -113,7 +115,8 @@ class CAVIntersectionEnv(AbstractEnv):
             s = ACCESS_LENGTH - self.np_random.uniform(*cfg["cav_spawn_distance"])
             cav = CAVehicle(self.road, lane.position(s, 0.0), lane.heading_at(s),
                             speed=self.np_random.uniform(*cfg["cav_speed"]),
-                            route=route_lanes(arm, "left", 0, cfg["lanes"]), max_speed=cfg["cav_max_speed"])
+                            route=route_lanes(arm, "left", 0, cfg["lanes"]), max_speed=cfg["cav_max_speed"],
+                            max_braking=cfg["cav_max_acceleration"])
             cav.arm = arm
             self._register(cav)
             self.controlled_vehicles.append(cav)
@@ -227,9 +230,9 @@ class CAVIntersectionEnv(AbstractEnv):
             if not vehicle.is_cav:
                 idm[:, k] = (vehicle.target_speed, vehicle.COMFORT_ACC_MAX, -vehicle.COMFORT_ACC_MIN,
                              vehicle.TIME_WANTED, vehicle.DISTANCE_WANTED, vehicle.DELTA)
-                front, _ = self.road.neighbour_vehicles(vehicle)
+                front, gap = self.road.front_vehicle(vehicle)
                 if front is not None:
-                    leader_gap[k] = vehicle.lane_distance_to(front)
+                    leader_gap[k] = gap
                     leader_speed[k] = front.speed
         return {
             "ids": np.array([v.vehicle_id for v in vehicles], dtype=np.int64),

@@ -8,7 +8,7 @@ from pettingzoo.test import parallel_api_test
 import sb3_magaddpg  # noqa: F401  (registers the ids)
 from sb3_magaddpg.envs import SCENARIOS, make_parallel_env, make_vec_env
 from sb3_magaddpg.envs.config import OBSERVATION_FEATURES
-from sb3_magaddpg.envs.road import is_priority_arm, make_intersection_network
+from sb3_magaddpg.envs.road import approach_arm, is_priority_arm, make_intersection_network
 
 
 @pytest.mark.parametrize(("traffic", "lanes"), [("cav_only", 1), ("homogeneous", 1), ("heterogeneous", 1),
@@ -194,36 +194,51 @@ def test_priority_road_is_the_horizontal_one(lanes):
     assert [is_priority_arm(network, arm) for arm in range(4)] == [False, True, False, True]  # S, W, N, E
 
 
+def test_approach_arm_on_approach_box_and_exit_lanes():
+    assert approach_arm(("o3", "ir3", 1), "right") == 3
+    assert approach_arm(("ir1", "il3", 0), "straight") == 1
+    assert [approach_arm((f"il{d}", f"o{d}", 0), "left") for d in range(4)] == [3, 0, 1, 2]
+    assert approach_arm(("il0", "o0", 0), "straight") == 2 and approach_arm(("il0", "o0", 0), "right") == 1
+
+
+def _priority_rows_by_arm(env, policy) -> tuple[int, set[str]]:
+    """Run one episode checking the priority_road column of every row; the HV rows seen and their roads."""
+    u = env.unwrapped
+    arm_of = {cav.vehicle_id: cav.arm for cav in u.controlled_vehicles}
+    seen_lanes, hv_rows = set(), 0
+    while env.agents:
+        for v in u.road.vehicles:  # every HV enters on its approach lane o{c} -> ir{c}: note its arm there
+            if v.vehicle_id not in arm_of:
+                assert v.lane_index[0].startswith("o")
+                arm_of[v.vehicle_id] = int(v.lane_index[0][1:])
+        lane_of = {v.vehicle_id: v.lane_index[0].rstrip("0123") for v in u.road.vehicles}
+        observations = u.observe()
+        for k in range(4):
+            ids, rows = observations.row_ids[k], observations.matrices[k]
+            assert not rows[ids < 0].any()  # empty rows are zeros, the new column too
+            if ids[0] >= 0:
+                assert rows[0, PRIORITY] == (1.0 if k in (1, 3) else 0.0)  # cav_k comes from arm k
+            for row, vid in enumerate(ids):
+                if vid >= 0:
+                    assert rows[row, PRIORITY] == (1.0 if arm_of[vid] in (1, 3) else 0.0), (k, row, vid)
+                    if row >= 4:
+                        hv_rows += 1
+                        seen_lanes.add(lane_of[vid])
+        env.step({a: policy() for a in env.agents})
+    return hv_rows, seen_lanes
+
+
 def test_priority_road_feature_by_approach_arm():
     """1 for vehicles from the west and east arms, 0 from the south and north ones, 0 on empty rows."""
     assert OBSERVATION_FEATURES[-1] == "priority_road"
-    env = make_parallel_env(seed=3, initial_hv_count=10)
-    u = env.unwrapped
-    seen_lanes, hv_rows = set(), 0
     rng = np.random.default_rng(0)
-    for _ in range(3):  # episodes
-        arm_of = {cav.vehicle_id: cav.arm for cav in u.controlled_vehicles}
-        while env.agents:
-            for v in u.road.vehicles:  # every HV enters on its approach lane o{c} -> ir{c}: note its arm there
-                if v.vehicle_id not in arm_of:
-                    assert v.lane_index[0].startswith("o")
-                    arm_of[v.vehicle_id] = int(v.lane_index[0][1:])
-            lane_of = {v.vehicle_id: v.lane_index[0].rstrip("0123") for v in u.road.vehicles}
-            observations = u.observe()
-            for k in range(4):
-                ids, rows = observations.row_ids[k], observations.matrices[k]
-                assert not rows[ids < 0].any()  # empty rows are zeros, the new column too
-                if ids[0] >= 0:
-                    assert rows[0, PRIORITY] == (1.0 if k in (1, 3) else 0.0)  # cav_k comes from arm k
-                for row, vid in enumerate(ids):
-                    if vid >= 0:
-                        assert rows[row, PRIORITY] == (1.0 if arm_of[vid] in (1, 3) else 0.0), (k, row, vid)
-                        if row >= 4:
-                            hv_rows += 1
-                            seen_lanes.add(lane_of[vid])
-            env.step({a: rng.uniform(-0.2, 1.0, 1).astype(np.float32) for a in env.agents})
-        env.reset()
-    assert hv_rows > 100 and seen_lanes == {"o", "ir", "il"}  # HVs on approaches, in the box, on exits
+    moving, _ = _priority_rows_by_arm(make_parallel_env(seed=3, initial_hv_count=10),
+                                      lambda: rng.uniform(-0.2, 1.0, 1).astype(np.float32))
+    # two lanes, the CAVs braking to a stop on lane 0: HVs pass them and cross, out to their exit lanes
+    waiting, lanes = _priority_rows_by_arm(make_parallel_env(lanes=2, seed=3, initial_hv_count=10),
+                                           lambda: np.array([-1.0], dtype=np.float32))
+    assert moving > 50 and waiting > 100
+    assert lanes == {"o", "ir", "il"}  # HVs on approaches, in the box and on exit lanes
 
 
 def test_priority_road_feature_is_absolute():

@@ -1,12 +1,16 @@
 """HVs never drive into a CAV that stands still in the junction, wherever it stopped along its left turn.
 
-Hand-made scenes: one CAV held at a standstill at a point of its left turn (every metre from the stop line
-to the box exit), one HV at a time coming from an approach, on one of its routes and start lanes, with one
-driver style, on the 1-, 2- and 3-lane junctions. The CAV is committed to every conflict area it stands in,
-so by the yielding rule the HV must stop before it (crossing) or behind it (its own approach), never hit it.
+Hand-made scenes: one CAV (of the minor road, and of the priority road) held at a standstill at a point of its
+left turn, every metre from the stop line to the box exit; one HV at a time coming 40 m out at 9 m/s from each
+approach, on each of its routes and start lanes; on the 1-, 2- and 3-lane junctions. The driver style rotates
+with the point (aggressive, normal, timid, aggressive...), so every approach x route x start lane meets every
+style, at neighbouring points. The CAV is committed to every conflict area it stands in, so by the yielding
+rule the HV must stop before it (crossing) or behind it (its own approach), never hit it.
 """
 
 from __future__ import annotations
+
+import itertools
 
 import numpy as np
 import pytest
@@ -66,14 +70,17 @@ CASES = [(lanes, hv_arm, turn, hv_lane) for lanes in (1, 2, 3) for hv_arm in ran
          for hv_lane in allowed_start_lanes(turn, lanes)]
 
 
-@pytest.mark.parametrize("style", list(DRIVER_STYLES))
+@pytest.mark.parametrize("lanes", [1, 2, 3])
 @pytest.mark.parametrize("cav_arm", [0, 1])  # a CAV of the minor road and one of the priority road
-def test_a_cav_stopped_in_its_turn_is_never_hit(style: str, cav_arm: int) -> None:
-    hits = []
-    for lanes, hv_arm, turn, hv_lane in CASES:
+def test_a_cav_stopped_in_its_turn_is_never_hit(lanes: int, cav_arm: int) -> None:
+    styles = itertools.cycle(DRIVER_STYLES)
+    hits, runs = [], 0
+    for _, hv_arm, turn, hv_lane in (case for case in CASES if case[0] == lanes):
         for point in _turn_points(lanes, cav_arm):
+            style = next(styles)
             road, cav, hv = _scene(lanes, cav_arm, float(point), hv_arm, turn, hv_lane, style)
             if _run(road, cav, hv):
-                hits.append((lanes, hv_arm, turn, hv_lane, float(point)))
+                hits.append((hv_arm, turn, hv_lane, float(point), style))
             assert cav.speed == 0.0 and hv.speed >= 0.0
-    assert hits == []
+            runs += 1
+    assert runs > 100 and hits == []

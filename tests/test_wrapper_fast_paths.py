@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import numpy as np
-from highway_env.road.road import Road
 
 from sb3_magaddpg.envs import make_parallel_env
 from sb3_magaddpg.safety.game_prior import fcfs_floats, fcfs_score, order_floats, score_order
 from sb3_magaddpg.safety.scene import _vehicle_route, gather_routes, hv_model_table, vehicle_route
+from tests.reference_roads import reference_neighbours
 
 
 def random_states(steps: int, seed: int, lanes: int = 1, **config):
@@ -28,7 +28,7 @@ def test_front_vehicle_is_the_leader_search_and_lane_distance() -> None:
         road = env.unwrapped.road
         for vehicle in road.vehicles:
             front, gap = road.front_vehicle(vehicle)
-            want = Road.neighbour_vehicles(road, vehicle)[0]
+            want = reference_neighbours(road, vehicle)[0]  # highway-env's connected-lane search on the route
             assert front is want
             assert gap == (np.inf if want is None else vehicle.lane_distance_to(want))  # the same floats
             checked += want is not None

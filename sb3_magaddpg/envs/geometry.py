@@ -1,7 +1,8 @@
-"""Array versions of highway-env's lane geometry (StraightLane and CircularLane).
+"""highway-env's lane geometry and collision tests on plain floats, and one rectangle-overlap test on arrays.
 
-highway-env's lanes convert one point at a time; these functions take arrays of longitudinal
-coordinates or of world positions and give the same numbers as the lane's own methods.
+highway-env's lanes convert numpy 2-vectors one point at a time; these functions compute the same numbers
+as the lanes' own methods (``local_coordinates``, ``heading_at``, ``position``, ``distance_with_heading``)
+on floats, with each lane's geometry cached on it; ``rotated_rectangles_overlap`` tests many pairs at once.
 """
 
 from __future__ import annotations
@@ -11,74 +12,6 @@ import math
 import numpy as np
 from highway_env.road.lane import AbstractLane, CircularLane, StraightLane
 
-
-def lane_positions(lane: AbstractLane, s: np.ndarray, lateral: float = 0.0) -> np.ndarray:
-    """World positions (K, 2) of the points at longitudinal coordinates ``s`` (K,) on ``lane``."""
-    s = np.asarray(s, dtype=float)
-    if isinstance(lane, StraightLane):
-        return lane.start + s[:, None] * lane.direction + lateral * lane.direction_lateral
-    if isinstance(lane, CircularLane):
-        phi = lane.direction * s / lane.radius + lane.start_phase
-        radius = lane.radius - lateral * lane.direction
-        return lane.center + radius * np.stack([np.cos(phi), np.sin(phi)], axis=-1)
-    return np.array([lane.position(x, lateral) for x in s]).reshape(-1, 2)
-
-
-def lane_headings(lane: AbstractLane, s: np.ndarray) -> np.ndarray:
-    """Lane headings (K,) at longitudinal coordinates ``s`` (K,)."""
-    s = np.asarray(s, dtype=float)
-    if isinstance(lane, StraightLane):
-        return np.full(s.shape, lane.heading, dtype=float)
-    if isinstance(lane, CircularLane):
-        return lane.direction * s / lane.radius + lane.start_phase + np.pi / 2 * lane.direction
-    return np.array([lane.heading_at(x) for x in s], dtype=float)
-
-
-def lane_local_coordinates(lane: AbstractLane, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Longitudinal and lateral coordinates, each (N,), of world positions (N, 2) on ``lane``."""
-    positions = np.asarray(positions, dtype=float).reshape(-1, 2)
-    if isinstance(lane, StraightLane):
-        delta = positions - lane.start
-        return delta @ lane.direction, delta @ lane.direction_lateral
-    if isinstance(lane, CircularLane):
-        delta = positions - lane.center
-        phi = np.arctan2(delta[:, 1], delta[:, 0])
-        phi = lane.start_phase + ((phi - lane.start_phase + np.pi) % (2 * np.pi) - np.pi)
-        r = np.hypot(delta[:, 0], delta[:, 1])
-        return lane.direction * (phi - lane.start_phase) * lane.radius, lane.direction * (lane.radius - r)
-    coords = np.array([lane.local_coordinates(p) for p in positions]).reshape(-1, 2)
-    return coords[:, 0], coords[:, 1]
-
-
-def on_lane_mask(lane: AbstractLane, s: np.ndarray, lateral: np.ndarray, margin: float = 0.0) -> np.ndarray:
-    """``lane.on_lane`` for arrays of local coordinates (constant-width lanes)."""
-    return (np.abs(lateral) <= lane.width / 2 + margin) & (s >= -lane.VEHICLE_LENGTH) & (
-        s < lane.length + lane.VEHICLE_LENGTH
-    )
-
-
-def polygons(positions: np.ndarray, headings: np.ndarray, length: float, width: float) -> np.ndarray:
-    """Corner points (N, 4, 2) of rectangles centred at ``positions`` (N, 2) with ``headings`` (N,)."""
-    local = np.array([[-length, -width], [-length, width], [length, width], [length, -width]]) / 2
-    c, s = np.cos(headings), np.sin(headings)
-    rot = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)  # (N, 2, 2)
-    return np.einsum("nij,kj->nki", rot, local) + positions[:, None, :]
-
-
-def rectangles_intersect(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Separating-axis test between pairs of convex quadrilaterals ``a`` and ``b``, each (P, 4, 2)."""
-    hit = np.ones(a.shape[0], dtype=bool)
-    for poly in (a, b):
-        edges = np.roll(poly, -1, axis=1) - poly
-        axes = np.stack([-edges[..., 1], edges[..., 0]], axis=-1)  # (P, 4, 2) edge normals
-        proj_a = np.einsum("pkd,pjd->pkj", axes, a)
-        proj_b = np.einsum("pkd,pjd->pkj", axes, b)
-        separated = (proj_a.max(-1) < proj_b.min(-1)) | (proj_b.max(-1) < proj_a.min(-1))
-        hit &= ~separated.any(-1)
-    return hit
-
-
-# -- scalar fast paths: one point, plain floats (numpy's per-call overhead dominates for 2-vectors) -------
 _STRAIGHT, _CIRCULAR, _OTHER = 0, 1, 2
 
 
@@ -135,15 +68,6 @@ def local_xy(lane: AbstractLane, x: float, y: float) -> tuple[float, float]:
         return f[4] * (phi - f[5]) * f[3], f[4] * (f[3] - r)
     s, r = lane.local_coordinates(np.array([x, y]))
     return float(s), float(r)
-
-
-def local_xy_many(lane: AbstractLane, points: list[list[float]]) -> list[tuple[float, float]]:
-    """``local_xy`` for a list of points (the same floats, one loop)."""
-    f = getattr(lane, "_scalar_frame", None) or lane_frame(lane)
-    if f[0] == _STRAIGHT:
-        x0, y0, ux, uy = f[1], f[2], f[3], f[4]
-        return [((x - x0) * ux + (y - y0) * uy, (x - x0) * -uy + (y - y0) * ux) for x, y in points]
-    return [local_xy(lane, x, y) for x, y in points]
 
 
 def heading_at(lane: AbstractLane, s: float) -> float:
@@ -254,8 +178,8 @@ def rotated_rectangles_overlap(centres_a: np.ndarray, headings_a: np.ndarray, ce
                                headings_b: np.ndarray, length: float, width: float) -> np.ndarray:
     """Separating-axis test between pairs of ``length`` x ``width`` rectangles, (P, 2) centres, (P,) headings.
 
-    The same test as :func:`rectangles_intersect` on the rectangles' corners, written with the four
-    edge directions directly: separated when, on one of them, the centre distance exceeds the sum of the
+    The separating-axis test (highway-env's ``are_polygons_intersecting`` without displacement) written with
+    the four edge directions directly: separated when, on one of them, the centre distance exceeds the sum of the
     two half-extents (touching counts as overlapping).
     """
     dx, dy = centres_b[:, 0] - centres_a[:, 0], centres_b[:, 1] - centres_a[:, 1]

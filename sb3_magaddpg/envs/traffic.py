@@ -30,7 +30,7 @@ from highway_env.road.lane import AbstractLane
 from highway_env.road.road import LaneIndex, Road, RoadNetwork
 from highway_env.vehicle.kinematics import Vehicle
 
-from sb3_magaddpg.envs.conflicts import ConflictSide, conflict_entries, yielding_side
+from sb3_magaddpg.envs.conflicts import FOOTPRINT_MARGIN, ConflictSide, conflict_entries, yielding_side
 from sb3_magaddpg.envs.geometry import local_xy, on_lane_bounds, rotated_rectangles_overlap
 from sb3_magaddpg.envs.routes import (  # noqa: F401  (re-exported: the road's route geometry)
     RoutePath,
@@ -243,37 +243,58 @@ class IntersectionRoad(Road):
             vehicles[i].handle_collisions(vehicles[j], dt)
 
     # -- yielding ---------------------------------------------------------------------------------
-    def predict_constant_speed(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Every vehicle's positions (N, K, 2) and headings (N, K) at ``times`` along its route, at constant speed."""
+    def predict_constant_speed(self, times: np.ndarray, speeds: dict[int, float] | None = None,
+                               ) -> tuple[np.ndarray, np.ndarray]:
+        """Every vehicle's positions (N, K, 2) and headings (N, K) at ``times`` along its route, at constant speed.
+
+        :param times: prediction times [s]
+        :param speeds: Python id of a vehicle -> the speed its prediction uses (default: its own speed)
+        """
         n, k = len(self.vehicles), len(times)
+        speeds = speeds or {}
         positions, headings = np.empty((n, k, 2)), np.empty((n, k))
         for i, vehicle in enumerate(self.vehicles):
-            positions[i], headings[i] = positions_along_route(vehicle, max(vehicle.speed, 0.0) * times)
+            speed = max(speeds.get(id(vehicle), vehicle.speed), 0.0)
+            positions[i], headings[i] = positions_along_route(vehicle, speed * times)
         return positions, headings
 
-    def conflicting_pairs(self) -> list[tuple[int, int]]:
-        """Pairs (i < j) of vehicles whose constant-speed predictions overlap within the yield horizon."""
+    def conflicting_pairs(self, speeds: dict[int, float] | None = None) -> list[tuple[int, int]]:
+        """Pairs (i < j) of vehicles whose constant-speed predictions overlap within the yield horizon.
+
+        highway-env's ``RegulatedRoad`` test (predictions every 0.25 s up to ``yield_horizon``, centres within a
+        vehicle length and 1.5 L x 0.9 W rectangles overlapping) for the ``lane_priority`` rule. The
+        ``committed`` rule tests the vehicles' footprints (their rectangles grown by ``FOOTPRINT_MARGIN``) from
+        the current positions on: highway-env's narrow rectangles miss a vehicle that turns beside the lane, or
+        stands across it, and brushes the passing one. ``speeds`` overrides some vehicles' prediction speeds
+        (:meth:`predict_constant_speed`).
+        """
         n = len(self.vehicles)
         if n < 2:
             return []
-        times = np.arange(self.PREDICTION_STEP, self.yield_horizon, self.PREDICTION_STEP)
+        if self.yield_rule == "lane_priority":
+            start, length, width = self.PREDICTION_STEP, 1.5 * Vehicle.LENGTH, 0.9 * Vehicle.WIDTH
+            reach = Vehicle.LENGTH
+        else:
+            start = 0.0
+            length, width = Vehicle.LENGTH + 2 * FOOTPRINT_MARGIN, Vehicle.WIDTH + 2 * FOOTPRINT_MARGIN
+            reach = math.hypot(length, width)
+        times = np.arange(start, self.yield_horizon, self.PREDICTION_STEP)
         if times.size == 0:
             return []
-        positions, headings = self.predict_constant_speed(times)
-        length = Vehicle.LENGTH
+        positions, headings = self.predict_constant_speed(times, speeds)
         first, second = np.triu_indices(n, k=1)
         delta = positions[first] - positions[second]  # (P, K, 2) for the pairs i < j
-        pair, step = np.nonzero(delta[..., 0] ** 2 + delta[..., 1] ** 2 <= length ** 2)
+        pair, step = np.nonzero(delta[..., 0] ** 2 + delta[..., 1] ** 2 <= reach ** 2)
         if pair.size == 0:
             return []
         cand_i, cand_j = first[pair], second[pair]
         hit = rotated_rectangles_overlap(positions[cand_i, step], headings[cand_i, step], positions[cand_j, step],
-                                         headings[cand_j, step], 1.5 * length, 0.9 * Vehicle.WIDTH)
+                                         headings[cand_j, step], length, width)
         return sorted({(int(i), int(j)) for i, j in zip(cand_i[hit], cand_j[hit], strict=True)})
 
     @staticmethod
     def lane_priority_yielder(v1: Vehicle, v2: Vehicle) -> Vehicle:
-        """highway-env's rule: the lower priority of the current lanes yields, tie: the one behind the one behind."""
+        """highway-env's rule: the lower priority of the current lanes yields; at equal priority the one behind."""
         if v1.lane.priority > v2.lane.priority:
             return v2
         if v1.lane.priority < v2.lane.priority:

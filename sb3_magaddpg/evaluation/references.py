@@ -49,8 +49,6 @@ from typing import Any
 import numpy as np
 
 from sb3_magaddpg.envs.config import DRIVER_STYLES
-from sb3_magaddpg.envs.geometry import polygons, rectangles_intersect
-from sb3_magaddpg.envs.traffic import positions_along_route
 from sb3_magaddpg.safety.prediction import IDMParams, idm_acceleration
 
 VEHICLE_LENGTH = 5.0  # [m] highway-env's Vehicle.LENGTH
@@ -80,36 +78,6 @@ def _idm(speed: float, gap: float, leader_speed: float, idm: IDMParams) -> float
     return float(idm_acceleration(np.array([speed]), np.array([gap]), np.array([leader_speed]), idm)[0])
 
 
-def conflicting_pairs(road: Any, speeds: dict[int, float] | None = None) -> list[tuple[int, int]]:
-    """``road.conflicting_pairs()`` (constant-speed prediction over T_h), some vehicles at another speed.
-
-    :param road: the env's ``IntersectionRoad``
-    :param speeds: Python id of a vehicle -> the speed its prediction uses (default: its own speed)
-    :return: pairs (i < j) of indices into ``road.vehicles``
-    """
-    if not speeds:
-        return road.conflicting_pairs()
-    vehicles = road.vehicles
-    n = len(vehicles)
-    times = np.arange(road.PREDICTION_STEP, road.yield_horizon, road.PREDICTION_STEP)
-    if n < 2 or times.size == 0:
-        return []
-    positions, headings = np.empty((n, times.size, 2)), np.empty((n, times.size))
-    for i, vehicle in enumerate(vehicles):
-        speed = speeds.get(id(vehicle), vehicle.speed)
-        positions[i], headings[i] = positions_along_route(vehicle, speed * times)
-    length, width = vehicles[0].LENGTH, vehicles[0].WIDTH
-    gaps = np.linalg.norm(positions[:, None] - positions[None, :], axis=-1)
-    upper = np.triu(np.ones((n, n), dtype=bool), k=1)[..., None]
-    cand_i, cand_j, cand_t = np.nonzero((gaps <= length) & upper)
-    if cand_i.size == 0:
-        return []
-    rect_i = polygons(positions[cand_i, cand_t], headings[cand_i, cand_t], 1.5 * length, 0.9 * width)
-    rect_j = polygons(positions[cand_j, cand_t], headings[cand_j, cand_t], 1.5 * length, 0.9 * width)
-    hit = rectangles_intersect(rect_i, rect_j)
-    return sorted({(int(i), int(j)) for i, j in zip(cand_i[hit], cand_j[hit], strict=True)})
-
-
 def yielding_cavs(road: Any, cav_cav_pairs: bool = True, hv_pairs: bool = True,
                   speeds: dict[int, float] | None = None) -> set[int]:
     """Python ids of the CAVs that the HVs' yielding rule makes yield now.
@@ -121,11 +89,11 @@ def yielding_cavs(road: Any, cav_cav_pairs: bool = True, hv_pairs: bool = True,
     :param road: the env's ``IntersectionRoad``
     :param cav_cav_pairs: include CAV-CAV conflicts
     :param hv_pairs: include CAV-HV conflicts
-    :param speeds: prediction speeds overriding some vehicles' own (see :func:`conflicting_pairs`)
+    :param speeds: prediction speeds overriding some vehicles' own (``road.conflicting_pairs``)
     """
     vehicles = road.vehicles
     out: set[int] = set()
-    for i, j in conflicting_pairs(road, speeds):
+    for i, j in road.conflicting_pairs(speeds):
         a, b = vehicles[i], vehicles[j]
         if not (a.is_cav or b.is_cav):
             continue

@@ -56,7 +56,6 @@ import argparse
 import json
 import math
 import os
-import subprocess
 import sys
 from collections import defaultdict
 from typing import Any
@@ -65,6 +64,9 @@ import numpy as np
 from tqdm import tqdm
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+from env_speed import commit
 
 from sb3_magaddpg.envs import make_parallel_env
 from sb3_magaddpg.envs.conflicts import conflict_entry
@@ -301,14 +303,6 @@ def table(results: dict[str, dict[str, Any]]) -> str:
         policy, world = name.split(" / ")
         lines.append(f"| {policy} | {world} | " + " | ".join(f.format(r["summary"][k]) for k, _, f in COLUMNS) + " |")
     return "\n".join(lines)
-
-
-def commit() -> str:
-    try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                              check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
 
 
 def main(argv: list[str] | None = None) -> None:

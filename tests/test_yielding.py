@@ -190,15 +190,16 @@ def test_a_crashed_vehicle_stays_where_it_is(road: IntersectionRoad) -> None:
 
 def test_the_rule_on_pairs() -> None:
     """:func:`yielding_side` case by case: inside, committed, both committed, priority."""
-    def side(entry: float, speed: float, priority: int = 1, lead: float = 0.0) -> ConflictSide:
-        return ConflictSide(entry=entry, speed=speed, braking=6.0, response_time=0.5, priority=priority, lead=lead)
+    def side(entry: float, speed: float, priority: int = 1, room: float = math.inf) -> ConflictSide:
+        return ConflictSide(entry=entry, speed=speed, braking=6.0, response_time=0.5, priority=priority, room=room)
 
     assert yielding_side(side(0.0, 0.0), side(20.0, 9.0, priority=3)) == 1  # inside beats priority
     assert yielding_side(side(20.0, 9.0, priority=3), side(0.0, 0.0)) == 0
     assert yielding_side(side(3.0, 9.0), side(30.0, 9.0, priority=3)) == 1  # cannot stop (4.5 + 6.75 > 3)
     assert yielding_side(side(30.0, 9.0), side(25.0, 9.0, priority=3)) == 0  # both can stop: priority
     assert yielding_side(side(5.0, 9.0), side(8.0, 9.0)) == 1  # both committed: the later arrival yields
-    assert yielding_side(side(0.0, 2.0, lead=-3.0), side(0.0, 2.0, lead=3.0)) == 0  # both inside: the one behind
+    assert yielding_side(side(0.0, 2.0, room=3.0), side(0.0, 2.0)) == 0  # both inside: the one whose way is blocked
+    assert yielding_side(side(0.0, 2.0, room=6.0), side(0.0, 2.0, room=2.0)) == 1
     assert yielding_side(side(math.inf, 9.0), side(0.0, 0.0)) is None
     assert stopping_distance(9.0, 6.0, 0.5) == pytest.approx(4.5 + 6.75)
     assert side(11.0, 9.0).committed and not side(11.5, 9.0).committed

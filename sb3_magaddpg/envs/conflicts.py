@@ -13,7 +13,8 @@ distance at its braking limit (``v tau + v^2 / (2 b_max)``).
 **Who yields** (:func:`yielding_side`), whatever the lane priorities:
 
 1. a vehicle inside the area never yields to one outside it (it has to clear the area); when both are
-   inside, the one behind yields (highway-env's tie rule);
+   inside, the one with less room yields: the one that would touch the other sooner if that one stood still
+   (a vehicle with its way free drives on and clears the area);
 2. otherwise a committed vehicle has the right of way over one that can still stop;
 3. when both are committed, the one arriving later (entry distance over speed) yields;
 4. when both can still stop, the priority rule stays: the lower route priority yields, at equal priority the
@@ -76,8 +77,8 @@ class ConflictSide:
     :param braking: its braking limit [m/s^2]
     :param response_time: how long [s] it takes to start braking
     :param priority: the lane priority of its route through the box
-    :param lead: how far [m] it is ahead of the other vehicle along its own heading (the tie rule when both are
-        inside)
+    :param room: how far [m] it can drive before touching the other vehicle where that one stands now (``inf``:
+        it can drive on; the tie rule when both are inside)
     """
 
     entry: float
@@ -85,7 +86,7 @@ class ConflictSide:
     braking: float
     response_time: float
     priority: int
-    lead: float = 0.0
+    room: float = math.inf
 
     @property
     def inside(self) -> bool:
@@ -108,7 +109,7 @@ def yielding_side(a: ConflictSide, b: ConflictSide) -> int | None:
     if math.isinf(a.entry) or math.isinf(b.entry):
         return None
     if a.inside and b.inside:
-        return 0 if b.lead > a.lead else 1
+        return 0 if a.room < b.room else 1
     if a.inside != b.inside:
         return 1 if a.inside else 0
     if a.committed != b.committed:

@@ -86,6 +86,10 @@ class RoutePath:
     headings: np.ndarray  # (K,) lane headings
     distances: np.ndarray  # (K,) metres ahead along the route, increasing from 0
 
+    def start(self) -> RoutePath:
+        """The path's first sample only: the vehicle where it stands."""
+        return RoutePath(self.points[:1], self.headings[:1], self.distances[:1])
+
 
 def route_path(vehicle: Vehicle, length: float, spacing: float = 1.0) -> RoutePath:
     """The route ahead of ``vehicle`` over ``length`` metres, one sample every ``spacing`` metres."""

@@ -305,38 +305,55 @@ class IntersectionRoad(Road):
         """The stretch of route [m] the yielding rule looks at: the distance covered in the horizon, plus a length."""
         return max(max(vehicle.speed, 0.0) * self.yield_horizon, MIN_LOOK_AHEAD) + Vehicle.LENGTH
 
-    def conflict_side(self, vehicle: Vehicle, entry: float, other: Vehicle) -> ConflictSide:
+    def conflict_side(self, vehicle: Vehicle, entry: float, other: Vehicle, room: float = math.inf) -> ConflictSide:
         """``vehicle`` as the yielding rule sees it beside ``other``, ``entry`` metres from their conflict area.
 
         Braking limit: a CAV's ``max_braking``, an HV's ``ACC_MAX`` (the bound on every IDM command). Response
         time: an HV's is the rule's period (it acts at the next check), a CAV's 0 (its inspector acts at once).
+        ``room``: how far it can drive before touching ``other`` where that one stands now.
         """
         is_cav = getattr(vehicle, "is_cav", False)
         braking = float(getattr(vehicle, "max_braking", 0.0) or getattr(vehicle, "ACC_MAX", 6.0))
         response = 0.0 if is_cav else 1.0 / self.regulation_frequency
         return ConflictSide(entry=entry, speed=max(float(vehicle.speed), 0.0), braking=braking,
-                            response_time=response, priority=route_priority(vehicle),
-                            lead=float(vehicle.front_distance_to(other)))
+                            response_time=response, priority=route_priority(vehicle), room=room)
+
+    def _path(self, vehicle: Vehicle, paths: dict[int, RoutePath]) -> RoutePath:
+        path = paths.get(id(vehicle))
+        if path is None:
+            path = paths[id(vehicle)] = route_path(vehicle, self.look_ahead(vehicle))
+        return path
+
+    def pair_sides(self, a: Vehicle, b: Vehicle, paths: dict[int, RoutePath] | None = None,
+                   ) -> tuple[ConflictSide, ConflictSide] | None:
+        """The pair ``(a, b)`` as the yielding rule sees it, ``None`` when one follows the other on a shared lane.
+
+        ``paths`` caches the vehicles' route stretches for one check. When both are inside their conflict area,
+        each side's ``room`` (the distance it can drive before touching the other where it stands) is filled in.
+        """
+        if shares_lane_ahead(a, b):
+            return None
+        paths = {} if paths is None else paths
+        path_a, path_b = self._path(a, paths), self._path(b, paths)
+        entry_a, entry_b = conflict_entries(path_a, path_b)
+        room_a = room_b = math.inf
+        if entry_a <= 0.0 and entry_b <= 0.0:
+            room_a = conflict_entries(path_a, path_b.start())[0]
+            room_b = conflict_entries(path_b, path_a.start())[0]
+        return self.conflict_side(a, entry_a, b, room_a), self.conflict_side(b, entry_b, a, room_b)
 
     def yield_decision(self, a: Vehicle, b: Vehicle, paths: dict[int, RoutePath] | None = None,
                        ) -> tuple[Vehicle, Vehicle, float] | None:
         """Who yields in the pair ``(a, b)`` by the committed rule: ``(yielding, other, entry distance)`` or ``None``.
 
         ``None`` when one follows the other on a shared lane (car following is IDM's job) or their routes do not
-        meet within the looked-at stretches. ``paths`` caches the vehicles' route stretches for one check.
+        meet within the looked-at stretches.
         """
-        if shares_lane_ahead(a, b):
-            return None
-        paths = {} if paths is None else paths
-        for vehicle in (a, b):
-            if id(vehicle) not in paths:
-                paths[id(vehicle)] = route_path(vehicle, self.look_ahead(vehicle))
-        path_a, path_b = paths[id(a)], paths[id(b)]
-        entry_a, entry_b = conflict_entries(path_a, path_b)
-        side = yielding_side(self.conflict_side(a, entry_a, b), self.conflict_side(b, entry_b, a))
+        sides = self.pair_sides(a, b, paths)
+        side = None if sides is None else yielding_side(*sides)
         if side is None:
             return None
-        return (a, b, entry_a) if side == 0 else (b, a, entry_b)
+        return (a, b, sides[0].entry) if side == 0 else (b, a, sides[1].entry)
 
     def yield_decisions(self, pairs: list[tuple[int, int]] | None = None, paths: dict[int, RoutePath] | None = None,
                         ) -> list[tuple[Vehicle, Vehicle, float]]:
@@ -354,17 +371,13 @@ class IntersectionRoad(Road):
         return decisions
 
     def _still_blocked(self, vehicle: Vehicle, other: Any, paths: dict[int, RoutePath]) -> float | None:
-        """The entry distance if ``vehicle`` must keep yielding to ``other`` (still committed), else None."""
-        if not any(v is other for v in self.vehicles) or shares_lane_ahead(vehicle, other):
+        """The entry distance if ``vehicle`` must keep yielding to ``other``, which is still committed; else None."""
+        if not any(v is other for v in self.vehicles):
             return None
-        for v in (vehicle, other):
-            if id(v) not in paths:
-                paths[id(v)] = route_path(v, self.look_ahead(v))
-        entry, other_entry = conflict_entries(paths[id(vehicle)], paths[id(other)])
-        other_side = self.conflict_side(other, other_entry, vehicle)
-        if math.isinf(entry) or entry <= 0.0 or math.isinf(other_side.entry) or not other_side.committed:
+        sides = self.pair_sides(vehicle, other, paths)
+        if sides is None or not sides[1].committed or yielding_side(*sides) != 0:
             return None
-        return entry
+        return sides[0].entry
 
     def enforce_road_rules(self) -> None:
         """Release the HVs that yielded at the last check, then make the HVs in conflicts yield (see the module doc)."""

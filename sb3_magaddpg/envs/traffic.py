@@ -99,9 +99,10 @@ class IntersectionRoad(Road):
         offset ``+length`` and the route's previous lane at offset ``-(its length)``.
         """
         cached = vehicle.__dict__.get("_neighbour_chain")
-        if (cached is not None and cached[0] == lane_index and cached[1] is self
-                and cached[2] is vehicle.route and cached[3] == self.connected_lanes):
-            return cached[4]
+        route = vehicle.route
+        if (cached is not None and cached[0] == lane_index and cached[1] is self and cached[2] is route
+                and cached[3] == len(route or ()) and cached[4] == self.connected_lanes):
+            return cached[5]
         following, preceding = connected_on_route(vehicle, lane_index) if self.connected_lanes else (None, None)
         key = (lane_index, following, preceding)
         chain = self._chains.get(key)
@@ -114,7 +115,8 @@ class IntersectionRoad(Road):
                 before = self.network.get_lane(preceding)
                 chain.append((before, -before.length))
             self._chains[key] = chain
-        vehicle.__dict__["_neighbour_chain"] = (lane_index, self, vehicle.route, self.connected_lanes, chain)
+        # highway-env pops the driven lanes off a route: its length is part of the key
+        vehicle.__dict__["_neighbour_chain"] = (lane_index, self, route, len(route or ()), self.connected_lanes, chain)
         return chain
 
     def _projection(self, lane: AbstractLane) -> tuple[list[float], list[int], set[int]]:

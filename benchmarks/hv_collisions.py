@@ -33,7 +33,8 @@ crashed at the same frame within 6 m (centres), else with the nearest vehicle al
   (``L = road.look_ahead``) is recorded, with whether the other one was then committed
   (``road.conflict_side(other, entry_other, a).committed``: inside, or unable to stop before the area at
   its braking limit after its response time). At the crash the vehicle that entered while the other was
-  committed is at fault (both: the one that entered last); if neither did, the one that entered last
+  committed is at fault (both did: the one that entered first, since it entered while the other could no
+  longer stop, and the other then had no way out); if neither did, the one that entered last
   (if only one of them entered: that one); "unknown" if neither entry was recorded or both entered at the
   same frame without either condition deciding.
 
@@ -236,6 +237,8 @@ class FrameMonitor:
                     cands = [(vid, e) for vid, e in ((a.vehicle_id, ea), (b.vehicle_id, eb)) if e[1]]
                     if len(cands) == 1:
                         fault = cands[0][0]
+                    elif ea[0] != eb[0] and len(cands) == 2:  # the first entered while the other could not stop
+                        fault = a.vehicle_id if ea[0] < eb[0] else b.vehicle_id
                     elif ea[0] != eb[0]:
                         fault = a.vehicle_id if ea[0] > eb[0] else b.vehicle_id
             by_id = {a.vehicle_id: a, b.vehicle_id: b}

@@ -30,6 +30,8 @@ def _check(lanes: int) -> int:
             env.step({a: rng.uniform(-1, 1, size=1).astype(np.float32) for a in env.agents})
             for vehicle in road.vehicles:
                 if vehicle.lane_index:
-                    assert road.neighbour_vehicles(vehicle) == reference_neighbours(road, vehicle)
+                    reference = reference_neighbours(road, vehicle)
+                    assert road.neighbour_vehicles(vehicle) == reference
+                    assert road.front_vehicle(vehicle)[0] is reference[0]  # the front-only search
                     checked += 1
     return checked

@@ -161,11 +161,13 @@ class IntersectionRoad(Road):
         for vehicle in self.vehicles:
             vehicle.act()
 
-    def _neighbours(self, vehicle: Vehicle, lane_index: LaneIndex) -> tuple[int, int]:
+    def _neighbours(self, vehicle: Vehicle, lane_index: LaneIndex, rear: bool = True) -> tuple[int, int]:
         """Rows (into ``vehicles``) of the vehicle's front and rear neighbours on the lane's chain (-1: none).
 
         A vehicle counts on the first lane of the chain it is on, its coordinate offset into the lane's frame
         (highway-env's loop over the chain with ``break``); each lane's sorted projection is searched by bisection.
+        With ``rear=False`` only the front is searched, and a lane of the chain on which no vehicle can be ahead
+        (every coordinate it accepts is behind the vehicle) is not projected.
         """
         self._ensure_positions()
         chain = self._chain(lane_index, vehicle)
@@ -179,7 +181,10 @@ class IntersectionRoad(Road):
             s = local_xy(own, float(vehicle.position[0]), float(vehicle.position[1]))[0]
         front_value, front, rear_value, rear = math.inf, -1, -math.inf, -1
         earlier: list[set[int]] = []
-        for lane, offset in chain:
+        last = len(chain) - 1
+        for index, (lane, offset) in enumerate(chain):
+            if not rear and index == last and s - offset >= lane.length + lane.VEHICLE_LENGTH:
+                continue  # the last lane (no later lane needs its members) cannot hold a vehicle ahead
             values, rows, members = self._projection(lane)
             first = bisect_left(values, s - offset)
             for position in range(first, len(rows)):
@@ -188,7 +193,7 @@ class IntersectionRoad(Road):
                     if values[position] + offset < front_value:
                         front_value, front = values[position] + offset, row
                     break
-            for position in range(first - 1, -1, -1):
+            for position in range(first - 1 if rear else -1, -1, -1):
                 row = rows[position]
                 if row != k and not any(row in seen for seen in earlier):
                     if values[position] + offset > rear_value:
@@ -212,14 +217,21 @@ class IntersectionRoad(Road):
         front, rear = self._neighbours(vehicle, lane_index)
         return (self.vehicles[front] if front >= 0 else None, self.vehicles[rear] if rear >= 0 else None)
 
-    def front_vehicle(self, vehicle: Vehicle) -> tuple[Vehicle | None, float]:
-        """The leader on the vehicle's own lane (connected lanes included) and the gap to it, ``inf`` if none.
+    def front_vehicle(self, vehicle: Vehicle, lane_index: LaneIndex = None) -> tuple[Vehicle | None, float]:
+        """The leader on ``lane_index`` (own lane by default, connected lanes included) and the gap, ``inf`` if none.
 
-        The HVs' IDM inputs: ``neighbour_vehicles(vehicle)[0]`` and ``vehicle.lane_distance_to(leader)``, the gap
-        centre to centre along the vehicle's lane (extended past its end for a leader on the next segment).
+        The HVs' IDM inputs: ``neighbour_vehicles(vehicle, lane_index)[0]`` (searched for the front only) and
+        ``vehicle.lane_distance_to(leader)``, the gap centre to centre along the vehicle's own lane (extended past
+        its end for a leader on the next segment), as highway-env's IDM measures it.
         """
-        front, _ = self.neighbour_vehicles(vehicle)
-        return front, (math.inf if front is None else vehicle.lane_distance_to(front))
+        lane_index = lane_index or vehicle.lane_index
+        if not lane_index:
+            return None, math.inf
+        row, _ = self._neighbours(vehicle, lane_index, rear=False)
+        if row < 0:
+            return None, math.inf
+        front = self.vehicles[row]
+        return front, vehicle.lane_distance_to(front)
 
     def step(self, dt: float) -> None:
         self.steps += 1

@@ -12,7 +12,7 @@ import math
 import numpy as np
 from highway_env.road.lane import AbstractLane, CircularLane, StraightLane
 
-_STRAIGHT, _CIRCULAR, _OTHER = 0, 1, 2
+STRAIGHT, CIRCULAR, OTHER = 0, 1, 2  # the kinds of lane_frame
 
 
 def lane_frame(lane: AbstractLane) -> tuple:
@@ -20,13 +20,13 @@ def lane_frame(lane: AbstractLane) -> tuple:
     frame = lane.__dict__.get("_scalar_frame")
     if frame is None:
         if isinstance(lane, StraightLane):
-            frame = (_STRAIGHT, float(lane.start[0]), float(lane.start[1]), float(lane.direction[0]),
+            frame = (STRAIGHT, float(lane.start[0]), float(lane.start[1]), float(lane.direction[0]),
                      float(lane.direction[1]), float(lane.heading), float(lane.length))
         elif isinstance(lane, CircularLane):
-            frame = (_CIRCULAR, float(lane.center[0]), float(lane.center[1]), float(lane.radius),
+            frame = (CIRCULAR, float(lane.center[0]), float(lane.center[1]), float(lane.radius),
                      float(lane.direction), float(lane.start_phase), float(lane.length))
         else:
-            frame = (_OTHER,)
+            frame = (OTHER,)
         lane._scalar_frame = frame
     return frame
 
@@ -57,10 +57,10 @@ def wrap_to_pi(angle: float) -> float:
 def local_xy(lane: AbstractLane, x: float, y: float) -> tuple[float, float]:
     """``lane.local_coordinates((x, y))`` as two floats."""
     f = getattr(lane, "_scalar_frame", None) or lane_frame(lane)
-    if f[0] == _STRAIGHT:
+    if f[0] == STRAIGHT:
         dx, dy = x - f[1], y - f[2]
         return dx * f[3] + dy * f[4], dx * -f[4] + dy * f[3]
-    if f[0] == _CIRCULAR:
+    if f[0] == CIRCULAR:
         dx, dy = x - f[1], y - f[2]
         phi = math.atan2(dy, dx)
         phi = f[5] + wrap_to_pi(phi - f[5])
@@ -73,9 +73,9 @@ def local_xy(lane: AbstractLane, x: float, y: float) -> tuple[float, float]:
 def heading_at(lane: AbstractLane, s: float) -> float:
     """``lane.heading_at(s)`` as a float."""
     f = getattr(lane, "_scalar_frame", None) or lane_frame(lane)
-    if f[0] == _STRAIGHT:
+    if f[0] == STRAIGHT:
         return f[5]
-    if f[0] == _CIRCULAR:
+    if f[0] == CIRCULAR:
         return f[4] * s / f[3] + f[5] + math.pi / 2 * f[4]
     return float(lane.heading_at(s))
 
@@ -86,11 +86,11 @@ def lane_fit(lane: AbstractLane, x: float, y: float, heading: float) -> tuple[fl
     s is ``local_xy(lane, x, y)[0]`` (the same floats): the current lane's choice yields it for free.
     """
     f = getattr(lane, "_scalar_frame", None) or lane_frame(lane)
-    if f[0] == _STRAIGHT:
+    if f[0] == STRAIGHT:
         dx, dy = x - f[1], y - f[2]
         s, r = dx * f[3] + dy * f[4], dx * -f[4] + dy * f[3]
         lane_heading = f[5]
-    elif f[0] == _CIRCULAR:
+    elif f[0] == CIRCULAR:
         dx, dy = x - f[1], y - f[2]
         phi = f[5] + wrap_to_pi(math.atan2(dy, dx) - f[5])
         s, r = f[4] * (phi - f[5]) * f[3], f[4] * (f[3] - math.sqrt(dx * dx + dy * dy))
@@ -105,18 +105,6 @@ def lane_fit(lane: AbstractLane, x: float, y: float, heading: float) -> tuple[fl
 def distance_with_heading(lane: AbstractLane, x: float, y: float, heading: float) -> float:
     """``lane.distance_with_heading((x, y), heading)`` (heading weight 1) as a float."""
     return lane_fit(lane, x, y, heading)[0]
-
-
-def point_at(lane: AbstractLane, s: float) -> tuple[float, float, float]:
-    """``lane.position(s, 0)`` and ``lane.heading_at(s)`` as three floats."""
-    f = getattr(lane, "_scalar_frame", None) or lane_frame(lane)
-    if f[0] == _STRAIGHT:
-        return f[1] + s * f[3], f[2] + s * f[4], f[5]
-    if f[0] == _CIRCULAR:
-        phi = f[4] * s / f[3] + f[5]
-        return f[1] + f[3] * math.cos(phi), f[2] + f[3] * math.sin(phi), phi + math.pi / 2 * f[4]
-    x, y = lane.position(s, 0.0)
-    return float(x), float(y), float(lane.heading_at(s))
 
 
 def rectangle_corners(x: float, y: float, heading: float, length: float, width: float) -> list[tuple[float, float]]:

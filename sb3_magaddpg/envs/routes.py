@@ -14,7 +14,7 @@ import numpy as np
 from highway_env.road.road import LaneIndex
 from highway_env.vehicle.kinematics import Vehicle
 
-from sb3_magaddpg.envs.geometry import local_xy, point_at
+from sb3_magaddpg.envs.geometry import CIRCULAR, STRAIGHT, lane_frame, local_xy
 
 
 def route_ahead(vehicle: Vehicle) -> list[LaneIndex]:
@@ -57,25 +57,70 @@ def connected_on_route(vehicle: Vehicle, lane_index: LaneIndex) -> tuple[LaneInd
     return following, preceding
 
 
-def positions_along_route(vehicle: Vehicle, distances: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """World positions (K, 2) and headings (K,) at ``distances`` (K,) metres ahead along the route.
+def _route_frames(vehicle: Vehicle) -> tuple:
+    """The first lane of the route ahead and the ``lane_frame`` of every lane on it, cached on the vehicle.
 
-    Past the end of the route the last lane is extended, as highway-env's
-    ``position_heading_along_route`` does.
+    The cache key is the current lane and the route (its identity and length: highway-env pops driven lanes).
     """
+    route = getattr(vehicle, "route", None)
+    key = (vehicle.lane_index, id(route), len(route or ()))
+    cached = vehicle.__dict__.get("_route_frames")
+    if cached is not None and cached[0] == key:
+        return cached[1]
     network = vehicle.road.network
     lanes = [network.get_lane(index) for index in route_ahead(vehicle)]
-    s0 = local_xy(lanes[0], float(vehicle.position[0]), float(vehicle.position[1]))[0]
-    last = len(lanes) - 1
-    points = []
-    for distance in np.asarray(distances, dtype=float).tolist():
-        s, k = s0 + distance, 0
-        while k < last and s > lanes[k].length:  # the route's next lane, as position_heading_along_route
-            s -= lanes[k].length
-            k += 1
-        points.append(point_at(lanes[k], s))
-    array = np.array(points, dtype=float).reshape(-1, 3)
-    return array[:, :2], array[:, 2]
+    frames = [lane_frame(lane) for lane in lanes]
+    if any(frame[0] not in (STRAIGHT, CIRCULAR) for frame in frames):
+        raise ValueError(f"route points need straight or circular lanes, got {[type(x).__name__ for x in lanes]}")
+    value = (lanes[0], frames)
+    vehicle.__dict__["_route_frames"] = (key, value)
+    return value
+
+
+def route_points(vehicles: list[Vehicle], distances: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """World positions (N, K, 2) and headings (N, K) at ``distances`` (N, K) metres ahead along each route.
+
+    Each vehicle's route ahead (:func:`route_ahead`) is walked from its coordinate on its current lane: a
+    distance falls on the first lane whose end it does not pass, and past the route's end the last lane is
+    extended, as highway-env's ``position_heading_along_route`` does. The lanes are straight or circular (the
+    junction's); their points are highway-env's ``lane.position(s, 0)`` and ``lane.heading_at(s)``.
+    """
+    distances = np.asarray(distances, dtype=float).reshape(len(vehicles), -1)
+    n = len(vehicles)
+    routes, starts = [], []
+    for vehicle in vehicles:
+        first, frames = _route_frames(vehicle)
+        routes.append(frames)
+        if first is vehicle.lane and hasattr(vehicle, "lane_coordinate"):
+            starts.append(vehicle.lane_coordinate())  # kept from its last lane choice: the same float
+        else:
+            starts.append(local_xy(first, float(vehicle.position[0]), float(vehicle.position[1]))[0])
+    depth = max((len(frames) for frames in routes), default=1)
+    table = np.zeros((n, depth, 7))
+    table[:, :, 6] = np.inf  # padding lanes are never reached
+    for k, frames in enumerate(routes):
+        table[k, : len(frames)] = frames
+        table[k, len(frames) - 1, 6] = np.inf  # the last lane is extended past its end
+    s = np.asarray(starts, dtype=float)[:, None] + distances  # (N, K) along the route
+    ends = np.cumsum(table[:, :, 6], axis=1)  # (N, depth)
+    lane = (s[:, :, None] > ends[:, None, :]).sum(axis=2)  # the first lane whose end s does not pass
+    before = np.concatenate([np.zeros((n, 1)), ends[:, :-1]], axis=1)
+    rows = np.arange(n)[:, None]
+    local = s - before[rows, lane]
+    f = table[rows, lane]  # (N, K, 7): kind, then the lane_frame floats
+    circular = f[..., 0] == CIRCULAR
+    phi = f[..., 4] * local / np.where(circular, f[..., 3], 1.0) + f[..., 5]
+    positions = np.empty((n, distances.shape[1], 2))
+    positions[..., 0] = np.where(circular, f[..., 1] + f[..., 3] * np.cos(phi), f[..., 1] + local * f[..., 3])
+    positions[..., 1] = np.where(circular, f[..., 2] + f[..., 3] * np.sin(phi), f[..., 2] + local * f[..., 4])
+    headings = np.where(circular, phi + np.pi / 2 * f[..., 4], f[..., 5])
+    return positions, headings
+
+
+def positions_along_route(vehicle: Vehicle, distances: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """World positions (K, 2) and headings (K,) at ``distances`` (K,) metres ahead on the route (``route_points``)."""
+    positions, headings = route_points([vehicle], np.asarray(distances, dtype=float)[None, :])
+    return positions[0], headings[0]
 
 
 @dataclass(frozen=True)
@@ -93,9 +138,20 @@ class RoutePath:
 
 def route_path(vehicle: Vehicle, length: float, spacing: float = 1.0) -> RoutePath:
     """The route ahead of ``vehicle`` over ``length`` metres, one sample every ``spacing`` metres."""
-    distances = np.arange(0.0, length + spacing / 2, spacing)
-    points, headings = positions_along_route(vehicle, distances)
-    return RoutePath(points, headings, distances)
+    return route_paths([vehicle], [length], spacing)[0]
+
+
+def route_paths(vehicles: list[Vehicle], lengths: list[float], spacing: float = 1.0) -> list[RoutePath]:
+    """:func:`route_path` of several vehicles at once (one :func:`route_points` call)."""
+    if not vehicles:
+        return []
+    distances = np.arange(0.0, max(lengths) + spacing / 2, spacing)
+    points, headings = route_points(vehicles, np.broadcast_to(distances, (len(vehicles), distances.size)))
+    out = []
+    for k, length in enumerate(lengths):
+        count = int(length / spacing + 0.5) + 1  # the samples of np.arange(0, length + spacing / 2, spacing)
+        out.append(RoutePath(points[k, :count], headings[k, :count], distances[:count]))
+    return out
 
 
 def route_priority(vehicle: Vehicle) -> int:

@@ -32,18 +32,31 @@ from highway_env.vehicle.kinematics import Vehicle
 
 from sb3_magaddpg.envs.conflicts import FOOTPRINT_MARGIN, ConflictSide, conflict_entries, yielding_side
 from sb3_magaddpg.envs.geometry import local_xy, on_lane_bounds, rotated_rectangles_overlap
-from sb3_magaddpg.envs.routes import (  # noqa: F401  (re-exported: the road's route geometry)
+from sb3_magaddpg.envs.routes import (  # noqa: F401  (positions_along_route, route_ahead: re-exported)
     RoutePath,
     connected_on_route,
     positions_along_route,
     route_ahead,
     route_path,
+    route_paths,
+    route_points,
     route_priority,
     shares_lane_ahead,
 )
 
 YIELD_RULES = ("committed", "lane_priority")
 MIN_LOOK_AHEAD = 15.0  # [m] the shortest route stretch the yielding rule looks at, even at a standstill
+
+
+_PAIRS: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """``np.triu_indices(n, k=1)``, kept per ``n``."""
+    pairs = _PAIRS.get(n)
+    if pairs is None:
+        pairs = _PAIRS[n] = np.triu_indices(n, k=1)
+    return pairs
 
 
 class IntersectionRoad(Road):
@@ -264,13 +277,9 @@ class IntersectionRoad(Road):
         :param times: prediction times [s]
         :param speeds: Python id of a vehicle -> the speed its prediction uses (default: its own speed)
         """
-        n, k = len(self.vehicles), len(times)
         speeds = speeds or {}
-        positions, headings = np.empty((n, k, 2)), np.empty((n, k))
-        for i, vehicle in enumerate(self.vehicles):
-            speed = max(speeds.get(id(vehicle), vehicle.speed), 0.0)
-            positions[i], headings[i] = positions_along_route(vehicle, speed * times)
-        return positions, headings
+        rates = np.array([max(speeds.get(id(v), v.speed), 0.0) for v in self.vehicles], dtype=float)
+        return route_points(self.vehicles, rates[:, None] * np.asarray(times, dtype=float)[None, :])
 
     def conflicting_pairs(self, speeds: dict[int, float] | None = None) -> list[tuple[int, int]]:
         """Pairs (i < j) of vehicles whose constant-speed predictions overlap within the yield horizon.
@@ -296,7 +305,7 @@ class IntersectionRoad(Road):
         if times.size == 0:
             return []
         positions, headings = self.predict_constant_speed(times, speeds)
-        first, second = np.triu_indices(n, k=1)
+        first, second = _pairs(n)
         delta = positions[first] - positions[second]  # (P, K, 2) for the pairs i < j
         pair, step = np.nonzero(delta[..., 0] ** 2 + delta[..., 1] ** 2 <= reach ** 2)
         if pair.size == 0:
@@ -338,6 +347,12 @@ class IntersectionRoad(Road):
             path = paths[id(vehicle)] = route_path(vehicle, self.look_ahead(vehicle))
         return path
 
+    def _fill_paths(self, vehicles: list[Vehicle], paths: dict[int, RoutePath]) -> None:
+        """The route stretches of ``vehicles`` missing from ``paths``, sampled in one pass."""
+        missing = list({id(v): v for v in vehicles if id(v) not in paths}.values())
+        for vehicle, path in zip(missing, route_paths(missing, [self.look_ahead(v) for v in missing]), strict=True):
+            paths[id(vehicle)] = path
+
     def pair_sides(self, a: Vehicle, b: Vehicle, paths: dict[int, RoutePath] | None = None,
                    ) -> tuple[ConflictSide, ConflictSide] | None:
         """The pair ``(a, b)`` as the yielding rule sees it, ``None`` when one follows the other on a shared lane.
@@ -377,8 +392,10 @@ class IntersectionRoad(Road):
         """
         vehicles = self.vehicles
         paths = {} if paths is None else paths
+        pairs = self.conflicting_pairs() if pairs is None else pairs
+        self._fill_paths([vehicles[k] for pair in pairs for k in pair], paths)
         decisions = []
-        for i, j in self.conflicting_pairs() if pairs is None else pairs:
+        for i, j in pairs:
             decision = self.yield_decision(vehicles[i], vehicles[j], paths)
             if decision is not None:
                 decisions.append(decision)

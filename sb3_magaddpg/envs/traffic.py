@@ -194,10 +194,13 @@ class IntersectionRoad(Road):
             s = local_xy(own, float(vehicle.position[0]), float(vehicle.position[1]))[0]
         front_value, front, rear_value, rear = math.inf, -1, -math.inf, -1
         earlier: list[set[int]] = []
-        last = len(chain) - 1
         for index, (lane, offset) in enumerate(chain):
-            if not rear and index == last and s - offset >= lane.length + lane.VEHICLE_LENGTH:
-                continue  # the last lane (no later lane needs its members) cannot hold a vehicle ahead
+            if not rear and index > 0 and (s - offset >= lane.length + lane.VEHICLE_LENGTH
+                                           or front_value < offset - lane.VEHICLE_LENGTH):
+                # no vehicle on this connected lane can be ahead, or nearer than the front found so far (a lane
+                # accepts coordinates from -VEHICLE_LENGTH on): the next and the previous lane of a route lie at
+                # the two ends of the lane, so no vehicle is on both and the exclusion of later lanes holds
+                continue
             values, rows, members = self._projection(lane)
             first = bisect_left(values, s - offset)
             for position in range(first, len(rows)):
@@ -402,9 +405,7 @@ class IntersectionRoad(Road):
         return decisions
 
     def _still_blocked(self, vehicle: Vehicle, other: Any, paths: dict[int, RoutePath]) -> float | None:
-        """The entry distance if ``vehicle`` must keep yielding to ``other``, which is still committed; else None."""
-        if not any(v is other for v in self.vehicles):
-            return None
+        """The entry distance if ``vehicle`` must keep yielding to ``other`` (on the road, committed), else None."""
         sides = self.pair_sides(vehicle, other, paths)
         if sides is None or not sides[1].committed or yielding_side(*sides) != 0:
             return None
@@ -424,13 +425,18 @@ class IntersectionRoad(Road):
                     yielding.yield_target_speed()
             return
         paths: dict[int, RoutePath] = {}  # each vehicle's route stretch, once per check
-        for yielding, other, entry in self.yield_decisions(paths=paths):
+        vehicles = self.vehicles
+        pairs = [(i, j) for i, j in self.conflicting_pairs()  # only pairs where an HV may have to yield
+                 if any(getattr(vehicles[k], "YIELDS", False) and not vehicles[k].crashed for k in (i, j))]
+        for yielding, other, entry in self.yield_decisions(pairs, paths=paths):
             if getattr(yielding, "YIELDS", False) and not yielding.crashed:
                 yielding.yield_before(entry, other)
-        for vehicle in self.vehicles:  # keep waiting for a committed vehicle until it has cleared the area
-            other = yielded.get(id(vehicle))
-            if other is None or getattr(vehicle, "yield_to", None) is other or vehicle.crashed:
-                continue
+        present = {id(v) for v in vehicles}
+        kept = [(vehicle, yielded[id(vehicle)]) for vehicle in vehicles  # last check's yields to vehicles still here
+                if id(yielded.get(id(vehicle))) in present and not vehicle.crashed
+                and getattr(vehicle, "yield_to", None) is not yielded[id(vehicle)]]
+        self._fill_paths([v for pair in kept for v in pair], paths)
+        for vehicle, other in kept:  # keep waiting for a committed vehicle until it has cleared the area
             entry = self._still_blocked(vehicle, other, paths)
             if entry is not None:
                 vehicle.yield_before(entry, other)

@@ -29,7 +29,7 @@ crashed at the same frame within 6 m (centres), else with the nearest vehicle al
   their headings are within 30 degrees; the follower (the one behind the other along its own heading,
   ``front_distance_to``) is at fault;
 - **crossing** otherwise: for every pair of vehicles within 40 m of each other (at least one not crashed)
-  the first frame each one's ``conflict_entry(route_path(a, L_a), route_path(b, L_b))`` is 0
+  the first frame each one's ``conflict_entries(route_path(a, L_a), route_path(b, L_b))`` is 0
   (``L = road.look_ahead``) is recorded, with whether the other one was then committed
   (``road.conflict_side(other, entry_other, a).committed``: inside, or unable to stop before the area at
   its braking limit after its response time). At the crash the vehicle that entered while the other was
@@ -70,7 +70,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from env_speed import commit
 
 from sb3_magaddpg.envs import make_parallel_env
-from sb3_magaddpg.envs.conflicts import conflict_entry
+from sb3_magaddpg.envs.conflicts import conflict_entries
 from sb3_magaddpg.envs.routes import route_path, shares_lane_ahead
 from sb3_magaddpg.evaluation.references import fcfs_policy, idm_policy
 
@@ -190,7 +190,7 @@ class FrameMonitor:
                 known = self.entries.get(self._key(a, b), {})
                 if a.vehicle_id in known and b.vehicle_id in known:
                     continue
-                entry_a, entry_b = conflict_entry(path(a), path(b)), conflict_entry(path(b), path(a))
+                entry_a, entry_b = conflict_entries(path(a), path(b))
                 for v, other, entry, entry_other in ((a, b, entry_a, entry_b), (b, a, entry_b, entry_a)):
                     if entry <= 0.0 and v.vehicle_id not in known:
                         committed = (not math.isinf(entry_other)

@@ -57,11 +57,6 @@ def conflict_entries(a: RoutePath, b: RoutePath, margin: float = FOOTPRINT_MARGI
     return float(a.distances[close_a[hit].min()]), float(b.distances[close_b[hit].min()])
 
 
-def conflict_entry(a: RoutePath, b: RoutePath, margin: float = FOOTPRINT_MARGIN) -> float:
-    """Distance [m] along ``a`` to its conflict area with ``b`` (0: inside now, ``inf``: the paths do not meet)."""
-    return conflict_entries(a, b, margin)[0]
-
-
 def stopping_distance(speed: float, braking: float, response_time: float = 0.0) -> float:
     """Distance [m] covered before standstill: ``v tau`` during the response time, then ``v^2 / (2 b)``."""
     speed = max(speed, 0.0)

@@ -28,7 +28,8 @@ from sb3_magaddpg.envs.road import (
     make_intersection_network,
     route_lanes,
 )
-from sb3_magaddpg.envs.traffic import IntersectionRoad, positions_along_route
+from sb3_magaddpg.envs.routes import positions_along_route
+from sb3_magaddpg.envs.traffic import IntersectionRoad
 from sb3_magaddpg.envs.vehicles import CAVehicle, HumanVehicle
 
 N_CAVS = 4

@@ -32,11 +32,9 @@ from highway_env.vehicle.kinematics import Vehicle
 
 from sb3_magaddpg.envs.conflicts import FOOTPRINT_MARGIN, ConflictSide, conflict_entries, yielding_side
 from sb3_magaddpg.envs.geometry import local_xy, on_lane_bounds, rotated_rectangles_overlap
-from sb3_magaddpg.envs.routes import (  # noqa: F401  (positions_along_route, route_ahead: re-exported)
+from sb3_magaddpg.envs.routes import (
     RoutePath,
     connected_on_route,
-    positions_along_route,
-    route_ahead,
     route_path,
     route_paths,
     route_points,

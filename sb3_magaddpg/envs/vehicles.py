@@ -296,10 +296,7 @@ class HumanVehicle(RouteTrackingMixin, IDMVehicle):
 
     def _lane_acceleration(self, lane_index: LaneIndex) -> float:
         """IDM behind the leader on ``lane_index`` (connected lanes included), highway-env's gap on the own lane."""
-        front_vehicle = getattr(self.road, "front_vehicle", None)
-        if front_vehicle is None:  # a plain highway-env road
-            return self.acceleration(self, self.road.neighbour_vehicles(self, lane_index)[0])
-        front, gap = front_vehicle(self, lane_index)
+        front, gap = self.road.front_vehicle(self, lane_index)
         rate = 0.0 if front is None else self.approach_rate(self, front)
         return self.idm_acceleration(self.speed, self.target_speed_of(self), gap, rate)
 

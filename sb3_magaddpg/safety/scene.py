@@ -23,7 +23,7 @@ import numpy as np
 from highway_env.road.lane import AbstractLane, CircularLane, StraightLane
 
 from sb3_magaddpg.envs.geometry import local_xy
-from sb3_magaddpg.envs.traffic import positions_along_route, route_ahead
+from sb3_magaddpg.envs.routes import positions_along_route, route_ahead
 from sb3_magaddpg.safety.routes import RouteTables
 
 _STRAIGHT, _CIRCULAR = 0.0, 1.0

@@ -27,13 +27,14 @@ import time
 
 import numpy as np
 
-import sb3_magaddpg.envs as current_envs
+import sb3_magaddpg.make_env as current_envs
 
 FIELDS = ("actions", "corrected", "rank", "ci_before", "ci_after")
 
 
 def import_commit(commit: str, into: pathlib.Path) -> object:
-    """The ``envs`` module of the package at ``commit``, imported as ``sb3_magaddpg_<commit>.envs``."""
+    """The module holding ``make_parallel_env`` in the package at ``commit`` (``make_env``; ``envs`` before),
+    imported as ``sb3_magaddpg_<commit>.<module>``."""
     root = pathlib.Path(__file__).resolve().parents[1]
     sha = subprocess.run(["git", "rev-parse", "--short", commit], cwd=root, check=True, capture_output=True,
                          text=True).stdout.strip()
@@ -44,7 +45,8 @@ def import_commit(commit: str, into: pathlib.Path) -> object:
     for path in (into / name).rglob("*.py"):
         path.write_text(path.read_text(encoding="utf-8").replace("sb3_magaddpg", name), encoding="utf-8")
     sys.path.insert(0, str(into))
-    return importlib.import_module(f"{name}.envs")
+    module = "make_env" if (into / name / "make_env.py").exists() else "envs"
+    return importlib.import_module(f"{name}.{module}")
 
 
 def timed_inner_step(wrapper: object, timings: dict[str, float], key: str) -> None:

@@ -32,7 +32,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 from stock_intersection import make_stock_env
 
-from sb3_magaddpg.envs import make_parallel_env
+from sb3_magaddpg.make_env import make_parallel_env
 
 # Stock density tuned so that its mean vehicle count is at least ours (both printed).
 STOCK_DENSITY = {"initial_vehicle_count": 10, "spawn_probability": 0.6}

@@ -16,8 +16,8 @@ import time
 import numpy as np
 import torch as th
 
-from sb3_magaddpg.envs import make_vec_env
 from sb3_magaddpg.maddpg import MADDPG, AttentionMADDPG
+from sb3_magaddpg.make_env import make_vec_env
 
 VARIANTS = {
     "MADDPG": (MADDPG, {}),

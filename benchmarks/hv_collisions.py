@@ -69,10 +69,10 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 from env_speed import commit
 
-from sb3_magaddpg.envs import make_parallel_env
 from sb3_magaddpg.envs.conflicts import conflict_entries
 from sb3_magaddpg.envs.routes import route_path, shares_lane_ahead
 from sb3_magaddpg.evaluation.references import fcfs_policy, idm_policy
+from sb3_magaddpg.make_env import make_parallel_env
 
 SEED = 20_000_000
 WORLDS: dict[str, dict[str, Any]] = {

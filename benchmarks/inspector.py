@@ -29,7 +29,7 @@ import time
 
 import numpy as np
 
-from sb3_magaddpg.envs import make_parallel_env, make_vec_env
+from sb3_magaddpg.make_env import make_parallel_env, make_vec_env
 from sb3_magaddpg.safety.wrapper import SafetyWrapper, safety_wrappers
 
 SCENARIO_IDS = {"heterogeneous": "sb3_magaddpg/Intersection-Heterogeneous-v1",

@@ -22,7 +22,7 @@ from collections import Counter
 
 import numpy as np
 
-from sb3_magaddpg.envs import make_parallel_env
+from sb3_magaddpg.make_env import make_parallel_env
 
 ONE_OFF = ("_build_conflict", "_build_zone", "route_id")  # lazy table builds: warm-up, not per-step work
 

@@ -15,9 +15,10 @@ import argparse
 import numpy as np
 import torch as th
 
-from sb3_magaddpg.envs import SCENARIOS, make_vec_env
+from sb3_magaddpg.envs import SCENARIOS
 from sb3_magaddpg.evaluation.cli import load_model
 from sb3_magaddpg.evaluation.rollout import EVALUATION_SEED
+from sb3_magaddpg.make_env import make_vec_env
 
 
 def pre_activations(model, env_id: str, episodes: int, seed: int) -> np.ndarray:

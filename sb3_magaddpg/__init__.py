@@ -5,9 +5,10 @@ Importing the package registers the gymnasium ids ``sb3_magaddpg/Intersection-*-
 
 from sb3_magaddpg.envs import register_envs
 from sb3_magaddpg.maddpg import MADDPG, MAGADDPG, AttentionMADDPG
+from sb3_magaddpg.make_env import make_parallel_env, make_vec_env
 
 __version__ = "0.1.0"
 
 register_envs()
 
-__all__ = ["MADDPG", "MAGADDPG", "AttentionMADDPG", "__version__"]
+__all__ = ["MADDPG", "MAGADDPG", "AttentionMADDPG", "__version__", "make_parallel_env", "make_vec_env"]

@@ -13,7 +13,8 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from sb3_magaddpg.envs import SCENARIOS, make_parallel_env, scenario_config
+from sb3_magaddpg.envs import SCENARIOS, scenario_config
+from sb3_magaddpg.make_env import make_parallel_env
 
 STABLE_CONFIG = Path(__file__).resolve().parent.parent / "zoo_configs" / "stable.py"
 

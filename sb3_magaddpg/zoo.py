@@ -5,7 +5,7 @@
 What differs from plain ``python -m rl_zoo3.train``:
 
 - ``maddpg``, ``attention_maddpg`` and ``magaddpg`` are added to ``rl_zoo3.ALGOS``;
-- :class:`MultiAgentExperimentManager` builds envs with :func:`sb3_magaddpg.envs.make_vec_env` (one VecEnv
+- :class:`MultiAgentExperimentManager` builds envs with :func:`sb3_magaddpg.make_vec_env` (one VecEnv
   slot per CAV; ``n_envs`` in a config counts env copies), reads ``zoo_configs/<algo>.py`` by default
   (Python modules: our policy classes do not resolve in rl-zoo3's YAML ``eval``), shows a progress bar with
   ETA unless ``--no-progress``, logs :class:`~sb3_magaddpg.callbacks.EpisodeStatsCallback` to TensorBoard,
@@ -32,8 +32,9 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_magaddpg.callbacks import EpisodeStatsCallback
-from sb3_magaddpg.envs import AGENTS, SCENARIOS, make_vec_env
+from sb3_magaddpg.envs import AGENTS, SCENARIOS
 from sb3_magaddpg.maddpg import MADDPG, MAGADDPG, AttentionMADDPG
+from sb3_magaddpg.make_env import make_vec_env
 
 ALGORITHMS: dict[str, type[BaseAlgorithm]] = {
     "maddpg": MADDPG,

@@ -8,10 +8,10 @@ import torch as th
 from gymnasium import spaces
 
 from sb3_magaddpg.common.attention import EgoAttentionExtractor
-from sb3_magaddpg.envs import make_parallel_env
 from sb3_magaddpg.envs.config import OBSERVATION_FEATURES
 from sb3_magaddpg.envs.vec_env import parallel_env_to_vec_env
 from sb3_magaddpg.maddpg import MAGADDPG, AttentionMADDPG
+from sb3_magaddpg.make_env import make_parallel_env
 from tests.toy_envs import VehicleMatrixEnv
 
 N_VEHICLES, N_FEATURES = 15, len(OBSERVATION_FEATURES)

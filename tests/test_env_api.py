@@ -6,9 +6,10 @@ import pytest
 from pettingzoo.test import parallel_api_test
 
 import sb3_magaddpg  # noqa: F401  (registers the ids)
-from sb3_magaddpg.envs import SCENARIOS, make_parallel_env, make_vec_env
+from sb3_magaddpg.envs import SCENARIOS
 from sb3_magaddpg.envs.config import OBSERVATION_FEATURES
 from sb3_magaddpg.envs.road import approach_arm, is_priority_arm, make_intersection_network
+from sb3_magaddpg.make_env import make_parallel_env, make_vec_env
 
 
 @pytest.mark.parametrize(("traffic", "lanes"), [("cav_only", 1), ("homogeneous", 1), ("heterogeneous", 1),

@@ -3,9 +3,10 @@
 import numpy as np
 import pytest
 
-from sb3_magaddpg.envs import DRIVER_STYLES, make_parallel_env
+from sb3_magaddpg.envs import DRIVER_STYLES
 from sb3_magaddpg.envs.road import ROUTE_TURNS, allowed_start_lanes, make_intersection_network, route_lanes
 from sb3_magaddpg.envs.vehicles import HumanVehicle
+from sb3_magaddpg.make_env import make_parallel_env
 
 
 @pytest.mark.parametrize("lanes", [1, 2, 3])

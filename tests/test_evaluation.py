@@ -109,9 +109,9 @@ def test_training_refuses_evaluation_seeds():
 
 
 def test_load_model_keeps_the_attention_for_the_prior(tmp_path):
-    from sb3_magaddpg.envs import make_vec_env
     from sb3_magaddpg.evaluation.cli import load_model
     from sb3_magaddpg.maddpg import MADDPG, AttentionMADDPG
+    from sb3_magaddpg.make_env import make_vec_env
 
     venv = make_vec_env("sb3_magaddpg/Intersection-CAVOnly-v1", n_envs=1, seed=0)
     for cls, has_attention in ((MADDPG, False), (AttentionMADDPG, True)):

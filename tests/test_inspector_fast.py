@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import sb3_magaddpg.safety.prediction as prediction
-from sb3_magaddpg.envs import make_parallel_env
+from sb3_magaddpg.make_env import make_parallel_env
 from sb3_magaddpg.safety import IDMParams, InspectorConfig, Scene, inspect, path_points, rollout_idm
 from sb3_magaddpg.safety.game_prior import conflict_zone_distance
 from sb3_magaddpg.safety.prediction import uniform_step

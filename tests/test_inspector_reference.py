@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import sb3_magaddpg.safety.routes as routes_module
-from sb3_magaddpg.envs import make_parallel_env
+from sb3_magaddpg.make_env import make_parallel_env
 from sb3_magaddpg.safety.conflict import _per_step, best_candidate
 from sb3_magaddpg.safety.game_prior import PriorityScore, first_come_first_served, level_rank, score_order
 from sb3_magaddpg.safety.inspector import InspectorConfig

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sb3_magaddpg.envs import make_parallel_env
+from sb3_magaddpg.make_env import make_parallel_env
 from sb3_magaddpg.safety.conflict import vehicle_circles
 from sb3_magaddpg.safety.game_prior import conflict_zone_distance
 from sb3_magaddpg.safety.prediction import rollout_constant_accel

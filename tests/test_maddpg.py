@@ -122,7 +122,7 @@ def test_magaddpg_hands_the_live_attention_to_the_safety_wrapper(tmp_path: Path)
 
 
 def test_magaddpg_attaches_to_the_safety_wrappers_of_its_env() -> None:
-    from sb3_magaddpg.envs import make_vec_env
+    from sb3_magaddpg.make_env import make_vec_env
     from sb3_magaddpg.safety.wrapper import safety_wrappers
 
     venv = make_vec_env("sb3_magaddpg/Intersection-CAVOnly-v1", n_envs=2, seed=0, safety=True)

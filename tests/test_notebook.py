@@ -30,7 +30,7 @@ def _training_log(directory: Path) -> None:
 
     from sb3_magaddpg import MADDPG
     from sb3_magaddpg.callbacks import EpisodeStatsCallback
-    from sb3_magaddpg.envs import make_vec_env
+    from sb3_magaddpg.make_env import make_vec_env
 
     venv = make_vec_env("sb3_magaddpg/Intersection-CAVOnly-v1", n_envs=1, seed=0)
     model = MADDPG("MlpPolicy", venv, buffer_size=2_000, learning_starts=200, train_freq=100, gradient_steps=1,

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from sb3_magaddpg.envs import make_parallel_env, make_vec_env
 from sb3_magaddpg.evaluation import model_policy, random_policy
 from sb3_magaddpg.evaluation.record import attention_segments, draw_frame, record_episode
+from sb3_magaddpg.make_env import make_parallel_env, make_vec_env
 
 CAV_ONLY = "sb3_magaddpg/Intersection-CAVOnly-v1"
 

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sb3_magaddpg.envs import make_parallel_env
 from sb3_magaddpg.evaluation import fcfs_policy, idm_policy, random_policy, run_evaluation, summarize
 from sb3_magaddpg.evaluation.references import box_paths, box_phase, conflict_matrix
+from sb3_magaddpg.make_env import make_parallel_env
 
 CAV_ONLY = "sb3_magaddpg/Intersection-CAVOnly-v1"
 

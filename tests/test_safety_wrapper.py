@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from pettingzoo.test import parallel_api_test
 
-from sb3_magaddpg.envs import make_parallel_env, make_vec_env
 from sb3_magaddpg.envs.road import ACCESS_LENGTH
+from sb3_magaddpg.make_env import make_parallel_env, make_vec_env
 from sb3_magaddpg.safety.wrapper import SafetyWrapper, attach_attention_source, safety_wrappers
 
 

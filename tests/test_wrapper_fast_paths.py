@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sb3_magaddpg.envs import make_parallel_env
+from sb3_magaddpg.make_env import make_parallel_env
 from sb3_magaddpg.safety.game_prior import fcfs_floats, fcfs_score, order_floats, score_order
 from sb3_magaddpg.safety.scene import _vehicle_route, gather_routes, hv_model_table, vehicle_route
 from tests.reference_roads import reference_neighbours

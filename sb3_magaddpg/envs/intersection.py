@@ -3,7 +3,7 @@
 A highway-env ``AbstractEnv`` (its road network, vehicle classes and rendering), with its own
 spawning, observation, reward and episode logic. The joint interface is gymnasium's: the action
 is a ``(4, 1)`` array of normalised accelerations, the observation a ``(4, rows, 8)`` array, and
-``info["agents"]`` holds one dict per CAV. :func:`sb3_magaddpg.envs.make_parallel_env` turns it
+``info["agents"]`` holds one dict per CAV. :func:`sb3_magaddpg.make_parallel_env` turns it
 into a PettingZoo parallel env.
 """
 

@@ -10,10 +10,11 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from sb3_magaddpg.envs import SCENARIOS, make_parallel_env, scenario_config
+from sb3_magaddpg.envs import SCENARIOS, scenario_config
 from sb3_magaddpg.evaluation.metrics import write_outputs
 from sb3_magaddpg.evaluation.references import fcfs_policy, idm_policy
 from sb3_magaddpg.evaluation.rollout import EVALUATION_SEED, Policy, model_policy, random_policy, run_evaluation
+from sb3_magaddpg.make_env import make_parallel_env
 
 REFERENCE_POLICIES: dict[str, Callable[[int], Policy]] = {
     "random": random_policy,

@@ -23,8 +23,9 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from sb3_magaddpg.envs import SCENARIOS, make_parallel_env, scenario_config
+from sb3_magaddpg.envs import SCENARIOS, scenario_config
 from sb3_magaddpg.evaluation.rollout import EVALUATION_SEED, Policy, model_policy
+from sb3_magaddpg.make_env import make_parallel_env
 
 CAV_COLOURS = [(230, 25, 75), (60, 180, 75), (0, 130, 200), (245, 130, 48)]  # cav_0 .. cav_3
 CORRECTION_COLOUR = (255, 0, 0)

@@ -15,7 +15,8 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from sb3_magaddpg.envs import make_parallel_env, scenario_config
+from sb3_magaddpg.envs import scenario_config
+from sb3_magaddpg.make_env import make_parallel_env
 
 EVALUATION_SEED = 10_000_000  # first evaluation scenario
 MAX_TRAINING_SEED = 1_000_000  # training seeds stay below; their eval copies below 2_000_000

@@ -7,6 +7,8 @@ sampled ego, the joint observation and the joint (executed) action of its env co
 
 from __future__ import annotations
 
+import io
+import pathlib
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
@@ -20,6 +22,7 @@ from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.ddpg import DDPG
 from torch.nn import functional
 
+from sb3_magaddpg.maddpg.archive import atomic_file, check_archive
 from sb3_magaddpg.maddpg.buffers import MultiAgentReplayBuffer
 from sb3_magaddpg.maddpg.policies import MADDPGPolicy
 
@@ -55,6 +58,10 @@ class MADDPG(DDPG):
     means one gradient step per VecEnv slot (``n_copies * n_agents``) after each of them. ``buffer_size``
     counts agent transitions as in SB3 (Algorithm 3's per-agent buffers of 10000 are
     ``buffer_size = 10000 * n_agents``).
+
+    :meth:`save` and :meth:`save_replay_buffer` write atomically (a temporary file, then a rename: an interrupt
+    never leaves a truncated file); :meth:`load` refuses, with a one-line ``ValueError``, a file that is not a
+    model of this algorithm (:func:`~sb3_magaddpg.maddpg.archive.check_archive`).
 
     The buffer stores the action actually executed: ``info["executed_action"]`` when the env reports one
     (a safety wrapper may have replaced the policy's action), else the policy's action. Slots whose info
@@ -134,12 +141,46 @@ class MADDPG(DDPG):
             self._setup_model()
 
     def _setup_model(self) -> None:
-        assert self.n_agents is not None, "n_agents is unknown: pass it or an env that defines it"
+        if self.n_agents is None:
+            raise ValueError("n_agents is unknown: pass it, or an env made by sb3_magaddpg.make_vec_env")
         # copies: SB3 keeps the caller's dicts, which must not change under them
         self.policy_kwargs = {**self.policy_kwargs, "n_agents": self.n_agents}
         if issubclass(self.replay_buffer_class, MultiAgentReplayBuffer):  # type: ignore[arg-type]
             self.replay_buffer_kwargs = {**self.replay_buffer_kwargs, "n_agents": self.n_agents}
         super()._setup_model()
+
+    def save(self, path: str | pathlib.Path | io.BufferedIOBase, exclude: Any = None, include: Any = None) -> None:
+        """SB3's ``save``; to a file path it writes atomically (``.zip`` added when the name has no suffix)."""
+        if isinstance(path, io.BufferedIOBase):
+            super().save(path, exclude, include)
+            return
+        with atomic_file(path, "zip") as file:
+            super().save(file, exclude, include)  # type: ignore[arg-type]
+
+    def save_replay_buffer(self, path: str | pathlib.Path | io.BufferedIOBase) -> None:
+        """SB3's ``save_replay_buffer``; to a file path it writes atomically (``.pkl`` added when no suffix)."""
+        if isinstance(path, io.BufferedIOBase):
+            super().save_replay_buffer(path)
+            return
+        with atomic_file(path, "pkl") as file:
+            super().save_replay_buffer(file)  # type: ignore[arg-type]
+
+    @classmethod
+    def load(cls: type[SelfMADDPG], path: str | pathlib.Path | io.BufferedIOBase,  # type: ignore[override]
+             env: GymEnv | None = None, device: th.device | str = "auto", custom_objects: dict[str, Any] | None = None,
+             print_system_info: bool = False, force_reset: bool = True, **kwargs: Any) -> SelfMADDPG:
+        """SB3's ``load``, after checking that the file at ``path`` is a model this class can load.
+
+        :raises ValueError: the file is missing, not an SB3 archive, or a model of another algorithm
+        """
+        if not isinstance(path, io.BufferedIOBase):
+            check_archive(path, cls.__name__)
+        return super().load(path, env=env, device=device, custom_objects=custom_objects,
+                            print_system_info=print_system_info, force_reset=force_reset, **kwargs)
+
+    def _excluded_save_params(self) -> list[str]:
+        # an instance-level ``learn`` (sb3_magaddpg.zoo's resume wraps it) is code, not state
+        return [*super()._excluded_save_params(), "learn"]
 
     def _store_transition(
         self,

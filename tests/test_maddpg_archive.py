@@ -1,0 +1,83 @@
+"""Model archives: atomic saves of model and replay buffer, the saved algorithm read back, clear load errors."""
+
+from __future__ import annotations
+
+import pickle
+from pathlib import Path
+
+import gymnasium
+import pytest
+from stable_baselines3 import DDPG, PPO
+
+from sb3_magaddpg import MADDPG, MAGADDPG, AttentionMADDPG
+from sb3_magaddpg.maddpg.archive import atomic_file, check_archive, saved_algorithm
+from tests.test_maddpg import ALGOS, small
+
+
+def test_atomic_file_keeps_the_old_content_when_the_write_is_interrupted(tmp_path: Path) -> None:
+    target = tmp_path / "buffer.pkl"
+    with atomic_file(target, "pkl") as file:
+        file.write(b"complete")
+    with pytest.raises(KeyboardInterrupt), atomic_file(target, "pkl") as file:
+        file.write(b"half of a new buf")
+        raise KeyboardInterrupt
+    assert target.read_bytes() == b"complete"
+    assert [p.name for p in tmp_path.iterdir()] == ["buffer.pkl"]  # no temporary file left
+    assert target.stat().st_mode & 0o777 != 0o600  # an ordinary file, not mkstemp's private mode
+
+
+def test_interrupted_buffer_save_leaves_the_previous_buffer(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    model = small(MADDPG)
+    model.learn(64)
+    model.save_replay_buffer(tmp_path / "replay_buffer")  # SB3 adds the .pkl suffix
+    model.save(tmp_path / "model")  # ... and .zip
+    saved = {name: (tmp_path / name).read_bytes() for name in ("replay_buffer.pkl", "model.zip")}
+    model.learn(32, reset_num_timesteps=False)
+
+    def dump_half(obj, file, *args, **kwargs) -> None:  # a second Ctrl-C in the middle of the write
+        file.write(pickle.dumps(obj)[:1000])
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr("stable_baselines3.common.save_util.pickle.dump", dump_half)
+    monkeypatch.setattr("stable_baselines3.common.save_util.th.save", dump_half)
+    with pytest.raises(KeyboardInterrupt):
+        model.save_replay_buffer(tmp_path / "replay_buffer.pkl")
+    with pytest.raises(KeyboardInterrupt):
+        model.save(tmp_path / "model.zip")
+    monkeypatch.undo()
+    assert {name: (tmp_path / name).read_bytes() for name in saved} == saved
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(saved)  # no temporary file left
+    model.load_replay_buffer(tmp_path / "replay_buffer.pkl")
+    assert model.replay_buffer.size() > 0 and MADDPG.load(tmp_path / "model.zip").num_timesteps >= 64
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_saved_algorithm_is_read_from_the_archive(algo: type[MADDPG], tmp_path: Path) -> None:
+    small(algo).save(tmp_path / "model")
+    expected_policy = "MADDPGPolicy" if algo is MADDPG else "AttentionMADDPGPolicy"
+    assert saved_algorithm(tmp_path / "model.zip") == (algo.__name__, expected_policy)
+    assert isinstance(algo.load(tmp_path / "model.zip"), algo)
+
+
+def test_load_refuses_other_archives_in_one_line(tmp_path: Path) -> None:
+    DDPG("MlpPolicy", gymnasium.make("Pendulum-v1")).save(tmp_path / "ddpg.zip")
+    PPO("MlpPolicy", gymnasium.make("CartPole-v1"), n_steps=64).save(tmp_path / "ppo.zip")
+    small(MADDPG).save(tmp_path / "maddpg.zip")
+    (tmp_path / "notes.zip").write_text("not an archive")
+    cases = [
+        (MADDPG, "ddpg.zip", r"ddpg.zip is not a model of sb3-magaddpg's algorithms \(its policy is TD3Policy"),
+        (MAGADDPG, "ppo.zip", r"ppo.zip is not a model of .*its policy is ActorCriticPolicy"),
+        (AttentionMADDPG, "maddpg.zip", r"maddpg.zip holds a MADDPG model; AttentionMADDPG cannot load it"),
+        (MADDPG, "missing.zip", r"model file not found: .*missing.zip"),
+        (MADDPG, "notes.zip", r"notes.zip is not a Stable-Baselines3 model archive"),
+    ]
+    for algo, name, message in cases:
+        with pytest.raises(ValueError, match=message) as error:
+            algo.load(tmp_path / name)
+        assert "\n" not in str(error.value)
+
+
+def test_attention_archives_load_as_either_attention_algorithm(tmp_path: Path) -> None:
+    small(MAGADDPG).save(tmp_path / "magaddpg.zip")
+    assert check_archive(tmp_path / "magaddpg.zip", "AttentionMADDPG") == "MAGADDPG"
+    assert isinstance(AttentionMADDPG.load(tmp_path / "magaddpg.zip"), AttentionMADDPG)

@@ -7,7 +7,7 @@ from pettingzoo.test import parallel_api_test
 
 import sb3_magaddpg  # noqa: F401  (registers the ids)
 from sb3_magaddpg.envs import SCENARIOS
-from sb3_magaddpg.envs.config import OBSERVATION_FEATURES
+from sb3_magaddpg.envs.config import OBSERVATION_FEATURES, make_config
 from sb3_magaddpg.envs.road import approach_arm, is_priority_arm, make_intersection_network
 from sb3_magaddpg.make_env import make_parallel_env, make_vec_env
 
@@ -93,6 +93,46 @@ def test_bad_config_names_the_key(overrides, word):
         make_parallel_env(**kwargs, **overrides)
 
 
+FEATURES = {"x": [-100.0, 100.0], "y": [-100.0, 100.0], "vx": [-20.0, 20.0], "vy": [-20.0, 20.0]}
+
+
+@pytest.mark.parametrize(("overrides", "message"), [
+    ({"lanes": 2.0}, r"config\['lanes'\] must be one of \(1, 2, 3\), got 2.0"),
+    ({"lanes": True}, r"config\['lanes'\] .* got True"),
+    ({"hv_arrival_rate": 1e6}, r"config\['hv_arrival_rate'\] must be <= 10.0, got 1000000.0"),
+    ({"hv_arrival_rate": 1e9}, r"config\['hv_arrival_rate'\] .* got 1000000000.0"),
+    ({"features_range": {**FEATURES, "x": [-100.0, 0.0]}}, r"config\['features_range.x'\] .* upper bound > 0"),
+    ({"features_range": {**FEATURES, "vy": [0.0, 0.0]}}, r"config\['features_range.vy'\] .* got \[0.0, 0.0\]"),
+    ({"features_range": {"x": [-1.0, 1.0]}}, r"config\['features_range'\] must be a dict with the keys"),
+    ({"controlled_vehicles": 4.0}, r"config\['controlled_vehicles'\] .* got 4.0"),
+    ({"simulation_frequency": 10**6}, r"config\['simulation_frequency'\] must be an integer in \[1, 100\]"),
+    ({"policy_frequency": 3}, r"config\['simulation_frequency'\] \(10\) must be a multiple .* got 3"),
+    ({"yield_horizon": 1e4}, r"config\['yield_horizon'\] must be <= 10.0"),
+    ({"initial_hv_count": 10**6}, r"config\['initial_hv_count'\] must be an integer in \[0, 40\], got 1000000"),
+    ({"max_vehicles": 10**6}, r"config\['max_vehicles'\] .* got 1000000"),
+    ({"vehicles_count": 10**5}, r"config\['vehicles_count'\] must be an integer in \[4, 64\]"),
+    ({"cav_speed": [4.0, 50.0]}, r"config\['cav_speed'\] must be <= 30.0, got 50.0"),
+    ({"cav_spawn_distance": [25.0, 99.0]}, r"config\['cav_spawn_distance'\] must be <= 95.0, got 99.0"),
+    ({"perception_range": 0.0}, r"config\['perception_range'\] must be > 0.0, got 0.0"),
+    ({"render_agent": 1}, r"config\['render_agent'\] must be True or False, got 1"),
+    ({"scaling": -1.0}, r"config\['scaling'\] must be > 0.0, got -1.0"),
+    ({"screen_width": 0}, r"config\['screen_width'\] must be an integer"),
+    ({"reward_speed_range": [5.0, 5.0]}, r"config\['reward_speed_range'\] must have v_min < v_max, got \[5.0, 5.0\]"),
+])
+def test_config_bounds_name_the_key_and_the_value(overrides, message):
+    with pytest.raises(ValueError, match=message):
+        make_config(overrides)
+
+
+def test_config_accepts_the_bounds_and_numpy_integers():
+    config = make_config({"lanes": np.int64(3), "hv_arrival_rate": 10.0, "vehicles_count": 64, "max_vehicles": 200})
+    assert config["lanes"] == 3 and config["hv_arrival_rate"] == 10.0
+    env = make_parallel_env(traffic="heterogeneous", lanes=1, seed=0, hv_arrival_rate=10.0)
+    for _ in range(3):  # the bound keeps a step fast: spawn attempts are capped by the rate
+        env.step({a: np.zeros(1, dtype=np.float32) for a in env.agents})
+    assert len(env.unwrapped.road.vehicles) <= env.unwrapped.config["max_vehicles"]
+
+
 def test_bad_actions():
     env = gymnasium.make("sb3_magaddpg/Intersection-CAVOnly-v1")
     env.reset(seed=0)
@@ -105,6 +145,32 @@ def test_bad_actions():
         penv.step({a: np.zeros(2, dtype=np.float32) for a in penv.agents})
     with pytest.raises(ValueError, match="unknown agents"):
         penv.step({"cav_9": np.zeros(1, dtype=np.float32)})
+
+
+@pytest.mark.parametrize(("actions", "kind"), [([0.1, 0.1, 0.1, 0.1], "list"),
+                                               (np.zeros(4, dtype=np.float32), "ndarray"), (None, "NoneType"),
+                                               ((0.0,) * 4, "tuple")])
+def test_step_with_something_else_than_a_dict_names_it(actions, kind):
+    env = make_parallel_env(traffic="cav_only", seed=0)
+    with pytest.raises(ValueError, match=rf"actions must be a dict \{{agent: action\}} .* got {kind}"):
+        env.step(actions)
+    with pytest.raises(ValueError, match="action of 'cav_0' must be a number, got 'fast'"):
+        env.step({"cav_0": "fast", **{a: [0.0] for a in env.agents[1:]}})
+
+
+def test_step_before_reset_and_after_the_end_needs_a_reset():
+    env = make_parallel_env(traffic="cav_only")  # no seed: not reset yet
+    time = env.unwrapped.time
+    with pytest.raises(gymnasium.error.ResetNeeded, match="reset"):
+        env.step({a: np.zeros(1, dtype=np.float32) for a in env.possible_agents})
+    assert env.unwrapped.time == time  # the simulation did not advance
+    env.reset(seed=0)
+    while env.agents:
+        env.step({a: np.ones(1, dtype=np.float32) for a in env.agents})
+    with pytest.raises(gymnasium.error.ResetNeeded):
+        env.step({})
+    env.reset(seed=1)
+    assert env.step({a: np.zeros(1, dtype=np.float32) for a in env.agents})[0]
 
 
 def test_out_of_range_actions_are_clipped():

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import copy
 import math
+import numbers
 from typing import Any
 
 TRAFFIC_MODES = ("cav_only", "homogeneous", "heterogeneous")
@@ -77,23 +78,52 @@ def default_config() -> dict[str, Any]:
 
 _NUMBER = (int, float)
 
+# Upper bounds that keep a step fast and the scene physical: the 1-lane junction holds about 28 vehicles (15 m
+# spawn clearance), 3 lanes about 3x that; one spawn attempt scans every vehicle, so the arrival rate is capped
+# above what the approaches can take (about 0.6 veh/s per lane at 9 m/s and 15 m gaps, 12 lanes at most).
+MAX_ARRIVAL_RATE = 10.0  # [veh/s]
+MAX_VEHICLES = 200
+MAX_OBSERVED_VEHICLES = 64
+MAX_SIMULATION_FREQUENCY = 100  # [Hz]
+MAX_SPEED = 30.0  # [m/s]
+MAX_YIELD_HORIZON = 10.0  # [s]
+MAX_DURATION = 3600.0  # [s]
+BOOLEAN_KEYS = ("show_trajectories", "render_agent", "offscreen_rendering", "manual_control", "real_time_rendering",
+                "neighbour_vehicles_connected_lanes")
 
-def _check_range(name: str, value: Any, low: float | None = None, high: float | None = None) -> None:
+
+def _check_range(name: str, value: Any, low: float | None = None, high: float | None = None,
+                 low_open: bool = False) -> None:
     if isinstance(value, bool) or not isinstance(value, _NUMBER) or not math.isfinite(value):
         raise ValueError(f"config[{name!r}] must be a finite number, got {value!r}")
-    if low is not None and value < low:
-        raise ValueError(f"config[{name!r}] must be >= {low}, got {value!r}")
+    if low is not None and (value <= low if low_open else value < low):
+        raise ValueError(f"config[{name!r}] must be {'>' if low_open else '>='} {low}, got {value!r}")
     if high is not None and value > high:
         raise ValueError(f"config[{name!r}] must be <= {high}, got {value!r}")
 
 
-def _check_interval(name: str, value: Any, low: float = 0.0) -> None:
+def _is_integer(value: Any) -> bool:
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
+
+
+def _check_integer(name: str, value: Any, low: int, high: int) -> None:
+    if not _is_integer(value) or not low <= value <= high:
+        raise ValueError(f"config[{name!r}] must be an integer in [{low}, {high}], got {value!r}")
+
+
+def _check_interval(name: str, value: Any, low: float = 0.0, high: float | None = None) -> None:
     if not isinstance(value, list | tuple) or len(value) != 2:
         raise ValueError(f"config[{name!r}] must be a pair [low, high], got {value!r}")
     for bound in value:
-        _check_range(name, bound, low)
+        _check_range(name, bound, low, high)
     if value[0] > value[1]:
         raise ValueError(f"config[{name!r}] must have low <= high, got {value!r}")
+
+
+def _check_choice(name: str, value: Any, choices: tuple[Any, ...]) -> None:
+    kind_ok = _is_integer(value) if _is_integer(choices[0]) else isinstance(value, type(choices[0]))
+    if not kind_ok or value not in choices:
+        raise ValueError(f"config[{name!r}] must be one of {choices}, got {value!r}")
 
 
 def _check_probabilities(name: str, value: Any, size: int) -> None:
@@ -123,60 +153,60 @@ def merge_config(base: dict[str, Any], overrides: dict[str, Any] | None, path: s
 
 
 def validate_config(config: dict[str, Any]) -> dict[str, Any]:
-    """Check every value; return the config unchanged or raise ``ValueError`` naming the bad key."""
-    if config["lanes"] not in (1, 2, 3) or isinstance(config["lanes"], bool):
-        raise ValueError(f"config['lanes'] must be 1, 2 or 3, got {config['lanes']!r}")
-    if config["traffic"] not in TRAFFIC_MODES:
-        raise ValueError(f"config['traffic'] must be one of {TRAFFIC_MODES}, got {config['traffic']!r}")
-    if config["homogeneous_style"] not in DRIVER_STYLES:
-        raise ValueError(
-            f"config['homogeneous_style'] must be one of {tuple(DRIVER_STYLES)}, got {config['homogeneous_style']!r}"
-        )
-    if config["controlled_vehicles"] != 4:
-        raise ValueError(
-            f"config['controlled_vehicles'] must be 4 (one CAV per approach), got {config['controlled_vehicles']!r}")
-    for key in ("simulation_frequency", "policy_frequency"):
-        if not isinstance(config[key], int) or isinstance(config[key], bool) or config[key] < 1:
-            raise ValueError(f"config[{key!r}] must be a positive integer, got {config[key]!r}")
+    """Check every value; return the config unchanged or raise ``ValueError`` naming the bad key and value."""
+    _check_choice("lanes", config["lanes"], (1, 2, 3))
+    _check_choice("traffic", config["traffic"], TRAFFIC_MODES)
+    _check_choice("homogeneous_style", config["homogeneous_style"], tuple(DRIVER_STYLES))
+    _check_choice("controlled_vehicles", config["controlled_vehicles"], (4,))  # one CAV per approach
+    _check_choice("hv_yield_rule", config["hv_yield_rule"], ("committed", "lane_priority"))
+    _check_choice("observation_frame", config["observation_frame"], ("approach", "world"))
+    for key in BOOLEAN_KEYS:
+        if not isinstance(config[key], bool):
+            raise ValueError(f"config[{key!r}] must be True or False, got {config[key]!r}")
+    _check_integer("simulation_frequency", config["simulation_frequency"], 1, MAX_SIMULATION_FREQUENCY)
+    _check_integer("policy_frequency", config["policy_frequency"], 1, config["simulation_frequency"])
     if config["simulation_frequency"] % config["policy_frequency"]:
-        raise ValueError("config['simulation_frequency'] must be a multiple of config['policy_frequency']")
-    for key in ("duration", "cav_max_acceleration", "cav_max_speed", "perception_range", "hv_desired_speed"):
-        _check_range(key, config[key], 1e-6)
-    for key in ("hv_arrival_rate", "yield_horizon", "arrival_distance", "efficiency_reward", "arrived_reward"):
+        raise ValueError(f"config['simulation_frequency'] ({config['simulation_frequency']!r}) must be a multiple of "
+                         f"config['policy_frequency'], got {config['policy_frequency']!r}")
+    _check_range("duration", config["duration"], 0.0, MAX_DURATION, low_open=True)
+    _check_range("cav_max_acceleration", config["cav_max_acceleration"], 0.0, 10.0, low_open=True)
+    for key in ("cav_max_speed", "hv_desired_speed"):
+        _check_range(key, config[key], 0.0, MAX_SPEED, low_open=True)
+    _check_range("perception_range", config["perception_range"], 0.0, 200.0, low_open=True)
+    _check_range("hv_arrival_rate", config["hv_arrival_rate"], 0.0, MAX_ARRIVAL_RATE)
+    _check_range("yield_horizon", config["yield_horizon"], 0.0, MAX_YIELD_HORIZON)
+    _check_range("arrival_distance", config["arrival_distance"], 0.0, 95.0)  # exit lanes are 100 m
+    for key in ("efficiency_reward", "arrived_reward"):
         _check_range(key, config[key], 0.0)
     _check_range("collision_reward", config["collision_reward"])
-    for key in ("initial_hv_count", "max_vehicles", "vehicles_count"):
-        if not isinstance(config[key], int) or isinstance(config[key], bool) or config[key] < 0:
-            raise ValueError(f"config[{key!r}] must be a non-negative integer, got {config[key]!r}")
-    if config["vehicles_count"] < config["controlled_vehicles"]:
-        raise ValueError("config['vehicles_count'] must be at least the number of CAVs (4)")
-    if config["arrival_distance"] > 95.0:
-        raise ValueError(
-            f"config['arrival_distance'] must be <= 95 m (exit lanes are 100 m), got {config['arrival_distance']!r}")
+    _check_integer("max_vehicles", config["max_vehicles"], 0, MAX_VEHICLES)
+    _check_integer("initial_hv_count", config["initial_hv_count"], 0, config["max_vehicles"])
+    _check_integer("vehicles_count", config["vehicles_count"], config["controlled_vehicles"], MAX_OBSERVED_VEHICLES)
     for key in ("hv_speed", "cav_speed", "reward_speed_range"):
-        _check_interval(key, config[key])
-    _check_interval("cav_spawn_distance", config["cav_spawn_distance"])
-    if config["cav_spawn_distance"][1] > 95.0:
-        raise ValueError("config['cav_spawn_distance'] must lie within the 100 m approach lanes (<= 95)")
+        _check_interval(key, config[key], 0.0, MAX_SPEED)
+    if config["cav_speed"][1] > config["cav_max_speed"]:
+        raise ValueError(f"config['cav_speed'] must not exceed config['cav_max_speed'] "
+                         f"({config['cav_max_speed']!r}), got {config['cav_speed']!r}")
+    _check_interval("cav_spawn_distance", config["cav_spawn_distance"], 0.0, 95.0)  # on the 100 m approach lanes
     if config["reward_speed_range"][0] >= config["reward_speed_range"][1]:
-        raise ValueError("config['reward_speed_range'] must have v_min < v_max")
+        raise ValueError(f"config['reward_speed_range'] must have v_min < v_max, got {config['reward_speed_range']!r}")
     _check_probabilities("style_probabilities", config["style_probabilities"], 3)
     _check_probabilities("hv_route_probabilities", config["hv_route_probabilities"], 3)
-    if config["hv_yield_rule"] not in ("committed", "lane_priority"):
-        raise ValueError(
-            f"config['hv_yield_rule'] must be 'committed' or 'lane_priority', got {config['hv_yield_rule']!r}")
-    if not isinstance(config["neighbour_vehicles_connected_lanes"], bool):
-        raise ValueError("config['neighbour_vehicles_connected_lanes'] must be True or False, got "
-                         f"{config['neighbour_vehicles_connected_lanes']!r}")
-    if config["observation_frame"] not in ("approach", "world"):
-        raise ValueError(
-            f"config['observation_frame'] must be 'approach' or 'world', got {config['observation_frame']!r}")
     for key in ("collision", "efficiency", "arrival"):
         _check_range(f"reward_weights.{key}", config["reward_weights"][key])
+    for key in ("screen_width", "screen_height"):
+        _check_integer(key, config[key], 1, 4096)
+    _check_range("scaling", config["scaling"], 0.0, low_open=True)
+    _check_interval("centering_position", config["centering_position"], -math.inf)
+    ranges = config["features_range"]
+    if not isinstance(ranges, dict) or set(ranges) != {"x", "y", "vx", "vy"}:
+        raise ValueError(f"config['features_range'] must be a dict with the keys x, y, vx, vy, got {ranges!r}")
     for key in ("x", "y", "vx", "vy"):
-        if key not in config["features_range"]:
-            raise ValueError(f"config['features_range'] needs the key {key!r}")
-        _check_interval(f"features_range.{key}", config["features_range"][key], low=-math.inf)
+        bounds = config["features_range"][key]
+        _check_interval(f"features_range.{key}", bounds, low=-math.inf)
+        if bounds[1] <= 0:  # the observation divides by the upper bound
+            raise ValueError(f"config['features_range.{key}'] must have an upper bound > 0 (observations are "
+                             f"divided by it), got {bounds!r}")
     return config
 
 

@@ -5,10 +5,15 @@ CAVs are truncated. Per-agent infos carry ``crashed``, ``arrived``, ``speed``,
 ``executed_action`` (the action the CAV really executed, after clipping) and, at the end of the
 episode, ``success`` for every agent that finishes on that step. ``row_ids(agent)`` tells which
 vehicle each observation row shows.
+
+``step`` takes a dict ``{agent: action}``; anything else (a list, an array, ``None``), an action for an unknown
+agent, a missing action for a live one or one that is not a single number raises a one-line ``ValueError``;
+``step`` before the first ``reset`` or after the episode ended raises ``gymnasium.error.ResetNeeded``.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import gymnasium
@@ -33,6 +38,7 @@ class IntersectionParallelEnv(ParallelEnv):
         self.env = env
         self.possible_agents = list(AGENTS)
         self.agents: list[str] = []
+        self._needs_reset = True
         self.render_mode = env.render_mode
         joint = env.observation_space
         self._observation_space = spaces.Box(-1.0, 1.0, shape=joint.shape[1:], dtype=np.float32)
@@ -55,9 +61,15 @@ class IntersectionParallelEnv(ParallelEnv):
     def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
         obs, info = self.env.reset(seed=seed, options=options)
         self.agents = list(self.possible_agents)
+        self._needs_reset = False
         return self._split(obs), {a: dict(info["agents"][k]) for k, a in enumerate(AGENTS)}
 
     def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
+        if self._needs_reset:
+            raise gymnasium.error.ResetNeeded("call reset() before step(): no episode is running")
+        if not isinstance(actions, Mapping):
+            raise ValueError(f"actions must be a dict {{agent: action}} over the live agents {self.agents}, got "
+                             f"{type(actions).__name__} {actions!r:.80}")
         unknown = set(actions) - set(self.possible_agents)
         if unknown:
             raise ValueError(f"actions for unknown agents {sorted(unknown)}; agents are {self.possible_agents}")
@@ -66,7 +78,10 @@ class IntersectionParallelEnv(ParallelEnv):
             if agent in self.agents:
                 if agent not in actions:
                     raise ValueError(f"no action for live agent {agent!r}")
-                value = np.asarray(actions[agent], dtype=np.float32)
+                try:
+                    value = np.asarray(actions[agent], dtype=np.float32)
+                except (TypeError, ValueError) as error:
+                    raise ValueError(f"action of {agent!r} must be a number, got {actions[agent]!r:.80}") from error
                 if value.size != 1:
                     raise ValueError(f"action of {agent!r} must have shape (1,), got shape {value.shape}")
                 joint[k, 0] = value.reshape(())
@@ -81,6 +96,7 @@ class IntersectionParallelEnv(ParallelEnv):
             truncs[agent] = bool(truncated and not terms[agent])
             infos[agent] = dict(info["agents"][k])
         self.agents = [a for a in live if not (terms[a] or truncs[a])]
+        self._needs_reset = not self.agents
         return observations, rewards, terms, truncs, infos
 
     def _split(self, obs: np.ndarray) -> dict[str, np.ndarray]:

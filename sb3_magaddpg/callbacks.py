@@ -1,4 +1,4 @@
-"""Training callbacks: per-episode driving statistics to TensorBoard.
+"""Training callbacks: per-episode driving statistics to TensorBoard; the live attention for evaluation envs.
 
 An episode here is one episode of one env copy (all its CAVs), on the VecEnv of
 :func:`sb3_magaddpg.envs.vec_env.parallel_env_to_vec_env`: slots ``c * N .. c * N + N - 1`` are copy ``c``.
@@ -7,9 +7,11 @@ An episode here is one episode of one env copy (all its CAVs), on the VecEnv of
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
-from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 
 
 class EpisodeStatsCallback(BaseCallback):
@@ -97,3 +99,29 @@ class EpisodeStatsCallback(BaseCallback):
         for array in (self._reward, self._steps, self._speed_sum, self._speed_n, self._crashed, self._success,
                       self._corrections, self._conflicts, self._inspected):
             array[copy] = 0
+
+
+class AttentionSourceCallback(BaseCallback):
+    """Hand the model's live attention to the safety wrappers of other envs, e.g. the training-time evaluation's.
+
+    :class:`~sb3_magaddpg.maddpg.MAGADDPG` attaches its attention to the safety wrappers of its own (training)
+    env only; the env of an ``EvalCallback`` (``--eval-freq``, which picks ``best_model.zip``) is built before
+    the model, so this callback attaches it at the start of training: the evaluation then runs the method with
+    its game prior on the current actor, as ``train_cli.py evaluate`` does.
+
+    :param envs: the envs (VecEnvs) whose safety wrappers get the attention; ``EvalCallback`` instances stand
+        for their ``eval_env``
+    """
+
+    def __init__(self, envs: Sequence[Any], verbose: int = 0) -> None:
+        super().__init__(verbose)
+        self.envs = [env.eval_env if isinstance(env, EvalCallback) else env for env in envs]
+        self.n_attached = 0
+
+    def _on_training_start(self) -> None:
+        from sb3_magaddpg.safety.wrapper import attach_attention_source
+
+        self.n_attached = sum(attach_attention_source(env, self.model.attention_weights) for env in self.envs)
+
+    def _on_step(self) -> bool:
+        return True

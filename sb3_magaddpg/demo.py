@@ -1,6 +1,7 @@
 """``python train_cli.py demo``: the main job in miniature: train a default MA-GA-DDPG run, then evaluate it.
 
-The run uses ``zoo_configs/stable.py`` (the settings that train, docs/algorithms.md) with the inspector on.
+The run uses ``zoo_configs/stable.py`` (the settings that train, docs/algorithms.md) with the inspector on; the
+evaluation (``train_cli.py evaluate``) runs the model as MA-GA-DDPG, with its game prior and inspector.
 
 ``--random`` instead prints the statistics of a random-policy rollout of the scenario.
 """
@@ -65,7 +66,8 @@ def main(argv: list[str] | None = None) -> None:
            "-f", str(out), "--eval-freq", "-1", "--num-threads", "1", "--conf-file", str(STABLE_CONFIG)])
     runs = sorted((out / "magaddpg").glob(f"{args.env.replace('/', '-')}_*"), key=lambda p: p.stat().st_mtime)
     model = runs[-1] / f"{args.env.replace('/', '-')}.zip"
-    evaluate(["--model", str(model), "--env", args.env, "--episodes", str(args.episodes), "--safety",
+    # the archive loads as MAGADDPG and is evaluated with its game prior and inspector (the method)
+    evaluate(["--model", str(model), "--env", args.env, "--episodes", str(args.episodes),
               "--out", str(runs[-1] / "evaluation")])
     print(f"model: {model}\nevaluation: {runs[-1] / 'evaluation'}")
 

@@ -76,7 +76,7 @@ def test_evaluation_run_writes_the_files(tmp_path):
                 "pet", "mean_speed", "travel_time_mean_s", "corrections_per_episode"):
         assert key in loaded
     lines = (tmp_path / "trajectories.csv").read_text().splitlines()
-    assert lines[0].split(",") == ["episode", "step", "time_s", "vehicle_id", "is_cav", "x", "y", "vx", "vy",
+    assert lines[0].split(",") == ["episode", "frame", "time_s", "vehicle_id", "is_cav", "x", "y", "vx", "vy",
                                    "heading", "crashed", "arrived"]
     assert len(lines) > 4 * 3
     assert len((tmp_path / "episodes.csv").read_text().splitlines()) == 4
@@ -108,13 +108,79 @@ def test_training_refuses_evaluation_seeds():
         main(["--algo", "maddpg", "--env", "sb3_magaddpg/Intersection-CAVOnly-v1", "--seed", "10000000"])
 
 
-def test_load_model_keeps_the_attention_for_the_prior(tmp_path):
-    from sb3_magaddpg.evaluation.cli import load_model
-    from sb3_magaddpg.maddpg import MADDPG, AttentionMADDPG
+def test_load_model_loads_each_algorithm_as_its_own_class(tmp_path):
+    from sb3_magaddpg.evaluation.models import archive_algorithm, load_model
+    from sb3_magaddpg.maddpg import MADDPG, MAGADDPG, AttentionMADDPG
     from sb3_magaddpg.make_env import make_vec_env
 
     venv = make_vec_env("sb3_magaddpg/Intersection-CAVOnly-v1", n_envs=1, seed=0)
-    for cls, has_attention in ((MADDPG, False), (AttentionMADDPG, True)):
-        cls("MlpPolicy", venv, seed=0).save(tmp_path / f"{cls.__name__}.zip")
-        loaded = load_model(tmp_path / f"{cls.__name__}.zip")
-        assert isinstance(loaded, cls) and hasattr(loaded, "attention_weights") == has_attention
+    for cls, name, has_attention in ((MADDPG, "maddpg", False), (AttentionMADDPG, "attention_maddpg", True),
+                                     (MAGADDPG, "magaddpg", True)):
+        cls("MlpPolicy", venv, seed=0, buffer_size=1_000).save(tmp_path / f"{name}.zip")
+        assert archive_algorithm(tmp_path / f"{name}.zip") == name
+        loaded = load_model(tmp_path / f"{name}.zip")
+        assert type(loaded) is cls and hasattr(loaded, "attention_weights") == has_attention
+
+
+def test_safety_setup_is_the_method_for_magaddpg_only():
+    from sb3_magaddpg.evaluation.models import SafetySetup, safety_setup
+
+    assert safety_setup("magaddpg", None, True) == SafetySetup(True, "attention", True)
+    assert safety_setup("magaddpg", False, True) == SafetySetup(False, None, False)  # --no-safety: the ablation
+    assert safety_setup("attention_maddpg", None, True) == SafetySetup(False, None, False)
+    assert safety_setup("attention_maddpg", True, True) == SafetySetup(True, "attention", True)
+    assert safety_setup("maddpg", True, False) == SafetySetup(True, "stand_in", True)
+    assert safety_setup(None, True, False) == SafetySetup(True, "stand_in", True)  # a reference with --safety
+
+
+def test_another_algorithms_archive_is_a_clear_error(tmp_path):
+    from stable_baselines3 import DDPG
+
+    from sb3_magaddpg.evaluation.models import load_model
+
+    DDPG("MlpPolicy", "Pendulum-v1", buffer_size=100).save(tmp_path / "ddpg.zip")
+    with pytest.raises(ValueError, match="not a model of maddpg, attention_maddpg or magaddpg"):
+        load_model(tmp_path / "ddpg.zip")
+
+
+def test_training_time_evaluation_of_magaddpg_runs_its_prior():
+    """The env of rl-zoo3's EvalCallback (--eval-freq) is built before the model: the callback attaches it."""
+    from stable_baselines3.common.callbacks import EvalCallback
+
+    from sb3_magaddpg.callbacks import AttentionSourceCallback
+    from sb3_magaddpg.maddpg import MAGADDPG
+    from sb3_magaddpg.make_env import make_vec_env
+
+    venv = make_vec_env("sb3_magaddpg/Intersection-CAVOnly-v1", n_envs=1, seed=0, safety=True)
+    eval_env = make_vec_env("sb3_magaddpg/Intersection-CAVOnly-v1", n_envs=1, seed=1_000_000, safety=True)
+    evaluation = EvalCallback(eval_env, eval_freq=10**9, n_eval_episodes=1)
+    attach = AttentionSourceCallback([evaluation])
+    model = MAGADDPG("MlpPolicy", venv, buffer_size=1_000, learning_starts=1_000, seed=0, device="cpu")
+    model.learn(8, callback=[evaluation, attach])
+    assert attach.n_attached == 1
+    obs = eval_env.reset()
+    _, _, _, infos = eval_env.step(model.predict(obs, deterministic=True)[0])
+    assert {info["safety"]["prior"] for info in infos} == {"attention"}
+
+
+def test_trajectories_hold_every_frame_and_the_arrivals():
+    """Rows at the simulation frequency; each arriving CAV's arrival step has its row with arrived=True, so the
+    success of an episode can be recomputed from the trajectories alone."""
+    from sb3_magaddpg.evaluation import fcfs_policy
+
+    records = run_evaluation(fcfs_policy(), "sb3_magaddpg/Intersection-CAVOnly-v1", episodes=2, seed=3,
+                             progress=False)
+    for record in records:
+        frames = sorted({row[1] for row in record.rows})
+        assert frames == list(range(len(frames)))  # every frame, 10 Hz
+        times = sorted({row[2] for row in record.rows})
+        assert np.allclose(np.diff(times), 0.1)
+        arrivals = {row[3]: row for row in record.rows if row[4] and row[11]}
+        assert set(arrivals) == set(record.arrival_time_s)  # one arrival row per arrived CAV
+        for vid, row in arrivals.items():
+            assert row[2] == pytest.approx(record.arrival_time_s[vid])
+            assert max(r[1] for r in record.rows if r[3] == vid) == row[1]  # its last row
+        cavs = {row[3] for row in record.rows if row[4]}
+        crashed = {row[3] for row in record.rows if row[4] and row[10]}
+        assert record.success == (set(arrivals) == cavs and not crashed)
+    assert any(record.success for record in records)

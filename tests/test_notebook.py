@@ -1,8 +1,10 @@
-"""The analysis notebook runs on artifacts built here: a 2-episode evaluation and a tiny training TensorBoard log."""
+"""The analysis notebook, run from ``notebooks/`` as Jupyter and ``nbconvert --execute`` run it: on a small grid
+built here (two algorithms, a reference, a pilot folder to leave out), and on the repository's own ``results/``."""
 
 from __future__ import annotations
 
 import gzip
+import json
 import shutil
 from pathlib import Path
 
@@ -12,66 +14,70 @@ from nbclient import NotebookClient
 
 from sb3_magaddpg.evaluation import random_policy, run_evaluation, write_outputs
 
-NOTEBOOK = Path(__file__).resolve().parents[1] / "notebooks" / "analysis.ipynb"
+ROOT = Path(__file__).resolve().parents[1]
+NOTEBOOK = ROOT / "notebooks" / "analysis.ipynb"
+CAV_ONLY = "sb3_magaddpg/Intersection-CAVOnly-v1"
 
 
-def _run(directory: Path, monkeypatch: pytest.MonkeyPatch) -> str:
-    monkeypatch.setenv("ANALYSIS_DIR", str(directory))
-    monkeypatch.setenv("MPLBACKEND", "Agg")
+def _run(monkeypatch: pytest.MonkeyPatch, directory: Path | None) -> tuple[str, nbformat.NotebookNode]:
+    """Execute the notebook with ``notebooks/`` as working folder; its text outputs and the executed notebook."""
+    if directory is None:
+        monkeypatch.delenv("ANALYSIS_DIR", raising=False)
+    else:
+        monkeypatch.setenv("ANALYSIS_DIR", str(directory))
+    monkeypatch.delenv("MPLBACKEND", raising=False)  # the notebook draws inline (%matplotlib inline)
     notebook = nbformat.read(NOTEBOOK, as_version=4)
-    NotebookClient(notebook, timeout=120, kernel_name="python3").execute()  # raises on a cell error
-    # a print may arrive as several stream chunks (kernel flushes differ between machines): concatenate
-    return "".join(out.get("text", "") for cell in notebook.cells if cell.cell_type == "code"
-                     for out in cell.get("outputs", []) if out.get("output_type") == "stream")
+    NotebookClient(notebook, timeout=180, kernel_name="python3",
+                   resources={"metadata": {"path": str(NOTEBOOK.parent)}}).execute()  # raises on a cell error
+    texts = []
+    for cell in notebook.cells:
+        for out in cell.get("outputs", []) if cell.cell_type == "code" else []:
+            texts.append(out.get("text", ""))
+            texts.append(out.get("data", {}).get("text/markdown", ""))
+    return "".join(texts), notebook
 
 
-def _training_log(directory: Path) -> None:
-    from stable_baselines3.common.logger import configure
-
-    from sb3_magaddpg import MADDPG
-    from sb3_magaddpg.callbacks import EpisodeStatsCallback
-    from sb3_magaddpg.make_env import make_vec_env
-
-    venv = make_vec_env("sb3_magaddpg/Intersection-CAVOnly-v1", n_envs=1, seed=0)
-    model = MADDPG("MlpPolicy", venv, buffer_size=2_000, learning_starts=200, train_freq=100, gradient_steps=1,
-                   seed=0, device="cpu")
-    model.set_logger(configure(str(directory / "tensorboard" / "maddpg_1"), ["tensorboard"]))
-    model.learn(600, callback=EpisodeStatsCallback(n_agents=4), log_interval=1)
+def _images(notebook: nbformat.NotebookNode) -> int:
+    return sum("image/png" in out.get("data", {}) for cell in notebook.cells if cell.cell_type == "code"
+               for out in cell.get("outputs", []))
 
 
-def test_notebook_on_small_artifacts(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    records = run_evaluation(random_policy(0), "sb3_magaddpg/Intersection-Heterogeneous-v1", episodes=2,
-                             progress=False)
-    write_outputs(tmp_path / "eval" / "random_heterogeneous", records,
-                  {"env_id": "sb3_magaddpg/Intersection-Heterogeneous-v1", "model": "policy:random"})
-    _training_log(tmp_path)
-    text = _run(tmp_path, monkeypatch)
-    assert "1 TensorBoard event files, 0 exported curve files, 1 evaluation summaries" in text
-    assert "rollout/mean_reward" in text and "rollout/episode_reward" in text
-    assert "eval/random_heterogeneous" in text  # success table row and profiles
-    assert "profiles: {'eval/random_heterogeneous'" in text
+def _cell(root: Path, name: str, seed: int, compress: bool) -> None:
+    records = run_evaluation(random_policy(seed), CAV_ONLY, episodes=1, seed=100 + seed, progress=False)
+    folder = root / name
+    write_outputs(folder, records, {"env_id": CAV_ONLY, "model": "policy:random"})
+    if compress:  # experiments/grid.py keeps seed 0's trajectories, gzipped
+        with (folder / "trajectories.csv").open("rb") as src, gzip.open(folder / "trajectories.csv.gz", "wb") as dst:
+            shutil.copyfileobj(src, dst)
+        (folder / "trajectories.csv").unlink()
+    rows = [f"rollout/mean_reward,{step},{0.1 * step / 1000 + seed}" for step in range(0, 5000, 500)]
+    (folder / "training_curves.csv").write_text("tag,step,value\n" + "\n".join(rows) + "\n")
 
 
-def test_notebook_on_grid_artifacts(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """experiments/grid.py's files: exported curves of two seeds (drawn as one mean), gzipped trajectories."""
-    records = run_evaluation(random_policy(0), "sb3_magaddpg/Intersection-CAVOnly-v1", episodes=1, progress=False)
-    cell = tmp_path / "maddpg_cavonly_seed0"
-    write_outputs(cell, records, {"env_id": "sb3_magaddpg/Intersection-CAVOnly-v1", "model": "policy:random"})
-    with (cell / "trajectories.csv").open("rb") as src, gzip.open(cell / "trajectories.csv.gz", "wb") as dst:
-        shutil.copyfileobj(src, dst)
-    (cell / "trajectories.csv").unlink()
-    for seed in (0, 1):
-        out = tmp_path / f"maddpg_cavonly_seed{seed}"
-        out.mkdir(exist_ok=True)
-        rows = [f"rollout/mean_reward,{step},{0.1 * step / 1000 + seed}" for step in range(0, 5000, 500)]
-        (out / "training_curves.csv").write_text("tag,step,value\n" + "\n".join(rows) + "\n")
-    text = _run(tmp_path, monkeypatch)
-    assert "0 TensorBoard event files, 2 exported curve files, 1 evaluation summaries" in text
-    assert "curves: {'maddpg_cavonly_seed0': ['rollout/mean_reward'], 'maddpg_cavonly_seed1'" in text
-    assert "seed groups: {'maddpg_cavonly': 2}" in text  # one mean curve with its band
-    assert "profiles: {'maddpg_cavonly_seed0'" in text
+def test_notebook_on_a_small_grid(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    _cell(tmp_path, "maddpg_cavonly_seed0", 0, compress=True)
+    _cell(tmp_path, "maddpg_cavonly_seed1", 1, compress=False)
+    _cell(tmp_path, "magaddpg_cavonly_seed0", 2, compress=True)
+    _cell(tmp_path, "fcfs_CAVOnly", 3, compress=False)
+    _cell(tmp_path, "pilot_magaddpg_lr3e-4", 4, compress=False)  # not a grid cell: left out
+    text, notebook = _run(monkeypatch, tmp_path)
+    assert f"reading {tmp_path}: 4 evaluated runs in 3 cells; 1 other folders left out" in text
+    assert "scenarios: ['cavonly']" in text
+    assert "### success_rate" in text and "| CAV only |" in text and "(n=2)" in text  # aggregate's table
+    assert "curves: {'fcfs/cavonly': 1, 'maddpg/cavonly': 2, 'magaddpg/cavonly': 1}" in text
+    assert "profiles: ['fcfs/cavonly', 'maddpg/cavonly', 'magaddpg/cavonly']" in text
+    assert "pilot" not in text.split("columns:")[1]
+    assert _images(notebook) >= 2  # curves and profiles drawn (PET too if a pair shared a conflict area)
 
 
-def test_notebook_on_an_empty_folder(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    text = _run(tmp_path / "nothing", monkeypatch)
-    assert "(missing)" in text and "no reward curves found" in text and "no evaluation summaries found" in text
+def test_notebook_finds_the_repository_results_from_its_folder(monkeypatch: pytest.MonkeyPatch) -> None:
+    text, _ = _run(monkeypatch, None)
+    assert "reading results:" in text  # <root>/results, shown from the root
+    if not (ROOT / "results").is_dir() or not any((ROOT / "results").iterdir()):
+        assert "NO GRID RESULTS" in text and "no success table" in text
+
+
+def test_the_committed_notebook_is_executed() -> None:
+    notebook = json.loads(NOTEBOOK.read_text())
+    code = [cell for cell in notebook["cells"] if cell["cell_type"] == "code"]
+    assert code and all(cell["execution_count"] is not None and cell["outputs"] for cell in code)

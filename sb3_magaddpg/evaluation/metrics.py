@@ -2,21 +2,24 @@
 
 from __future__ import annotations
 
-import csv
-import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from sb3_magaddpg.evaluation.pet import post_encroachment_time
-from sb3_magaddpg.evaluation.rollout import TRAJECTORY_COLUMNS, EpisodeRecord
+from sb3_magaddpg.evaluation.rollout import EpisodeRecord
 
 PET_BINS = [0.0, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 10.0, np.inf]
 
 
 def episode_pets(record: EpisodeRecord) -> list[tuple[int, int, bool, float]]:
-    """PET of every pair (a CAV, any other vehicle) of an episode: ``(cav_id, other_id, other_is_cav, pet_s)``."""
+    """PET of every pair (a CAV, any other vehicle) of an episode: ``(cav_id, other_id, other_is_cav, pet_s)``.
+
+    From the trajectory rows (every simulation frame); ``record.pets`` when already computed.
+    """
+    if record.pets is not None:
+        return record.pets
     rows = np.array([(r[3], r[2], r[5], r[6], r[9], r[4]) for r in record.rows], dtype=float).reshape(-1, 6)
     tracks: dict[int, tuple[np.ndarray, ...]] = {}
     for vid in np.unique(rows[:, 0]).astype(int):
@@ -53,6 +56,28 @@ def _pet_stats(values: list[float]) -> dict[str, Any]:
             "histogram": {"bins_s": [b if np.isfinite(b) else "inf" for b in PET_BINS], "counts": counts.tolist()}}
 
 
+EPISODE_COLUMNS = ("episode", "seed", "success", "duration_s", "cavs_crashed", "cav_cav_collision",
+                   "cav_hv_collision", "cavs_arrived", "travel_time_mean_s", "mean_speed", "pet_min_s", "corrections")
+
+
+def episode_row(record: EpisodeRecord) -> dict[str, Any]:
+    """The ``episodes.csv`` row of one episode (:data:`EPISODE_COLUMNS`)."""
+    pets = episode_pets(record)
+    partners = list(record.crash_partner_is_cav.values())
+    return {
+        "episode": record.episode, "seed": record.seed, "success": record.success,
+        "duration_s": record.duration_s,
+        "cavs_crashed": sum(record.crashed.values()),
+        "cav_cav_collision": any(p is True for p in partners),
+        "cav_hv_collision": any(p is False for p in partners),
+        "cavs_arrived": len(record.arrival_time_s),
+        "travel_time_mean_s": _mean(list(record.arrival_time_s.values())),
+        "mean_speed": _mean(record.cav_speeds),
+        "pet_min_s": min((p[3] for p in pets), default=None),
+        "corrections": record.corrections,
+    }
+
+
 def summarize(records: list[EpisodeRecord]) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """The summary dict and one row per episode."""
     episode_rows, pets_all, pets_cav, pets_hv = [], [], [], []
@@ -61,19 +86,7 @@ def summarize(records: list[EpisodeRecord]) -> tuple[dict[str, Any], list[dict[s
         pets_all += [p[3] for p in pets]
         pets_cav += [p[3] for p in pets if p[2]]
         pets_hv += [p[3] for p in pets if not p[2]]
-        partners = list(record.crash_partner_is_cav.values())
-        episode_rows.append({
-            "episode": record.episode, "seed": record.seed, "success": record.success,
-            "duration_s": record.duration_s,
-            "cavs_crashed": sum(record.crashed.values()),
-            "cav_cav_collision": any(p is True for p in partners),
-            "cav_hv_collision": any(p is False for p in partners),
-            "cavs_arrived": len(record.arrival_time_s),
-            "travel_time_mean_s": _mean(list(record.arrival_time_s.values())),
-            "mean_speed": _mean(record.cav_speeds),
-            "pet_min_s": min((p[3] for p in pets), default=None),
-            "corrections": record.corrections,
-        })
+        episode_rows.append(episode_row(record))
     n = max(len(records), 1)
     summary = {
         "episodes": len(records),
@@ -89,25 +102,24 @@ def summarize(records: list[EpisodeRecord]) -> tuple[dict[str, Any], list[dict[s
         "mean_abs_acceleration": _mean([abs(a) for r in records for a in r.cav_accelerations]),
         "travel_time_mean_s": _mean([t for r in records for t in r.arrival_time_s.values()]),
         "corrections_per_episode": sum(r.corrections for r in records) / n,
+        "prior_decisions": {prior: sum(r.prior_decisions.get(prior, 0) for r in records)
+                            for prior in sorted({p for r in records for p in r.prior_decisions})},
         "seeds": [r.seed for r in records],
     }
     return summary, episode_rows
 
 
 def write_outputs(out_dir: str | Path, records: list[EpisodeRecord], extra: dict[str, Any]) -> dict[str, Any]:
-    """Write ``summary.json``, ``episodes.csv`` and ``trajectories.csv`` into ``out_dir``; return the summary."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    summary, episode_rows = summarize(records)
-    summary = {**summary, **extra}
-    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
-    with open(out / "episodes.csv", "w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(episode_rows[0]) if episode_rows else ["episode"])
-        writer.writeheader()
-        writer.writerows(episode_rows)
-    with open(out / "trajectories.csv", "w", newline="") as handle:
-        writer = csv.writer(handle)
-        writer.writerow(TRAJECTORY_COLUMNS)
+    """Write ``summary.json``, ``episodes.csv`` and ``trajectories.csv`` into ``out_dir``; return the summary.
+
+    All at once; :class:`sb3_magaddpg.evaluation.writer.EvaluationWriter` writes them episode by episode.
+    """
+    from sb3_magaddpg.evaluation.writer import EvaluationWriter
+
+    writer = EvaluationWriter(out_dir)
+    try:
         for record in records:
-            writer.writerows(record.rows)
-    return summary
+            writer.add(record, keep_rows=True)
+    finally:
+        writer.close()
+    return writer.write_summary(extra)

@@ -3,8 +3,9 @@
 For two vehicles whose paths share a conflict area, PET is the time from the first one leaving that
 area to the second one entering it (0 when both occupy it at once). Here:
 
-- trajectories are resampled linearly every ``resolution`` seconds (the env records them once per
-  decision, 0.5 s, too coarse to see a car cross a 4 m area);
+- trajectories come at the simulation frequency (``trajectories.csv`` has every frame: 0.1 s at the default
+  10 Hz, a car at 10 m/s moves 1 m between samples) and are resampled linearly every ``resolution`` seconds
+  (0.05 s), so entry and exit times are read to a few centimetres of travel;
 - the **conflict area** of the pair is where their paths cross or merge: the points of one path
   within ``radius`` of the other path, where the two headings differ by more than ``min_angle``
   (so two cars following each other in one lane share no conflict area, only the point where a

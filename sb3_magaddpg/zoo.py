@@ -18,8 +18,9 @@ What differs from plain ``python -m rl_zoo3.train``:
   and, for our algorithms, ``--env`` to :data:`DEFAULT_ENV`; ``--conf-file stable`` (or any name of
   :data:`CONFIG_DIR`) finds the installed configs from any folder;
 - ``-optimize`` samples :mod:`sb3_magaddpg.hyperparams_opt`'s spaces;
-- ``magaddpg`` trains on ``make_vec_env(..., safety=True)``: the game prior and safety inspector act on every
-  step and the model hands them its live attention (``--env-kwargs safety:False`` is the ablation without);
+- ``magaddpg`` trains and is evaluated (``--eval-freq``) on ``make_vec_env(..., safety=True)``: the game prior
+  and safety inspector act on every step and the model hands them its live attention (the evaluation env's by
+  :class:`~sb3_magaddpg.callbacks.AttentionSourceCallback`; ``--env-kwargs safety:False`` is the ablation without);
 - ``--eval-freq`` and ``--save-freq`` count agent transitions like ``n_timesteps`` (rl-zoo3 divides them
   by the number of VecEnv slots, not env copies).
 """
@@ -38,9 +39,10 @@ import rl_zoo3.exp_manager
 import rl_zoo3.train
 from rl_zoo3.exp_manager import ExperimentManager
 from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import EvalCallback
 from stable_baselines3.common.vec_env import VecEnv
 
-from sb3_magaddpg.callbacks import EpisodeStatsCallback
+from sb3_magaddpg.callbacks import AttentionSourceCallback, EpisodeStatsCallback
 from sb3_magaddpg.envs import AGENTS, SCENARIOS
 from sb3_magaddpg.hyperparams_opt import register_samplers
 from sb3_magaddpg.maddpg import MADDPG, MAGADDPG, AttentionMADDPG
@@ -89,8 +91,8 @@ class MultiAgentExperimentManager(ExperimentManager):
         if self.env_name.gym_id not in SCENARIOS:
             return super().create_envs(n_envs, eval_env=eval_env, no_log=no_log)
         env_kwargs = dict((self.eval_env_kwargs if eval_env else self.env_kwargs) or {})
-        if self.algo == "magaddpg" and not eval_env:
-            env_kwargs.setdefault("safety", True)  # Algorithm 3: the inspector acts during training
+        if self.algo == "magaddpg":  # Algorithm 3: the prior and inspector act in training and in its evaluation
+            env_kwargs.setdefault("safety", True)
         seed = self.seed + EVAL_SEED_OFFSET if eval_env else self.seed
         return make_vec_env(self.env_name.gym_id, n_envs=n_envs, seed=seed, **env_kwargs)
 
@@ -103,6 +105,8 @@ class MultiAgentExperimentManager(ExperimentManager):
             self.n_envs = n_envs
         if self.algo in ALGORITHMS:
             self.callbacks.append(EpisodeStatsCallback(n_agents=self.n_agents))
+        if self.algo == "magaddpg":  # the eval env (--eval-freq) gets the live attention for its prior
+            self.callbacks.append(AttentionSourceCallback([c for c in self.callbacks if isinstance(c, EvalCallback)]))
 
     def _load_pretrained_agent(self, hyperparams: dict[str, Any], env: VecEnv) -> BaseAlgorithm:
         model = super()._load_pretrained_agent(hyperparams, env)

@@ -1,213 +1,210 @@
-"""Safety inspector benchmark (issue 5): collision share with and without it, and its cost per env step.
+"""Does the safety inspector keep reckless proposals out of crashes? Shares of episodes with each kind of crash.
 
-(a) A random policy (uniform actions in [-1, 1], one draw per CAV and step from a per-episode seed)
-    in ``cav_only`` traffic, the same seeds with and without ``SafetyWrapper``: the share of episodes
-    with at least one collision, and the ratio (the issue asks for >= 5x).
-(b) In heterogeneous traffic at the default density, one process: the plain env step vs the
-    wrapper's own work (scene gathering, prior, inspection) with both methods (``"paths"``: 2-D
-    circle tests on gathered paths; ``"tables"``: route conflict grids), timed side by side on the
-    same states in alternating order; medians after a warm-up (the tables' lazy grid builds).
-    The wrapper's work runs twice per state there (once per method): the second run finds the
-    road's lane projections built, so (b) understates what a step pays.
-(c) What a step pays: the wrapped env (monitoring, so it drives through the same states) against
-    the plain env, both stepped on every state, timed side by side; ``--vec`` on the SB3 VecEnv the
-    training loop steps. This is the figure the issue's <= 25 % is checked on.
+Usage::
 
-    python benchmarks/inspector.py                 # all parts, 40 episodes
-    python benchmarks/inspector.py --episodes 100 --part collisions
-    python benchmarks/inspector.py --part overhead --steps 1000 [--vec]
+    python benchmarks/inspector.py                       # every cell, 200 episodes, resumes finished cells
+    python benchmarks/inspector.py --episodes 20 --scenarios cav_only --presets default
+    python benchmarks/inspector.py --table               # the markdown table of the finished cells
 
-``--boundary cells``: ``InspectorConfig(boundary="cells")``, the route tables' test of the pairs within
-one 0.5 m cell of the conflict distance on the cell centres instead of the exact circle test (parts (a)
-with ``--method tables``, and (c)).
+Cells: every (preset, scenario, policy); each cell is written to
+``benchmarks/results/inspector/<preset>/<scenario>/<policy>.json`` when it finishes, and skipped when that file
+exists (so an interrupted run resumes). ``--table`` writes ``benchmarks/results/inspector.md``.
+
+- presets: ``default`` (the inspector's defaults: horizon from the stopping distance, plans with a braking
+  fallback, committed CAVs first, a braking leader) and ``paper`` (T = 5 decision steps, candidates held);
+- scenarios: the five registered ones (CAV-only, homogeneous, heterogeneous one lane, two and three lanes);
+- policies proposing to the inspector (it corrects them): ``full`` (every CAV +1 always), ``random`` (uniform
+  in [-1, 1]), ``pm1`` (-1 or +1 at random), ``stop-in-turn`` (the IDM reference until a random point of the
+  CAV's left turn, then -1 for good: ``benchmarks/hv_collisions.py``);
+- env seeds ``30_000_000 + k`` (never training or evaluation seeds), the same for every cell; the policies'
+  randomness is seeded by the episode seed.
+
+Collisions are found and classified at every simulation frame by ``benchmarks/hv_collisions.py``'s monitor
+(the same fault rules as the simulator issue). Columns, shares of episodes: ``CAV-CAV`` (a collision between
+two CAVs), ``CAV rear-end`` (a CAV at fault in a rear-end, into any vehicle), ``CAV-HV crossing`` by fault
+(``CAV fault``, ``HV fault``, ``unknown``), ``success``; ``corrected`` is the share of inspected CAV-steps whose
+action was replaced; ``no way out`` the share where no candidate was safe; ``inspector`` the inspector's share
+of the wall time of a step (scene, prior and Algorithm 2 against the whole wrapped step).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import sys
 import time
+from pathlib import Path
+from typing import Any
 
 import numpy as np
+from tqdm import tqdm
 
-from sb3_magaddpg.make_env import make_parallel_env, make_vec_env
-from sb3_magaddpg.safety.wrapper import SafetyWrapper, safety_wrappers
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-SCENARIO_IDS = {"heterogeneous": "sb3_magaddpg/Intersection-Heterogeneous-v1",
-                "homogeneous": "sb3_magaddpg/Intersection-Homogeneous-v1",
-                "cav_only": "sb3_magaddpg/Intersection-CAVOnly-v1"}
+from env_speed import commit
+from hv_collisions import FrameMonitor, StopInTurn
 
+from sb3_magaddpg.make_env import make_parallel_env
 
-def run_episode(env, seed: int) -> dict[str, float]:
-    """One episode of the random policy; returns whether a CAV crashed and the wrapper's counters."""
-    env.reset(seed=seed)
-    rng = np.random.default_rng(seed)
-    crashed, steps = False, 0
-    while env.agents:
-        draws = rng.uniform(-1.0, 1.0, size=(len(env.possible_agents), 1)).astype(np.float32)
-        actions = {a: draws[k] for k, a in enumerate(env.possible_agents) if a in env.agents}
-        _, _, _, _, infos = env.step(actions)
-        crashed |= any(info.get("crashed", False) for info in infos.values())
-        steps += 1
-    out = {"crashed": float(crashed), "steps": float(steps)}
-    if isinstance(env, SafetyWrapper):
-        out.update(decisions=env.episode_decisions, conflicts=env.episode_conflicts,
-                   corrections=env.episode_corrections)
-    return out
+SEED = 30_000_000
+ROOT = Path(__file__).resolve().parent / "results"
+SCENARIOS = {"cav_only": ("cav_only", 1), "homogeneous": ("homogeneous", 1), "heterogeneous": ("heterogeneous", 1),
+             "two_lane": ("heterogeneous", 2), "three_lane": ("heterogeneous", 3)}
+PRESETS = ("default", "paper")
+POLICIES = ("full", "random", "pm1", "stop-in-turn")
 
 
-def collisions(episodes: int, traffic: str, seed: int, **safety_kwargs) -> None:
-    """Part (a): collision share of a random policy with and without the inspector, same seeds."""
-    plain = make_parallel_env(traffic=traffic)
-    safe = make_parallel_env(traffic=traffic, safety=True, **safety_kwargs)
-    seeds = [seed + k for k in range(episodes)]
-    base = [run_episode(plain, s) for s in seeds]
-    guarded = [run_episode(safe, s) for s in seeds]
-    share_plain = np.mean([r["crashed"] for r in base])
-    share_safe = np.mean([r["crashed"] for r in guarded])
-    decisions = sum(r["decisions"] for r in guarded)
-    print(f"(a) random policy, {traffic}, {episodes} episodes, seeds {seeds[0]}..{seeds[-1]}")
-    print(f"    episodes with a collision: without inspector {share_plain:.3f}, with {share_safe:.3f}")
-    ratio = share_plain / share_safe if share_safe > 0 else float("inf")
-    print(f"    ratio {ratio:.1f}x (issue: >= 5x); with the inspector: corrections per CAV-step "
-          f"{sum(r['corrections'] for r in guarded) / max(decisions, 1):.3f}, conflicts per CAV-step "
-          f"{sum(r['conflicts'] for r in guarded) / max(decisions, 1):.3f}")
+class Proposals:
+    """The proposing policies; ``reset`` at each episode with its seed."""
 
+    def __init__(self, name: str) -> None:
+        self.name = name
+        self.rng = np.random.default_rng(0)
+        self.stop_in_turn = StopInTurn() if name == "stop-in-turn" else None
 
-def cost(steps: int, traffic: str, seed: int, warmup: int = 200) -> None:
-    """Part (b): the wrapper's own work (both methods) vs an env step, side by side on the same states."""
-    env = make_parallel_env(traffic=traffic, safety=True, safety_inspector=False)
-    env.reset(seed=seed)
-    rng = np.random.default_rng(seed)
-    times: dict[str, list[float]] = {"env": [], "paths": [], "tables": []}
-    n_vehicles, n = 0, 0
-    while n < steps + warmup:
-        if not env.agents:
-            env.reset()
-        live = list(env.agents)
-        actions = rng.uniform(-1.0, 1.0, size=len(live))
-        for method in (("paths", "tables") if n % 2 else ("tables", "paths")):
-            env.method = method
-            t0 = time.perf_counter()
-            env._inspect(live, actions)  # the wrapper's whole per-step work
-            if n >= warmup:
-                times[method].append(time.perf_counter() - t0)
-        t0 = time.perf_counter()
-        env.env.step({a: np.array([actions[k]], dtype=np.float32) for k, a in enumerate(live)})
-        if n >= warmup:
-            times["env"].append(time.perf_counter() - t0)
-            n_vehicles += len(env.unwrapped.road.vehicles)
-        n += 1
-    med = {key: 1e3 * float(np.median(value)) for key, value in times.items()}
-    print(f"(b) {traffic}, default density, {steps} steps after {warmup} warm-up, "
-          f"{n_vehicles / steps:.1f} vehicles on the road on average; medians")
-    print(f"    env step {med['env']:.2f} ms; wrapper (scene + prior + inspect): "
-          f"paths {med['paths']:.2f} ms = {100 * med['paths'] / med['env']:.0f} %, "
-          f"tables {med['tables']:.2f} ms = {100 * med['tables'] / med['env']:.0f} % of an env step (issue: <= 25 %)")
+    def reset(self, joint: Any, seed: int) -> None:
+        self.rng = np.random.default_rng(seed)
+        if self.stop_in_turn is not None:
+            self.stop_in_turn.new_episode(joint, seed)
 
-
-def overhead(steps: int, traffic: str, seed: int, warmup: int = 3000, vec: bool = False,
-             **safety_kwargs: object) -> dict[str, float]:
-    """Part (c): a step of the wrapped env against a step of the plain env, on the same states.
-
-    The wrapper monitors (``inspector=False``): it does all its work (scene, prior, Algorithm 2 with its
-    corrections) but executes the policy's actions, so both envs, reset with the same seeds and fed the
-    same actions, drive through the same states (checked after every step). The two are timed side by
-    side in alternating order. Work the wrapper and the env share (the lane projections of the HVs'
-    leader search, computed once per state) is counted once, as it is in a run. With ``vec``, both are
-    the SB3 VecEnv the training loop steps (``make_vec_env``, one copy of four CAV slots, auto-reset).
-    The route tables' grids are built lazily, the first time a pair of routes meets: the ``warmup``
-    steps (about 60 episodes) leave the timed steps in the steady state of a run; the build time is
-    reported on its own.
-    """
-    if vec:
-        env_id = SCENARIO_IDS[traffic]
-        plain = make_vec_env(env_id, seed=seed, monitor=False)
-        wrapped = make_vec_env(env_id, seed=seed, monitor=False, safety=True, safety_inspector=False,
-                               **safety_kwargs)
-        for env in (plain, wrapped):
-            env.reset()
-        roads = [env.parallel_envs()[0].unwrapped for env in (plain, wrapped)]
-    else:
-        plain = make_parallel_env(traffic=traffic)
-        wrapped = make_parallel_env(traffic=traffic, safety=True, safety_inspector=False, **safety_kwargs)
-        episode = seed
-        for env in (plain, wrapped):
-            env.reset(seed=episode)
-        roads = [plain.unwrapped, wrapped.unwrapped]
-    rng = np.random.default_rng(seed)
-    times: dict[str, list[float]] = {"plain": [], "wrapped": []}
-    for n in range(steps + warmup):
-        if vec:
-            actions = rng.uniform(-1.0, 1.0, (plain.num_envs, 1)).astype(np.float32)
+    def __call__(self, obs: dict[str, np.ndarray], env: Any) -> dict[str, np.ndarray]:
+        if self.stop_in_turn is not None:
+            return self.stop_in_turn(obs, env)
+        if self.name == "full":
+            values = np.ones(len(obs))
+        elif self.name == "random":
+            values = self.rng.uniform(-1.0, 1.0, len(obs))
         else:
-            if not plain.agents:
-                episode += 1
-                for env in (plain, wrapped):
-                    env.reset(seed=episode)
-            actions = {a: rng.uniform(-1.0, 1.0, 1).astype(np.float32) for a in plain.agents}
-        for name in (("plain", "wrapped") if n % 2 else ("wrapped", "plain")):
-            env = plain if name == "plain" else wrapped
-            t0 = time.perf_counter()
-            env.step(actions)
-            if n >= warmup:
-                times[name].append(time.perf_counter() - t0)
-        here = [tuple(v.position) for v in roads[0].road.vehicles]
-        if here != [tuple(v.position) for v in roads[1].road.vehicles]:
-            raise RuntimeError(f"overhead: the wrapped env left the plain env's trajectory at step {n}")
-    plain_ms = 1e3 * float(np.median(times["plain"]))
-    extra_ms = 1e3 * float(np.median(np.subtract(times["wrapped"], times["plain"])))
-    kind = "VecEnv" if vec else "parallel-env"
-    print(f"(c) {traffic}, {kind} steps, {steps} after {warmup} warm-up, same states: plain step {plain_ms:.2f} ms, "
-          f"wrapped step {1e3 * float(np.median(times['wrapped'])):.2f} ms; the wrapper adds {extra_ms:.2f} ms "
-          f"(median of the per-state differences) = {100 * extra_ms / plain_ms:.0f} % of a step (issue: <= 25 %)")
-    mean_ms = 1e3 * (float(np.mean(times["wrapped"])) - float(np.mean(times["plain"])))
-    print(f"    mean over the {steps} steps (what a run's wall time pays, heavy steps and late grid builds included): "
-          f"{mean_ms:.2f} ms = {100 * mean_ms / (1e3 * float(np.mean(times['plain']))):.0f} % of the mean step")
-    tables = wrapped_safety(wrapped).route_tables()
-    print(f"    route tables after {steps + warmup} steps: {len(tables.rows)} routes, "
-          f"{len(tables.conflicts.rows) - 1} conflict grids, {tables.conflicts.size / 1e6:.1f} MB, "
-          f"built in {tables.build_seconds:.1f} s (once per process, spread over the first steps)")
-    return {"plain_ms": plain_ms, "extra_ms": extra_ms, "share": extra_ms / plain_ms}
+            values = self.rng.choice([-1.0, 1.0], len(obs))
+        return {agent: np.array([value], dtype=np.float32) for agent, value in zip(obs, values, strict=True)}
 
 
-def wrapped_safety(env: object) -> SafetyWrapper:
-    """The SafetyWrapper of a wrapped parallel env or VecEnv."""
-    found = safety_wrappers(env)
-    if not found:
-        raise RuntimeError("no SafetyWrapper in the env")
-    return found[0]
+def run_episode(env: Any, policy: Proposals, seed: int, clock: dict[str, float]) -> dict[str, Any]:
+    """One episode with the inspector correcting ``policy``; its collisions, corrections and timing."""
+    obs, _ = env.reset(seed=seed)
+    joint = env.unwrapped
+    policy.reset(joint, seed)
+    monitor = FrameMonitor(joint.road)
+    success, no_way_out, decisions, corrections = False, 0, 0, 0
+    while env.agents:
+        actions = policy(obs, env)
+        start = time.perf_counter()
+        obs, _, _, _, infos = env.step(actions)
+        clock["step"] += time.perf_counter() - start
+        result = env.last_result
+        if result is not None:
+            no_way_out += int((result.ci_after > 0).sum())
+        for info in infos.values():
+            if "safety" in info:
+                decisions, corrections = info["safety"]["episode_decisions"], info["safety"]["episode_corrections"]
+            if "success" in info:
+                success = bool(info["success"])
+    return {"seed": seed, "success": success, "decisions": decisions, "corrections": corrections,
+            "no_way_out": no_way_out, "collisions": monitor.collisions}
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--part", choices=("all", "collisions", "cost", "overhead"), default="all")
-    parser.add_argument("--episodes", type=int, default=40)
-    parser.add_argument("--steps", type=int, default=600, help="timed steps of parts (b) and (c)")
-    parser.add_argument("--warmup", type=int, default=3000, help="untimed steps before part (c)")
-    parser.add_argument("--seed", type=int, default=1000)
-    parser.add_argument("--lower-ranked", default=None, help="InspectorConfig.lower_ranked override")
-    parser.add_argument("--substeps", type=int, default=None,
-                        help="InspectorConfig.substeps override (default: one conflict sample per simulation frame)")
-    parser.add_argument("--vec", action="store_true", help="part (c) on the SB3 VecEnv instead of the parallel env")
-    parser.add_argument("--method", default="paths", choices=("paths", "tables"), help="part (a)'s inspector")
-    parser.add_argument("--boundary", default=None, choices=("exact", "cells"),
-                        help="InspectorConfig.boundary override (the route tables' test near the conflict distance)")
-    args = parser.parse_args()
-    kwargs: dict = {"safety_method": args.method}
-    overrides = {"lower_ranked": args.lower_ranked} if args.lower_ranked else {}
-    if args.substeps:
-        overrides["substeps"] = args.substeps
-    if args.boundary:
-        overrides["boundary"] = args.boundary
-    if overrides:
-        kwargs["safety_inspector_config"] = overrides
-    if args.part in ("all", "collisions"):
-        collisions(args.episodes, "cav_only", args.seed, **kwargs)
-    if args.part in ("all", "cost"):
-        cost(args.steps, "heterogeneous", args.seed)
-    if args.part in ("all", "overhead"):
-        extra = {"safety_inspector_config": kwargs["safety_inspector_config"]} if overrides else {}
-        overhead(args.steps, "heterogeneous", args.seed, warmup=args.warmup, vec=args.vec, **extra)
+def summarise(episodes: list[dict[str, Any]], clock: dict[str, float]) -> dict[str, Any]:
+    n = max(len(episodes), 1)
+
+    def share(pred: Any) -> float:
+        return sum(1 for e in episodes if any(pred(c) for c in e["collisions"])) / n
+
+    def cav_hv_crossing(fault: Any) -> Any:
+        return lambda c: c["kind"] == "CAV-HV" and c["type"] == "crossing" and fault(c)
+
+    decisions = max(sum(e["decisions"] for e in episodes), 1)
+    return {
+        "episodes": len(episodes),
+        "cav_cav": share(lambda c: c["kind"] == "CAV-CAV"),
+        "cav_rear_end": share(lambda c: c["type"] == "rear-end" and c["fault_is_cav"] is True),
+        "crossing_cav_fault": share(cav_hv_crossing(lambda c: c["fault_is_cav"] is True)),
+        "crossing_hv_fault": share(cav_hv_crossing(lambda c: c["fault_is_cav"] is False)),
+        "crossing_unknown": share(cav_hv_crossing(lambda c: c["fault"] is None)),
+        "success": sum(e["success"] for e in episodes) / n,
+        "corrected": sum(e["corrections"] for e in episodes) / decisions,
+        "no_way_out": sum(e["no_way_out"] for e in episodes) / decisions,
+        "inspector": clock["inspect"] / max(clock["step"], 1e-9),
+    }
+
+
+def cell_path(preset: str, scenario: str, policy: str) -> Path:
+    return ROOT / "inspector" / preset / scenario / f"{policy}.json"
+
+
+def run_cell(preset: str, scenario: str, policy_name: str, episodes: int, seed: int) -> dict[str, Any]:
+    traffic, lanes = SCENARIOS[scenario]
+    env = make_parallel_env(traffic=traffic, lanes=lanes, safety=True, safety_prior="stand_in", safety_preset=preset)
+    clock = {"step": 0.0, "inspect": 0.0}
+    inner = env._inspect
+
+    def timed(*args: Any) -> Any:
+        start = time.perf_counter()
+        out = inner(*args)
+        clock["inspect"] += time.perf_counter() - start
+        return out
+
+    env._inspect = timed
+    policy = Proposals(policy_name)
+    runs = [run_episode(env, policy, seed + k, clock)
+            for k in tqdm(range(episodes), desc=f"{preset} / {scenario} / {policy_name}", unit="episode")]
+    env.close()
+    return {"commit": commit(), "preset": preset, "scenario": scenario, "policy": policy_name, "seed": seed,
+            "summary": summarise(runs, clock),
+            "collisions": [{"seed": e["seed"], **c} for e in runs for c in e["collisions"]]}
+
+
+COLUMNS = [("episodes", "episodes", "{:d}"), ("cav_cav", "CAV-CAV", "{:.3f}"),
+           ("cav_rear_end", "CAV rear-end", "{:.3f}"), ("crossing_cav_fault", "crossing, CAV fault", "{:.3f}"),
+           ("crossing_hv_fault", "crossing, HV fault", "{:.3f}"), ("crossing_unknown", "crossing, unknown", "{:.3f}"),
+           ("success", "success", "{:.3f}"),
+           ("corrected", "corrected", "{:.3f}"), ("no_way_out", "no way out", "{:.4f}"),
+           ("inspector", "inspector", "{:.2f}")]
+
+
+def table() -> str:
+    """The markdown table of every finished cell (commit per row)."""
+    lines = ["| preset | scenario | policy | " + " | ".join(c[1] for c in COLUMNS) + " | commit |",
+             "|---|---|---|" + "---:|" * len(COLUMNS) + "---|"]
+    for preset in PRESETS:
+        for scenario in SCENARIOS:
+            for policy in POLICIES:
+                path = cell_path(preset, scenario, policy)
+                if path.exists():
+                    data = json.loads(path.read_text())
+                    values = " | ".join(f.format(data["summary"][k]) for k, _, f in COLUMNS)
+                    lines.append(f"| {preset} | {scenario} | {policy} | {values} | `{data['commit']}` |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--episodes", type=int, default=200)
+    parser.add_argument("--seed", type=int, default=SEED)
+    parser.add_argument("--presets", nargs="+", default=list(PRESETS), choices=PRESETS)
+    parser.add_argument("--scenarios", nargs="+", default=list(SCENARIOS), choices=list(SCENARIOS))
+    parser.add_argument("--policies", nargs="+", default=list(POLICIES), choices=POLICIES)
+    parser.add_argument("--table", action="store_true", help="write benchmarks/results/inspector.md and print it")
+    parser.add_argument("--force", action="store_true", help="rerun finished cells")
+    args = parser.parse_args(argv)
+    if args.episodes <= 0:
+        parser.error(f"--episodes must be positive, got {args.episodes}")
+    if not args.table:
+        for preset in args.presets:
+            for scenario in args.scenarios:
+                for policy in args.policies:
+                    path = cell_path(preset, scenario, policy)
+                    if path.exists() and not args.force:
+                        continue
+                    data = run_cell(preset, scenario, policy, args.episodes, args.seed)
+                    path.parent.mkdir(parents=True, exist_ok=True)
+                    tmp = path.with_suffix(".tmp")
+                    tmp.write_text(json.dumps(data, indent=1))
+                    os.replace(tmp, path)
+    text = table()
+    (ROOT / "inspector.md").write_text(f"`python benchmarks/inspector.py --table`\n\n{text}\n")
+    print(text)
 
 
 if __name__ == "__main__":

@@ -2,17 +2,21 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
 from sb3_magaddpg.safety import (
     PriorityScore,
-    conflict_zone_distance,
+    Scene,
+    cav_order,
+    fcfs_score,
+    first_come_first_served,
     game_prior,
     global_attention,
     interaction_objects,
     level_rank,
-    time_to_conflict_prior,
 )
 
 
@@ -137,31 +141,35 @@ def test_vectorised_algorithm_1_equals_the_reference_loop(seed):
     np.testing.assert_allclose(got.score, [bat[k] for k in sorted(bat)])
 
 
-def _straight(start, direction, length=60.0, points=31):
-    s = np.linspace(0.0, length, points)
+def _straight(start, direction, length=40.0):
+    distances = np.arange(-2.5, length + 0.5, 1.0)
     d = np.asarray(direction, float) / np.linalg.norm(direction)
-    return np.asarray(start, float) + s[:, None] * d, s
+    return np.asarray(start, float) + distances[:, None] * d, np.full(distances.size, math.atan2(d[1], d[0])), distances
 
 
-def test_conflict_zone_distance_of_crossing_and_parallel_paths():
-    a_xy, a_s = _straight((-20, 0), (1, 0))
-    b_xy, b_s = _straight((0, -30), (0, 1))
-    c_xy, c_s = _straight((-20, 4), (1, 0))  # parallel to a, 4 m apart (adjacent lane)
-    d = conflict_zone_distance(np.stack([a_xy, b_xy, c_xy]), np.stack([a_s, b_s, c_s]), conflict_radius=3.0)
-    assert d[0, 1] == pytest.approx(17.0, abs=1.0)  # 3 m before the crossing point
-    assert d[1, 0] == pytest.approx(27.0, abs=1.0)
-    assert np.isinf(d[0, 2]) and np.isinf(d[2, 0])
-    assert np.isinf(np.diag(d)).all()
+def crossing_scene(speeds):
+    """Three CAVs: a east and b north towards one crossing (a 20 m, b 30 m from it), c far away."""
+    paths = [_straight((-20, 0), (1, 0)), _straight((0, -30), (0, 1)), _straight((-20, 200), (1, 0))]
+    return Scene(paths[0][2], np.stack([p[0] for p in paths]), np.stack([p[1] for p in paths]), speeds,
+                 np.zeros(3, dtype=int))
 
 
-def test_time_to_conflict_prior_is_first_come_first_served():
-    a_xy, a_s = _straight((-20, 0), (1, 0))
-    b_xy, b_s = _straight((0, -30), (0, 1))
-    far_xy, far_s = _straight((-20, 200), (1, 0))
-    paths, s = np.stack([a_xy, b_xy, far_xy]), np.stack([a_s, b_s, far_s])
-    prior = time_to_conflict_prior(np.array([5, 6, 7]), paths, s, speed=np.array([8.0, 8.0, 8.0]))
-    assert level_rank(np.array([5, 6, 7]), prior).tolist() == [0, 1, 2]  # a is closer to the crossing
-    assert prior.lookup(np.array([7]))[0] == 0.0  # no conflict at all
-    # b much faster: it reaches the crossing first
-    prior = time_to_conflict_prior(np.array([5, 6, 7]), paths, s, speed=np.array([2.0, 12.0, 8.0]))
-    assert level_rank(np.array([5, 6, 7]), prior).tolist() == [1, 0, 2]
+def test_the_stand_in_prior_is_first_come_first_served_at_the_conflict_areas():
+    scene = crossing_scene([8.0, 8.0, 8.0])
+    entries = scene.cav_entries  # the road's conflict areas (footprints 6 x 3 m)
+    assert entries[0, 1] == pytest.approx(20 - 3.0 - 1.5, abs=0.6)  # half a footprint's length and width
+    assert entries[1, 0] == pytest.approx(entries[0, 1] + 10, abs=0.6)
+    assert np.isinf(entries[0, 2]) and np.isinf(entries[2, 0]) and np.isinf(np.diag(entries)).all()
+    score = fcfs_score(entries, scene.speed)
+    assert cav_order(score).tolist() == [0, 1, 2] and score[2] == 0.0  # a is closer; c has no conflict
+    prior = first_come_first_served(np.array([5, 6, 7]), entries, np.array([2.0, 12.0, 8.0]))
+    assert level_rank(np.array([5, 6, 7]), prior).tolist() == [1, 0, 2]  # b much faster: it arrives first
+
+
+def test_cav_order_uses_algorithm_1_when_attention_is_given_and_the_stand_in_breaks_ties():
+    attention = np.array([[0.5, 0.0, 0.5], [0.5, 0.5, 0.0], [1.0, 0.0, 0.0]])
+    row_ids = np.array([[10, 11, 12], [11, 10, 12], [12, 10, 11]])
+    distances = np.array([[0.0, 10.0, 10.0], [0.0, 10.0, 10.0], [0.0, 10.0, 10.0]])
+    order = cav_order(np.array([0.1, 0.9, 0.5]), attention, row_ids, distances, np.array([10, 11, 12]))
+    assert order.tolist() == [2, 0, 1]  # cav 12 is attended by cav 10, cav 10 by cav 11; 11 by nobody
+    assert cav_order(np.array([0.1, 0.9, 0.5])).tolist() == [1, 2, 0]

@@ -46,11 +46,10 @@ def test_without_inspector_the_course_crashes():
     assert crashed
 
 
-@pytest.mark.parametrize("method", ["paths", "tables", "tables-cells"])
+@pytest.mark.parametrize("preset", ["default", "paper"])
 @pytest.mark.parametrize("prior", ["stand_in", "attention"])
-def test_lower_ranked_cav_is_corrected_and_nobody_crashes(prior, method):
-    boundary = {"safety_inspector_config": {"boundary": "cells"}} if method == "tables-cells" else {}
-    env = collision_course(safety=True, safety_prior=prior, safety_method=method.split("-")[0], **boundary)
+def test_lower_ranked_cav_is_corrected_and_nobody_crashes(prior, preset):
+    env = collision_course(safety=True, safety_prior=prior, safety_preset=preset)
     first = None
     for _ in range(40):
         if not env.agents:
@@ -61,10 +60,6 @@ def test_lower_ranked_cav_is_corrected_and_nobody_crashes(prior, method):
             first = infos
     assert first is not None
     high, low = sorted(("cav_0", "cav_1"), key=lambda a: first[a]["safety"]["rank"])
-    if method == "paths":
-        assert high == "cav_0"  # nearer the conflict zone: first come, first served
-    # (tables: on the first step the two CAVs are one 2 m prior sample apart; the 0.5 m cells break that
-    # borderline tie the other way, so cav_0 yields once; from the next step on both methods rank cav_0 first)
     assert not first[high]["safety"]["corrected"] and first[high]["executed_action"][0] == 1.0
     assert first[low]["safety"]["corrected"] and first[low]["executed_action"][0] < 1.0
     low_safety = first[low]["safety"]
@@ -133,11 +128,15 @@ def test_attention_source_is_called_with_live_observations():
 
 def test_config_from_env_and_kwargs_through_make_vec_env():
     env = make_parallel_env(traffic="cav_only", safety=True, cav_max_acceleration=2.0,
-                            safety_inspector_config={"horizon": 4})
+                            safety_inspector_config={"horizon": 4.0})
     assert isinstance(env, SafetyWrapper)
     cfg = env.config
-    assert cfg.acc_range == (-2.0, 2.0) and cfg.speed_max == 12.0 and cfg.horizon == 4
-    assert cfg.dt == pytest.approx(0.5) and cfg.substeps == 5
+    assert cfg.acc_range == (-2.0, 2.0) and cfg.speed_max == 12.0 and cfg.horizon == 4.0
+    assert cfg.dt == pytest.approx(0.5) and cfg.frame == pytest.approx(0.1) and cfg.frames_per_step == 5
+    default = make_parallel_env(traffic="cav_only", safety=True, cav_max_acceleration=2.0).config
+    assert default.horizon == pytest.approx(0.5 + 12.0 / 2.0 + 3.5)  # stop from the speed limit, clear an area
+    with pytest.raises(ValueError, match="unknown inspector setting"):
+        make_parallel_env(traffic="cav_only", safety=True, safety_inspector_config={"substeps": 5})
     with pytest.raises(ValueError, match="prior"):
         make_parallel_env(traffic="cav_only", safety=True, safety_prior="telepathy")
     venv = make_vec_env("sb3_magaddpg/Intersection-CAVOnly-v1", n_envs=2, seed=0, safety=True)

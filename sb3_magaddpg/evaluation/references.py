@@ -44,22 +44,33 @@ Both policies keep per-episode state keyed on the env's current road object (new
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from sb3_magaddpg.envs.config import DRIVER_STYLES
-from sb3_magaddpg.safety.prediction import IDMParams, idm_acceleration
+from sb3_magaddpg.envs.idm import idm_acceleration
 
 VEHICLE_LENGTH = 5.0  # [m] highway-env's Vehicle.LENGTH
+ACC_MAX = 6.0  # [m/s^2] the bound on every IDM command (highway-env's IDMVehicle.ACC_MAX)
+
+
+class IDMParams(NamedTuple):
+    """IDM parameters of one vehicle (paper eqs. 4-5); the jam distance centre to centre."""
+
+    desired_speed: float
+    acc_max: float
+    comfort_decel: float
+    time_headway: float
+    jam_distance: float
+    delta: float
 
 
 def normal_style_idm(desired_speed: float) -> IDMParams:
     """IDM parameters of one vehicle with the Normal style of Table I (jam distance centre to centre)."""
     style = DRIVER_STYLES["normal"]
-    values = (desired_speed, style["max_acceleration"], style["max_deceleration"], style["time_headway"],
-              style["jam_distance"] + VEHICLE_LENGTH, 4.0)
-    return IDMParams(*(np.array([x], dtype=float) for x in values))
+    return IDMParams(desired_speed, style["max_acceleration"], style["max_deceleration"], style["time_headway"],
+                     style["jam_distance"] + VEHICLE_LENGTH, 4.0)
 
 
 def _agent_index(agent: str) -> int:
@@ -75,7 +86,10 @@ def _leader(road: Any, cav: Any) -> tuple[float, float]:
 
 
 def _idm(speed: float, gap: float, leader_speed: float, idm: IDMParams) -> float:
-    return float(idm_acceleration(np.array([speed]), np.array([gap]), np.array([leader_speed]), idm)[0])
+    """The HVs' IDM command (the simulator's formula and bound) for a CAV driven as a Normal-style driver."""
+    acc = idm_acceleration(speed, idm.desired_speed, gap, speed - leader_speed, idm.acc_max, idm.comfort_decel,
+                           idm.time_headway, idm.jam_distance, idm.delta)
+    return float(np.clip(acc, -ACC_MAX, ACC_MAX))
 
 
 def yielding_cavs(road: Any, cav_cav_pairs: bool = True, hv_pairs: bool = True,
@@ -249,7 +263,7 @@ class FCFSReference(_ReferencePolicy):
             gap, leader_speed = _leader(road, cav)
             acc = _idm(cav.speed, gap, leader_speed, idm)
             if box_phase(cav, road) == "approach" and not self.allowed(joint, k):
-                stop_gap = distance_to_box(cav) - cav.LENGTH / 2 - self.stop_margin + float(idm.jam_distance[0])
+                stop_gap = distance_to_box(cav) - cav.LENGTH / 2 - self.stop_margin + idm.jam_distance
                 acc = min(acc, _idm(cav.speed, stop_gap, 0.0, idm))
             if id(cav) in yielding:
                 acc = -a_max

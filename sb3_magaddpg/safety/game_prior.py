@@ -16,21 +16,17 @@ Step 2 (:func:`global_attention`): BAt_j = sum over the CAVs i with j in PO_inte
 vehicles matched by identity. :func:`level_rank`: CAVs sorted by descending BAt (the most
 attended CAV has the right of way and is inspected first).
 
-Stand-in prior (:func:`time_to_conflict_prior`), for a policy without attention (random or
-scripted): first come, first served at the conflict zones of the CAVs' paths; the CAV that reaches
-its first conflict zone with another CAV's path soonest gets the highest priority.
+Stand-in prior (:func:`first_come_first_served`), for a policy without attention (random or
+scripted): first come, first served at the CAVs' conflict areas with each other (the road's
+definition, ``Scene.cav_entries``); the CAV that reaches its first conflict area soonest gets the
+highest priority. :func:`cav_order` is the one place where the prior is chosen.
 """
 
 from __future__ import annotations
 
-import math
 from typing import NamedTuple
 
 import numpy as np
-
-from sb3_magaddpg.safety.prediction import path_points, uniform_step
-
-SCALAR_LIMIT = 8  # up to this many CAVs, score_order and fcfs_score run on Python floats (numpy's per-call overhead)
 
 
 class InteractionObjects(NamedTuple):
@@ -151,7 +147,7 @@ def level_rank(
     (e.g. the stand-in prior's score), then by position in ``cav_ids``: deterministic.
 
     :param cav_ids: (N_cav,) CAV identities
-    :param priority: scores per identity (:func:`global_attention` or :func:`time_to_conflict_prior`)
+    :param priority: scores per identity (:func:`global_attention` or :func:`first_come_first_served`)
     :param tie_break: optional (N_cav,) secondary score, higher first
     :return: (N_cav,) indices into ``cav_ids``, highest priority first; ``rank[order] = arange(N_cav)``
     """
@@ -166,20 +162,8 @@ def score_order(score: np.ndarray, tie_break: np.ndarray | None = None) -> np.nd
     :return: (N_cav,) indices, highest priority first
     """
     score = np.asarray(score, dtype=float)
-    if score.ndim == 1 and score.shape[0] <= SCALAR_LIMIT:  # a few CAVs: a stable sort of Python floats
-        tie = None if tie_break is None else np.asarray(tie_break, dtype=float).reshape(-1).tolist()
-        return np.array(order_floats(score.tolist(), tie), dtype=np.intp)
-    if tie_break is None:
-        return np.argsort(-score, kind="stable")
-    return np.lexsort((np.arange(score.shape[0]), -np.asarray(tie_break, dtype=float), -score))
-
-
-def order_floats(score: list[float], tie_break: list[float] | None = None) -> list[int]:
-    """:func:`score_order` on Python floats (a stable sort): indices by descending score, tie_break, index."""
-    keys = [-x for x in score]
-    if tie_break is not None:
-        keys = list(zip(keys, [-x for x in tie_break], strict=True))
-    return sorted(range(len(keys)), key=keys.__getitem__)
+    tie = np.zeros_like(score) if tie_break is None else np.asarray(tie_break, dtype=float)
+    return np.lexsort((np.arange(score.shape[0]), -tie, -score))
 
 
 def game_prior(
@@ -201,74 +185,6 @@ def game_prior(
     return GamePrior(objects, bat, order, rank)
 
 
-def conflict_zone_distance(
-    path_xy: np.ndarray,
-    path_s: np.ndarray,
-    conflict_radius: float = 3.0,
-    ds: float = 1.0,
-    max_distance: float = 100.0,
-) -> np.ndarray:
-    """Arc length along each path to its first conflict zone with each other path.
-
-    The paths are resampled every ``ds`` metres; the conflict zone of paths i and j starts at the
-    first sample of i within ``conflict_radius`` of some sample of j (crossing or merging).
-
-    :param path_xy: (N, P, 2) paths ahead
-    :param path_s: (N, P) cumulative arc lengths
-    :param conflict_radius: [m]; below the 4 m lane width so that parallel lanes do not conflict
-    :param ds: resampling step [m]
-    :param max_distance: look-ahead along the paths [m]; farther conflict zones are ignored
-    :return: (N, N) ``d[i, j]`` = distance of i to its conflict zone with j, ``np.inf`` if none
-        (and on the diagonal)
-    """
-    path_s = np.asarray(path_s, dtype=float)
-    n = path_s.shape[0]
-    step = uniform_step(path_s)
-    if step is not None and abs(step - ds) <= 1e-9 and path_s[0, -1] <= max_distance:
-        grid, pts = path_s[0], np.asarray(path_xy, dtype=float)  # the samples are the path's own points
-        valid = None
-    else:
-        grid = np.arange(0.0, min(path_s[:, -1].max(), max_distance) + ds, ds)
-        pts = path_points(path_xy, path_s, np.broadcast_to(grid, (n, grid.size)))  # (N, G, 2)
-        valid = grid[None, :] <= path_s[:, -1:] + 1e-9  # (N, G)
-    diff = pts[:, None, :, None, :] - pts[None, :, None, :, :]
-    close = np.einsum("ijghk,ijghk->ijgh", diff, diff) < conflict_radius**2  # (N, N, G, G)
-    if valid is not None:
-        close &= valid[:, None, :, None] & valid[None, :, None, :]
-    hit = close.any(axis=3)  # (N, N, G): sample of i near path j
-    first = np.where(hit.any(axis=2), grid[np.argmax(hit, axis=2)], np.inf)
-    np.fill_diagonal(first, np.inf)
-    return first
-
-
-def time_to_conflict_prior(
-    cav_ids: np.ndarray,
-    path_xy: np.ndarray,
-    path_s: np.ndarray,
-    speed: np.ndarray,
-    conflict_radius: float = 3.0,
-    speed_floor: float = 1.0,
-    ds: float = 1.0,
-) -> PriorityScore:
-    """Stand-in prior without attention: first come, first served at the conflict zones.
-
-    Time to conflict of CAV i: ``min_j d_ij / max(v_i, speed_floor)`` over the other CAVs j, with
-    ``d_ij`` from :func:`conflict_zone_distance`. Score = ``1 / (1 + ttc)`` (in (0, 1], 0 when the
-    CAV's path conflicts with no other CAV path): a CAV already in a conflict zone scores 1.
-
-    :param cav_ids: (N_cav,) CAV identities
-    :param path_xy: (N_cav, P, 2) the CAVs' paths ahead
-    :param path_s: (N_cav, P) cumulative arc lengths
-    :param speed: (N_cav,) speeds [m/s]
-    :param conflict_radius: see :func:`conflict_zone_distance` [m]
-    :param speed_floor: speed used for stopped CAVs [m/s]
-    :param ds: resampling step of the paths [m] (<= ``conflict_radius / sqrt(2)`` so no crossing is missed)
-    :return: score per CAV identity, for :func:`level_rank`
-    """
-    return first_come_first_served(cav_ids, conflict_zone_distance(path_xy, path_s, conflict_radius, ds), speed,
-                                   speed_floor)
-
-
 def first_come_first_served(
     cav_ids: np.ndarray, zone_distance: np.ndarray, speed: np.ndarray, speed_floor: float = 1.0
 ) -> PriorityScore:
@@ -283,24 +199,23 @@ def first_come_first_served(
 
 
 def fcfs_score(zone_distance: np.ndarray, speed: np.ndarray, speed_floor: float = 1.0) -> np.ndarray:
-    """:func:`first_come_first_served`'s score ``1 / (1 + ttc)`` per CAV, in the order of ``speed`` (N_cav,).
-
-    Up to :data:`SCALAR_LIMIT` CAVs on Python floats (the same operations; zone distances and speeds are
-    never NaN, the speed floor is positive).
-    """
+    """:func:`first_come_first_served`'s score ``1 / (1 + ttc)`` per CAV, in the order of ``speed`` (N_cav,)."""
     zone_distance = np.asarray(zone_distance, dtype=float)
-    small = zone_distance.ndim == 2 and zone_distance.shape[0] <= SCALAR_LIMIT and zone_distance.shape[1] > 0
-    if small and speed_floor > 0:
-        return np.array(fcfs_floats(zone_distance.tolist(), np.asarray(speed, dtype=float).reshape(-1).tolist(),
-                                    speed_floor), dtype=float)
+    if zone_distance.shape[1:] == (0,):
+        return np.zeros(zone_distance.shape[0])
     ttc = zone_distance.min(axis=1) / np.maximum(np.asarray(speed, dtype=float), speed_floor)
     return np.where(np.isfinite(ttc), 1.0 / (1.0 + ttc), 0.0)
 
 
-def fcfs_floats(zone_distance: list[list[float]], speed: list[float], speed_floor: float = 1.0) -> list[float]:
-    """:func:`fcfs_score` on Python floats: rows of zone distances (non-empty, never NaN), speeds, a positive floor."""
-    out = []
-    for row, v in zip(zone_distance, speed, strict=True):
-        t = min(row) / max(v, speed_floor)
-        out.append(1.0 / (1.0 + t) if math.isfinite(t) else 0.0)
-    return out
+def cav_order(stand_in: np.ndarray, attention: np.ndarray | None = None, row_ids: np.ndarray | None = None,
+              distances: np.ndarray | None = None, cav_ids: np.ndarray | None = None, dis_0: float = 40.0,
+              delta_0: float = 0.05, q_max: int = 5) -> np.ndarray:
+    """The prior's priority order of the CAVs (indices, highest first): the one choice of prior.
+
+    With the CAVs' ``attention`` (and their observation ``row_ids``, row ``distances`` and ``cav_ids``),
+    Algorithm 1 (:func:`game_prior`), ties broken by the stand-in score; without, the stand-in score
+    ``stand_in`` (N_cav,) alone (:func:`fcfs_score`: first come, first served).
+    """
+    if attention is None:
+        return score_order(stand_in)
+    return game_prior(attention, row_ids, distances, cav_ids, dis_0, delta_0, q_max, tie_break=stand_in).order

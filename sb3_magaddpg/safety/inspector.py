@@ -1,169 +1,140 @@
-"""Level-k priority-based safety inspector (paper Algorithm 2), pure numpy.
+"""The level-k priority-based safety inspector (paper Algorithm 2), on a :class:`~sb3_magaddpg.safety.scene.Scene`.
 
-Inputs per env step (array contract; N vehicles on the road, N_cav of them CAVs, P path points):
+Algorithm 2, line by line, as :func:`inspect` runs it (docs/safety.md gives the argument):
 
-- ``actions (N_cav,)``: the policy's actions, normalised to [-1, 1]; ``acc_range`` maps them
-  linearly to accelerations in m/s^2 (as highway-env's ContinuousAction).
-- ``cav_index (N_cav,)``: the scene rows of the CAVs, in the order of ``actions``.
-- ``order (N_cav,)``: priority order from :func:`~sb3_magaddpg.safety.game_prior.level_rank`,
-  indices into ``actions``, highest priority (processed first) first.
-- ``scene``: a :class:`Scene` with one row per vehicle (CAVs and HVs): path ahead, speed, size,
-  IDM parameters and leader (the latter two are read for HV rows only).
+- line 1, *for CAV i in rank order*: the game prior's order, except that a CAV that can no longer stop before
+  a conflict area with another CAV (or is inside one) is *committed* and goes before every CAV that is not
+  (``committed_first``): the others must yield to it, whatever the ranks say;
+- lines 3-4, *predict CAV i's trajectory under its action a and under every candidate a'*: each candidate is
+  a plan, the candidate for one decision step and then (``fallback``) full braking to a standstill, the way
+  out the CAV keeps; the candidate set always holds full braking;
+- lines 8-9, *predict the other vehicles*: the HVs as the simulator moves them (IDM behind their leaders, yielding
+  where the road's rule makes them yield), crashed vehicles static, the vehicle ahead of CAV i also braking at
+  its braking limit (``lead_braking``); the CAVs ranked higher by their final plans (V2V), the CAVs ranked
+  lower by their full braking (``lower_ranked="yield"``: under the level-k prior they give way);
+- line 10, *CI_i(a')*: the conflict points of CAV i's plan with all of them over the horizon;
+- lines 11-15, *a passes if CI_i(a) = 0, else a* = argmax SED(a, a') = CI_i(a) - CI_i(a')*: with the plans'
+  fallback, CI_i(a') = 0 means the CAV can still brake to a stop without a conflict after a', so a passes
+  only when it leaves the CAV that way out, and a* is the safe candidate closest to a (ties: the lower
+  acceleration); where none is safe, the one with the fewest conflict points.
 
-Procedure, for CAV i in rank order (Alg. 2 lines 1-15):
-
-1. Predict its trajectory T steps ahead under its policy action a and under every candidate a'
-   of its action set (all CAVs and all candidates at once, :mod:`~sb3_magaddpg.safety.prediction`).
-2. Others' trajectories: HVs by IDM along their paths (leader at constant speed, so the HVs do not
-   depend on any CAV action); higher-ranked CAVs by their final (possibly corrected) plans, sent by
-   V2V; lower-ranked CAVs, not yet inspected, according to ``lower_ranked``:
-   ``"yield"`` (default): their most cautious candidate (full braking), since under the level-k
-   prior they give way; what remains is what they could not avoid anyway;
-   ``"proposed"``: their policy's action (Alg. 2 read literally; the higher-ranked CAV may then
-   yield to a lower-ranked one); ``"ignore"``: not counted.
-3. CI_i(a') = number of conflict points (pair, step) between CAV i and those vehicles
-   (:mod:`~sb3_magaddpg.safety.conflict`). Pairs not involving CAV i are the same for every a'
-   and cancel in SED, so they are not computed.
-4. CI_i(a) == 0: a passes unchanged. Otherwise a* = argmax SED(a, a') = CI_i(a) - CI_i(a') over
-   the candidates, which include a itself (SED = 0): a is replaced only by a strictly safer
-   candidate; ties go to the candidate closest to a, then to the lower acceleration.
-
-Default candidate set: ``np.linspace(-1, 1, 9)`` (steps of 0.25, i.e. 1.25 m/s^2 for the
-default ``acc_range`` of +-5 m/s^2), plus the policy's own action.
+``InspectorConfig.preset("paper", ...)`` is the paper's literal setting: T = 5 decision steps, the candidate held
+over the horizon, the prior's order as it is, no braking leader.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
-from typing import Literal
+import math
+from dataclasses import dataclass, field, replace
+from typing import Any, Literal
 
 import numpy as np
 
+from sb3_magaddpg.envs.conflicts import stopping_distance
 from sb3_magaddpg.safety.conflict import (
-    DEFAULT_LENGTH,
     DEFAULT_MARGIN,
-    DEFAULT_WIDTH,
-    _in_conflict,
-    _per_step,
     best_candidate,
     circle_radius,
-    pair_conflicts,
+    conflict_points,
+    footprint_circles,
+    route_positions,
     safety_enhancement_degree,
-    vehicle_circles,
 )
-from sb3_magaddpg.safety.prediction import (
-    IDMParams,
-    path_points,
-    rollout_constant_accel,
-    rollout_idm,
-    uniform_step,
-)
+from sb3_magaddpg.safety.prediction import braking_travel, plan_travel, predict_traffic
+from sb3_magaddpg.safety.scene import HV, STATIC, Scene
 
 LowerRanked = Literal["yield", "proposed", "ignore"]
-Boundary = Literal["exact", "cells"]
+CLEARING_TIME = 3.5  # [s] the longest a left-turning CAV occupies a crossing conflict area (3-4 s)
+PAPER_STEPS = 5  # the paper's T, in decision steps
+PRESETS = ("default", "paper")
 
 
-@dataclass
-class Scene:
-    """Every vehicle on the road at the current step, one row each (CAVs and HVs alike).
+def default_horizon(speed_max: float, braking: float, dt: float, clearing: float = CLEARING_TIME) -> float:
+    """The horizon safety needs [s]: one decision step, a full stop from the speed limit, the clearing of an area.
 
-    :param path_xy: (N, P, 2) path ahead along the lane centre line; point 0 = current position [m]
-    :param path_s: (N, P) cumulative arc length, starting at 0, non-decreasing (pad by repetition)
-    :param speed: (N,) current speeds [m/s]
-    :param length: (N,) vehicle lengths [m], default 5
-    :param width: (N,) vehicle widths [m], default 2
-    :param idm: IDM parameters, arrays of shape (N,) (HV rows only are read), default highway-env's
-    :param leader_gap: (N,) centre-to-centre gap along the path to the leader [m], ``np.inf`` if none
-    :param leader_speed: (N,) leader speeds [m/s]
-    :param ids: (N,) vehicle identities (for diagnostics; default ``arange(N)``)
-
-    ``step`` (set on construction) is the paths' common sampling step when every row of ``path_s``
-    is ``0, ds, 2 ds...`` (as the env's), else None; interpolation then skips its segment search.
+    A plan drives its candidate for ``dt`` and then brakes; the horizon must see it to the standstill
+    (``dt + v_max / b``) and see a vehicle that is in or committed to the conflict area in front of it until
+    that vehicle has cleared it (``clearing``).
     """
-
-    path_xy: np.ndarray
-    path_s: np.ndarray
-    speed: np.ndarray
-    length: np.ndarray | None = None
-    width: np.ndarray | None = None
-    idm: IDMParams | None = None
-    leader_gap: np.ndarray | None = None
-    leader_speed: np.ndarray | None = None
-    ids: np.ndarray | None = None
-
-    def __post_init__(self) -> None:
-        self.path_xy = np.asarray(self.path_xy, dtype=float)
-        self.path_s = np.asarray(self.path_s, dtype=float)
-        self.speed = np.asarray(self.speed, dtype=float).reshape(-1)
-        n = self.speed.shape[0]
-        if self.path_xy.ndim != 3 or self.path_xy.shape[0] != n or self.path_xy.shape[2] != 2:
-            raise ValueError(f"path_xy must be (N={n}, P, 2), got {self.path_xy.shape}")
-        if self.path_s.shape != self.path_xy.shape[:2]:
-            raise ValueError(f"path_s must be {self.path_xy.shape[:2]}, got {self.path_s.shape}")
-
-        def column(x: np.ndarray | None, default: float) -> np.ndarray:
-            return np.full(n, default) if x is None else np.broadcast_to(np.asarray(x, dtype=float), (n,))
-
-        self.length = column(self.length, DEFAULT_LENGTH)
-        self.width = column(self.width, DEFAULT_WIDTH)
-        self.leader_gap = column(self.leader_gap, np.inf)
-        self.leader_speed = column(self.leader_speed, 0.0)
-        self.idm = (
-            IDMParams.default(n) if self.idm is None else IDMParams(*(column(x, 0.0) for x in self.idm))
-        )
-        self.ids = np.arange(n) if self.ids is None else np.asarray(self.ids).reshape(n)
-        self.step = uniform_step(self.path_s)
-
-    @property
-    def n_vehicles(self) -> int:
-        """N, the number of vehicles."""
-        return int(self.speed.shape[0])
+    return dt + speed_max / braking + clearing
 
 
 @dataclass(frozen=True)
 class InspectorConfig:
-    """Settings of the safety inspector (see the module docstring and docs/safety.md).
+    """Settings of the safety inspector (the module docstring and docs/safety.md give each one's role).
 
-    :param horizon: T, predicted policy steps
-    :param dt: policy step [s] (horizon * dt seconds are predicted)
-    :param substeps: integration and conflict-check samples per policy step (simulation frames per
-        policy step, e.g. 7 for 15 Hz simulation and a 7/15 s policy step)
-    :param candidates: the CAV action set A_i, normalised to [-1, 1]
-    :param acc_range: accelerations [m/s^2] of the normalised actions -1 and +1
-    :param speed_max: speed upper bound of every vehicle in the prediction [m/s]
-    :param idm_accel_bound: HV IDM acceleration bound [m/s^2]
+    :param horizon: prediction horizon [s] (default: :func:`default_horizon` of the defaults, 8 s)
+    :param dt: decision step [s]
+    :param frame: simulation frame [s]: predictions and conflict checks run at every frame
+    :param candidates: the CAV action set A_i, normalised to [-1, 1]; full braking (-1) is always added
+    :param acc_range: accelerations [m/s^2] of the normalised actions -1 and +1 (-1 = full braking)
+    :param speed_max: the CAVs' speed limit [m/s]
     :param margin: safety margin of the two-circle conflict test [m]
-    :param lower_ranked: how a CAV sees the CAVs ranked below it ("yield", "proposed" or "ignore")
-    :param cull: skip the vehicle pairs that ``may_conflict`` proves cannot conflict (same result;
-        ``False`` computes every pair, the reference of the tests)
-    :param boundary: the route-table inspector's test of a pair within one 0.5 m cell of the conflict
-        distance: ``"exact"`` (the two-circle test on the interpolated positions) or ``"cells"`` (on both
-        positions rounded to their cells: cheaper, the conflict distance then holds to +-0.5 m); the
-        path inspector always tests exactly
+    :param fallback: plans brake after their first decision step (``False``: the candidate is held)
+    :param committed_first: inspect committed CAVs before the others
+    :param lead_braking: the braking [m/s^2] the vehicle ahead of a CAV on its lanes is assumed able to use
+        (``None``: only its prediction)
+    :param lower_ranked: how a CAV sees the CAVs not inspected yet: ``"yield"`` (full braking), ``"proposed"``
+        (their policy's action, then braking if ``fallback``) or ``"ignore"``
     """
 
-    horizon: int = 5
+    horizon: float = 8.0
     dt: float = 0.5
-    substeps: int = 5
-    candidates: tuple[float, ...] = field(default_factory=lambda: tuple(np.linspace(-1.0, 1.0, 9)))
-    acc_range: tuple[float, float] = (-5.0, 5.0)
-    speed_max: float = 40.0
-    idm_accel_bound: float = 6.0
+    frame: float = 0.1
+    candidates: tuple[float, ...] = field(default_factory=lambda: tuple(np.linspace(-1.0, 1.0, 9).tolist()))
+    acc_range: tuple[float, float] = (-3.0, 3.0)
+    speed_max: float = 12.0
     margin: float = DEFAULT_MARGIN
+    fallback: bool = True
+    committed_first: bool = True
+    lead_braking: float | None = 6.0
     lower_ranked: LowerRanked = "yield"
-    cull: bool = True
-    boundary: Boundary = "exact"
 
     def __post_init__(self) -> None:
-        if self.horizon < 1 or self.substeps < 1 or self.dt <= 0:
-            raise ValueError("InspectorConfig: horizon and substeps must be >= 1 and dt > 0")
+        if not (self.frame > 0 and self.dt >= self.frame and self.horizon >= self.dt):
+            raise ValueError(f"InspectorConfig: need frame > 0, dt >= frame and horizon >= dt, got frame={self.frame},"
+                             f" dt={self.dt}, horizon={self.horizon}")
+        if abs(self.dt / self.frame - round(self.dt / self.frame)) > 1e-6:
+            raise ValueError(f"InspectorConfig: dt={self.dt} must be a whole number of frames of {self.frame} s")
         if self.lower_ranked not in ("yield", "proposed", "ignore"):
-            raise ValueError(f"InspectorConfig.lower_ranked: unknown value {self.lower_ranked!r}")
-        if self.boundary not in ("exact", "cells"):
-            raise ValueError(f"InspectorConfig.boundary: unknown value {self.boundary!r} (use 'exact' or 'cells')")
+            raise ValueError(f"InspectorConfig.lower_ranked: unknown value {self.lower_ranked!r}; "
+                             "use 'yield', 'proposed' or 'ignore'")
         if not self.candidates or max(abs(c) for c in self.candidates) > 1.0:
-            raise ValueError("InspectorConfig.candidates must be a non-empty set of actions in [-1, 1]")
+            raise ValueError(f"InspectorConfig.candidates must be actions in [-1, 1], got {self.candidates}")
+        if self.acc_range[0] >= 0 or self.acc_range[1] <= 0:
+            raise ValueError(f"InspectorConfig.acc_range must be (braking < 0, acceleration > 0), got {self.acc_range}")
+
+    @classmethod
+    def preset(cls, name: str, **values: Any) -> InspectorConfig:
+        """A named setting: ``"default"`` (horizon from :func:`default_horizon`) or ``"paper"`` (T = 5 steps).
+
+        :param name: one of :data:`PRESETS`
+        :param values: the env-derived fields (``dt``, ``frame``, ``acc_range``, ``speed_max``) and any override
+        """
+        if name not in PRESETS:
+            raise ValueError(f"unknown inspector preset {name!r}; known: {', '.join(PRESETS)}")
+        base = cls(**{k: v for k, v in values.items() if k != "horizon"})
+        if name == "paper":
+            base = replace(base, horizon=PAPER_STEPS * base.dt, fallback=False, committed_first=False,
+                           lead_braking=None)
+        else:
+            base = replace(base, horizon=default_horizon(base.speed_max, base.braking, base.dt))
+        return replace(base, **values) if "horizon" in values else base
+
+    @property
+    def braking(self) -> float:
+        """Full braking [m/s^2] (> 0), the action -1."""
+        return -self.acc_range[0]
+
+    @property
+    def frames_per_step(self) -> int:
+        """Simulation frames per decision step."""
+        return round(self.dt / self.frame)
+
+    @property
+    def frames(self) -> int:
+        """Predicted frames."""
+        return round(self.horizon / self.frame)
 
     def to_acceleration(self, action: np.ndarray) -> np.ndarray:
         """Map normalised actions in [-1, 1] linearly to accelerations [m/s^2]."""
@@ -171,292 +142,167 @@ class InspectorConfig:
         return lo + (np.asarray(action, dtype=float) + 1.0) * (hi - lo) / 2.0
 
 
+@dataclass
 class InspectionResult:
-    """What the inspector decided, per CAV (all arrays in the order of the input ``actions``).
+    """What the inspector decided, per CAV (in the order of the input ``actions``).
 
     :param actions: (N_cav,) executed actions a* (the policy's action where not corrected)
-    :param corrected: (N_cav,) True where a* differs from the policy's action
-    :param rank: (N_cav,) priority rank, 0 = highest (inspected first)
+    :param corrected: (N_cav,) True where a* replaced the policy's action
+    :param rank: (N_cav,) the inspection order, 0 = first (the prior's rank after the committed CAVs)
+    :param committed: (N_cav,) could no longer stop before a conflict area with another CAV
     :param ci_before: (N_cav,) CI_i under the policy's action
     :param ci_after: (N_cav,) CI_i under the executed action
-    :param plans: (N_cav, T, 2) planned centre positions at the end of each policy step under a*, or a
-        function returning them (computed on first access: the wrapper itself never reads them)
+    :param plans: (N_cav, T, 2) planned centre positions at the end of each decision step under a*
     """
 
-    __slots__ = ("_plans", "actions", "ci_after", "ci_before", "corrected", "rank")
-
-    def __init__(self, actions: np.ndarray, corrected: np.ndarray, rank: np.ndarray, ci_before: np.ndarray,
-                 ci_after: np.ndarray, plans: np.ndarray | Callable[[], np.ndarray]) -> None:
-        self.actions, self.corrected, self.rank = actions, corrected, rank
-        self.ci_before, self.ci_after = ci_before, ci_after
-        self._plans = plans
-
-    @property
-    def plans(self) -> np.ndarray:
-        """(N_cav, T, 2) planned centre positions at the end of each policy step under a*."""
-        if callable(self._plans):
-            self._plans = self._plans()
-        return self._plans
-
-    def __repr__(self) -> str:
-        return (f"InspectionResult(actions={self.actions!r}, corrected={self.corrected!r}, rank={self.rank!r}, "
-                f"ci_before={self.ci_before!r}, ci_after={self.ci_after!r})")
+    actions: np.ndarray
+    corrected: np.ndarray
+    rank: np.ndarray
+    committed: np.ndarray
+    ci_before: np.ndarray
+    ci_after: np.ndarray
+    plans: np.ndarray
 
 
-def predict_cav_circles(
-    scene: Scene, cav_index: np.ndarray, candidates: np.ndarray, config: InspectorConfig
-) -> tuple[np.ndarray, np.ndarray]:
-    """Arc lengths and footprint circles of every CAV under every candidate.
+def committed_cavs(scene: Scene, braking: float) -> np.ndarray:
+    """(N_cav,) whether each CAV is inside, or can no longer stop before, a conflict area with another CAV."""
+    reach = np.array([stopping_distance(float(v), braking) for v in scene.speed[scene.cav_rows]])
+    entries = scene.cav_entries
+    return ((entries <= 0.0) | (entries < reach[:, None])).any(axis=1) if entries.size else np.zeros(0, dtype=bool)
 
-    :param scene: the scene
-    :param cav_index: (N_cav,) CAV rows
-    :param candidates: (N_cav, C) normalised candidate actions per CAV
-    :param config: inspector settings
-    :return: s (N_cav, C, K) and circles (N_cav, C, K, 2, 2), K = horizon * substeps
+
+def inspection_order(order: np.ndarray, committed: np.ndarray) -> np.ndarray:
+    """The prior's ``order`` with the committed CAVs moved before the others (each group in the prior's order)."""
+    order = np.asarray(order, dtype=int)
+    return np.concatenate([order[committed[order]], order[~committed[order]]])
+
+
+def _boxes(circles: np.ndarray) -> np.ndarray:
+    """(M, 2, 2) bounding boxes (min, max corner) of footprint circles (M, ..., 2)."""
+    flat = circles.reshape(circles.shape[0], math.prod(circles.shape[1:-1]), 2)
+    return np.stack([flat.min(axis=1), flat.max(axis=1)], axis=1)
+
+
+def conflict_distance(fallback: np.ndarray, others: np.ndarray, radius_sum: np.ndarray, margin: float) -> np.ndarray:
+    """(M,) the distance a CAV's footprint circles must keep from each other vehicle's over the horizon [m].
+
+    ``r_i + r_m + margin``, unless the CAV's full braking already comes closer to vehicle m than that: the margin
+    absorbs prediction errors, so a pair can drift into it, and the requirement is then what braking keeps (no
+    closer than that), down to ``r_i + r_m`` (footprints touching).
+
+    :param fallback: (K, 2, 2) the CAV's circles braking fully from now
+    :param others: (M, K, 2, 2) the others' circles
+    :param radius_sum: (M,) ``r_i + r_m``
+    :param margin: the safety margin [m]
     """
-    s = rollout_constant_accel(
-        scene.speed[cav_index][:, None],
-        config.to_acceleration(candidates),
-        config.dt,
-        config.horizon,
-        config.substeps,
-        config.speed_max,
-    )
-    circles = vehicle_circles(scene.path_xy[cav_index], scene.path_s[cav_index], s, scene.length[cav_index],
-                              scene.step)
-    return s, circles
+    gap = np.sqrt(((fallback[None, :, :, None, :] - others[:, :, None, :, :]) ** 2).sum(axis=-1)).min(axis=(1, 2, 3))
+    return np.minimum(radius_sum + margin, np.maximum(radius_sum, gap - 1e-6))
 
 
-def predict_hv_circles(scene: Scene, hv_index: np.ndarray, config: InspectorConfig) -> np.ndarray:
-    """Footprint circles (N_hv, K, 2, 2) of the HVs predicted by IDM along their paths."""
-    idm = scene.idm.take(hv_index)
-    s = rollout_idm(
-        scene.speed[hv_index],
-        idm,
-        scene.leader_gap[hv_index],
-        scene.leader_speed[hv_index],
-        config.dt,
-        config.horizon,
-        config.substeps,
-        config.speed_max,
-        config.idm_accel_bound,
-    )
-    return vehicle_circles(scene.path_xy[hv_index], scene.path_s[hv_index], s, scene.length[hv_index], scene.step)
+def conflict_index(own: np.ndarray, others: np.ndarray, threshold: np.ndarray, frames_per_step: int) -> np.ndarray:
+    """CI (C,) of each of a CAV's plans (C, K, 2, 2) with the other vehicles' trajectories (M, K, 2, 2).
 
-
-def may_conflict(
-    scene: Scene, rows_a: np.ndarray, reach_a: np.ndarray, rows_b: np.ndarray, reach_b: np.ndarray,
-    margin: float = DEFAULT_MARGIN,
-) -> np.ndarray:
-    """Conservative pre-check: (A, B) False where vehicles a and b cannot conflict within the horizon.
-
-    Vehicle a's centre stays on its path within arc lengths [0, reach_a]; its circles within L/4 of it.
-    The pair can only conflict if those swept path pieces come within ``r_a + r_b + margin`` plus the
-    circle offsets, the path sampling steps and any extension past the path's end.
-
-    :param scene: the scene
-    :param rows_a: (A,) scene rows
-    :param reach_a: (A,) upper bounds of the arc length travelled over the horizon [m]
-    :param rows_b: (B,) scene rows
-    :param reach_b: (B,) upper bounds of the arc length travelled [m]
-    :param margin: the conflict margin [m]
+    :param own: the CAV's footprint circles under each plan, per frame
+    :param others: the others' footprint circles per frame
+    :param threshold: (M,) conflict distance of each pair ``r_i + r_m + margin`` [m]
+    :param frames_per_step: frames per decision step (a conflict point is a pair and a decision step)
     """
-    def side(rows: np.ndarray, reach: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        path_s = scene.path_s[rows]
-        step = np.diff(path_s, axis=1).max(axis=1, initial=0.0)
-        mask = path_s <= (reach + step)[:, None]
-        slack = scene.length[rows] / 4 + circle_radius(scene.length[rows], scene.width[rows]) + step
-        return mask, slack + np.maximum(reach - path_s[:, -1], 0.0), scene.path_xy[rows]
-
-    mask_a, slack_a, xy_a = side(rows_a, np.asarray(reach_a, dtype=float))
-    mask_b, slack_b, xy_b = side(rows_b, np.asarray(reach_b, dtype=float))
-    diff = xy_a[:, :, None, None, :] - xy_b[None, None]
-    d2 = np.einsum("apbqk,apbqk->apbq", diff, diff)
-    d2 = np.where(mask_a[:, :, None, None] & mask_b[None, None], d2, np.inf).min(axis=(1, 3))
-    return d2 < (slack_a[:, None] + slack_b[None, :] + margin) ** 2
+    box, boxes = _boxes(own[None])[0], _boxes(others)
+    near = np.all((boxes[:, 0] - threshold[:, None] <= box[1]) & (box[0] <= boxes[:, 1] + threshold[:, None]), axis=1)
+    if not near.any():
+        return np.zeros(own.shape[0], dtype=int)
+    points = conflict_points(np.ascontiguousarray(own), np.ascontiguousarray(others[near]),
+                             np.ascontiguousarray(threshold[near]), frames_per_step)
+    return points.sum(axis=(1, 2))
 
 
-def inspect(
-    actions: np.ndarray,
-    cav_index: np.ndarray,
-    order: np.ndarray,
-    scene: Scene,
-    config: InspectorConfig | None = None,
-    visible: np.ndarray | None = None,
-) -> InspectionResult:
-    """Correct the CAVs' actions in priority order (paper Algorithm 2).
+def inspect(actions: np.ndarray, order: np.ndarray, scene: Scene, config: InspectorConfig | None = None,
+            visible: np.ndarray | None = None) -> InspectionResult:
+    """Correct the CAVs' actions in priority order (paper Algorithm 2; the module docstring maps the lines).
 
-    :param actions: (N_cav,) the policy's normalised actions a
-    :param cav_index: (N_cav,) scene rows of the CAVs
-    :param order: (N_cav,) priority order (indices into ``actions``), highest first
-    :param scene: every vehicle's state, path and model parameters
-    :param config: inspector settings (defaults: T = 5, dt = 0.5 s, 5 sub-steps, 9 candidates)
-    :param visible: optional (N_cav, N) bool, the HVs each CAV perceives (its N_i); CAV columns are
-        ignored (CAVs share plans by V2V). Default: every HV counts.
-    :return: executed actions and per-CAV diagnostics
+    :param actions: (N_cav,) the policy's normalised actions a, in the order of ``scene.cav_rows``
+    :param order: (N_cav,) the game prior's order (indices into ``actions``), highest priority first
+    :param scene: every vehicle on the road
+    :param config: the inspector's settings
+    :param visible: optional (N_cav, N) bool, the HVs each CAV perceives (its N_i); default all. CAVs share
+        their plans by V2V and crashed vehicles are always counted.
     """
     config = InspectorConfig() if config is None else config
     actions = np.asarray(actions, dtype=float).reshape(-1)
-    cav_index = np.asarray(cav_index, dtype=int).reshape(-1)
     order = np.asarray(order, dtype=int).reshape(-1)
-    n_cav, n = actions.shape[0], scene.n_vehicles
-    if cav_index.shape[0] != n_cav or sorted(order.tolist()) != list(range(n_cav)):
-        raise ValueError("inspect: cav_index and order must have one entry per action, order a permutation")
-    grid = np.asarray(config.candidates, dtype=float)
-    # candidate 0 = the policy's action (clipped to the action range for the prediction only)
-    candidates = np.concatenate(
-        [np.clip(actions, -1.0, 1.0)[:, None], np.broadcast_to(grid, (n_cav, grid.size))], 1
-    )
-    s_cav = rollout_constant_accel(
-        scene.speed[cav_index][:, None], config.to_acceleration(candidates), config.dt, config.horizon,
-        config.substeps, config.speed_max,
-    )  # (N_cav, C, K)
-    rad = circle_radius(scene.length, scene.width)
-    rad_cav = rad[cav_index]
+    n_cav = scene.n_cav
+    if actions.shape[0] != n_cav or sorted(order.tolist()) != list(range(n_cav)):
+        raise ValueError(f"inspect: {actions.shape[0]} actions and order {order.tolist()} for {n_cav} CAVs "
+                         "(one action per CAV, order a permutation)")
+    if not np.all(np.isfinite(actions)):
+        raise ValueError(f"inspect: actions must be finite, got {actions.tolist()}")
+    k, fps = config.frames, config.frames_per_step
+    cav_rows = scene.cav_rows
+    committed = committed_cavs(scene, config.braking)
+    if config.committed_first:
+        order = inspection_order(order, committed)
 
-    # Conservative cull (may_conflict): the pairs whose swept paths over the horizon never come close
-    # cannot conflict under any candidate; they are not computed (their conflict points are 0).
-    hv_index = np.setdiff1d(np.arange(n), cav_index)
-    horizon_s = config.horizon * config.dt
-    speed_hv = scene.speed[hv_index]
-    hv_reach = np.minimum(
-        speed_hv * horizon_s + 0.5 * config.idm_accel_bound * horizon_s**2,
-        np.maximum(config.speed_max, speed_hv) * horizon_s,
-    )
-    cav_reach = s_cav[:, :, -1].max(axis=1)
-    if config.cull:
-        near = may_conflict(scene, cav_index, cav_reach, np.concatenate([cav_index, hv_index]),
-                            np.concatenate([cav_reach, hv_reach]), config.margin)
-    else:
-        near = np.ones((n_cav, n_cav + hv_index.size), dtype=bool)
-    near_cav = near[:, :n_cav] & ~np.eye(n_cav, dtype=bool)
-    seen = near[:, n_cav:]
-    if visible is not None:
-        seen = seen & np.asarray(visible, bool)[:, hv_index]
-    keep = seen.any(axis=0)
-    hv_index, seen = hv_index[keep], seen[:, keep]
-    circ_cav = None
-    if hv_index.size or near_cav.any():
-        circ_cav = vehicle_circles(scene.path_xy[cav_index], scene.path_s[cav_index], s_cav,
-                                   scene.length[cav_index], scene.step)
-    ci_hv = np.zeros((n_cav, candidates.shape[1]), dtype=int)
-    if hv_index.size:
-        circ_hv = predict_hv_circles(scene, hv_index, config)
-        # the (CAV, HV) pairs left by the cull, all candidates at once: (pairs, C, T) conflict points
-        pi, pj = np.nonzero(seen)
-        threshold = (rad_cav[pi] + rad[hv_index][pj] + config.margin)[:, None]
-        points = _per_step(_in_conflict(circ_cav[pi], circ_hv[pj][:, None], threshold), config.substeps)
-        np.add.at(ci_hv, pi, points.sum(axis=2))
+    def plans(i: int | slice, normalised: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Travel (R, C, K) and footprint circles (R, C, K, 2, 2) of CAVs ``i`` under plans of ``normalised``."""
+        rows = cav_rows[i].reshape(-1)
+        travel = plan_travel(scene.speed[rows], config.to_acceleration(normalised).reshape(rows.size, -1),
+                             config.braking, config.speed_max, config.frame, k, fps, config.fallback)
+        return travel, footprint_circles(scene, rows, travel)
 
-    cautious = np.argmin(candidates, axis=1)  # full braking, the "yield" assumption
-    # CAV-CAV conflict points for the two plans another CAV usually has (its policy action, slot 0, and
-    # its full braking, slot 1), all close pairs at once: table[i, c, j, slot]; other plans on demand.
-    usual = np.stack([np.zeros(n_cav, dtype=int), cautious], axis=1)  # (N_cav, 2) candidate indices
-    table = np.zeros((n_cav, candidates.shape[1], n_cav, 2), dtype=int)
-    if near_cav.any():
-        pi, pj = np.nonzero(near_cav)
-        threshold = (rad_cav[pi] + rad_cav[pj] + config.margin)[:, None, None]
-        plans_j = circ_cav[pj[:, None], usual[pj]]  # (pairs, 2, K, 2, 2)
-        flags = _in_conflict(circ_cav[pi][:, :, None], plans_j[:, None], threshold)  # (pairs, C, 2, K)
-        table[pi, :, pj] = _per_step(flags, config.substeps).sum(axis=-1)
+    # lines 3-4 for the policy's actions (clipped for the prediction only), and every CAV's full braking
+    proposed = np.clip(actions, -1.0, 1.0)
+    travel, circles = plans(slice(None), np.stack([proposed, np.full(n_cav, -1.0)], axis=1))
+    # lines 8-9: the HVs (behind the CAVs' proposals), crashed vehicles, a braking leader as one more vehicle
+    rows = np.flatnonzero((scene.kind == HV) | (scene.kind == STATIC))
+    traffic = predict_traffic(scene, travel[:, 0], config.frame, k)
+    traffic_circles = footprint_circles(scene, rows, traffic[rows])  # (H, K, 2, 2)
+    radius = circle_radius(scene.length, scene.width)
+    seen = np.ones((n_cav, rows.size), dtype=bool) if visible is None else np.asarray(visible, bool)[:, rows]
+    seen |= scene.kind[rows] == STATIC
 
-    def extra(i: int, j: int, c: int) -> np.ndarray:
-        return pair_conflicts(
-            circ_cav[i], rad_cav[i], circ_cav[j, c][None], rad_cav[j][None], config.substeps, config.margin
-        ).sum(axis=(1, 2))
+    executed = actions.copy()
+    final = circles[:, 1].copy()  # each CAV's plan as the others see it: full braking until it is inspected
+    if config.lower_ranked == "proposed":
+        final = circles[:, 0].copy()
+    decided = np.zeros(n_cav, dtype=bool)
+    ci_before, ci_after = np.zeros(n_cav, dtype=int), np.zeros(n_cav, dtype=int)
+    for i in order:  # line 1
+        others, others_rows = [traffic_circles[seen[i]]], [rows[seen[i]]]
+        lead = scene.leader[cav_rows[i]]
+        if config.lead_braking is not None and lead >= 0 and scene.kind[lead] == HV:
+            lead_travel = braking_travel(scene.speed[[lead]], np.array([config.lead_braking]), config.frame, k)
+            others.append(footprint_circles(scene, np.array([lead]), lead_travel))
+            others_rows.append(np.array([lead]))
+        cavs = [j for j in range(n_cav) if j != i and (decided[j] or config.lower_ranked != "ignore")]
+        others.append(final[cavs])
+        others_rows.append(cav_rows[cavs])
+        other_circles, other_rows = np.concatenate(others), np.concatenate(others_rows)
+        threshold = conflict_distance(circles[i, 1], other_circles, radius[cav_rows[i]] + radius[other_rows],
+                                      config.margin)
+        ci_before[i] = ci_after[i] = conflict_index(circles[i, :1], other_circles, threshold, fps)[0]  # line 10
+        final[i] = circles[i, 0]
+        if ci_before[i] > 0:  # lines 11-13: a* = argmax SED among the candidates
+            candidates = np.unique(np.append(np.asarray(config.candidates, dtype=float), -1.0))
+            candidates = np.concatenate([[proposed[i]], candidates])
+            _, own = plans(np.array([i]), candidates)
+            ci = conflict_index(own[0], other_circles, threshold, fps)
+            ci[0] = ci_before[i]
+            if ci.min() == 0:  # the safe candidate closest to a
+                best = best_candidate(candidates, safety_enhancement_degree(ci[0], ci), candidates[0])
+            else:  # none is safe (a prediction error broke the way out): the proper response, full braking
+                best = 1 + int(np.argmin(candidates[1:]))
+            if best != 0:
+                executed[i], ci_after[i], final[i] = candidates[best], ci[best], own[0, best]
+        decided[i] = True
 
-    chosen, ci_before, ci_after, rank = decide(candidates, order, near_cav, usual,
-                                               CandidateConflicts(ci_hv, table, extra, usual), config.lower_ranked)
-    corrected = chosen != 0
-    executed = np.where(corrected, candidates[np.arange(n_cav), chosen], actions)
-    steps = slice(config.substeps - 1, None, config.substeps)
-    s_plan = s_cav[np.arange(n_cav), chosen][:, steps]
-    plans = path_points(scene.path_xy[cav_index], scene.path_s[cav_index], s_plan, scene.step)
-    return InspectionResult(executed, corrected, rank, ci_before, ci_after, plans)
-
-
-class CandidateConflicts:
-    """Conflict points of the CAVs' candidates, as :func:`decide` reads them (all computed up front).
-
-    :param ci_hv: (N_cav, C) conflict points with the HVs (and static vehicles) per candidate
-    :param table: (N_cav, C, N_cav, 2) conflict points of CAV i's candidates with CAV j's two usual plans
-    :param extra: ``extra(i, j, c)`` -> (C,) conflict points of i's candidates with j driving candidate c
-    :param usual: (N_cav, 2) the candidates of each CAV's two tabulated plans (policy action, full braking)
-
-    A subclass may compute :meth:`full` on demand: :func:`decide` asks for it only for the CAVs whose
-    policy action (candidate 0: :meth:`first` and :meth:`plan_points`) has conflict points.
-    """
-
-    def __init__(self, ci_hv: np.ndarray, table: np.ndarray, extra: Callable[[int, int, int], np.ndarray],
-                 usual: np.ndarray) -> None:
-        self.ci_hv, self.table, self.extra = ci_hv, table, extra
-        self.usual = np.asarray(usual).tolist()
-        self._extra: dict[tuple[int, int, int], np.ndarray] = {}
-
-    def _plan(self, i: int, j: int, c: int) -> np.ndarray:
-        """(C,) conflict points of CAV i's candidates with CAV j driving candidate c."""
-        if c in self.usual[j]:
-            return self.table[i][:, j, self.usual[j].index(c)]
-        key = (i, j, c)
-        if key not in self._extra:
-            self._extra[key] = self.extra(i, j, c)
-        return self._extra[key]
-
-    def first(self, i: int) -> int:
-        """CAV i's policy action's conflict points with the HVs."""
-        return int(self.ci_hv[i, 0])
-
-    def plan_points(self, i: int, j: int, c: int) -> int:
-        """CAV i's policy action's conflict points with CAV j driving candidate c."""
-        return int(self._plan(i, j, c)[0])
-
-    def full(self, i: int, plans: list[tuple[int, int]]) -> np.ndarray:
-        """(C,) CI of every candidate of CAV i: with its HVs and with the plans ``(j, c)`` of the other CAVs."""
-        ci = self.ci_hv[i].copy()
-        for j, c in plans:
-            ci += self._plan(i, j, c)
-        return ci
-
-
-def decide(
-    candidates: np.ndarray, order: np.ndarray | Sequence[int], near_cav: np.ndarray | Sequence[Sequence[bool]],
-    usual: np.ndarray | Sequence[Sequence[int]], conflicts: CandidateConflicts, lower_ranked: LowerRanked,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Algorithm 2's loop in rank order, from precomputed conflict points (shared by both inspectors).
-
-    CI_i is summed for the policy's action first; the other candidates are read only where it is > 0.
-
-    :param candidates: (N_cav, C) candidates, column 0 = the policy's action
-    :param order: (N_cav,) priority order (an array or a list)
-    :param near_cav: (N_cav, N_cav) bool, the CAV pairs that may conflict (an array or nested lists)
-    :param usual: (N_cav, 2) the candidate indices of the two tabulated plans of each CAV (policy, braking),
-        an array or a list of pairs
-    :param conflicts: the conflict points of each CAV's candidates with the HVs and the other CAVs' plans
-    :param lower_ranked: the lower-ranked CAVs' assumed plans
-    :return: chosen candidate (N_cav,), ci_before, ci_after, rank
-    """
-    n_cav = candidates.shape[0]
-    usual_list = usual.tolist() if isinstance(usual, np.ndarray) else usual
-    near = near_cav.tolist() if isinstance(near_cav, np.ndarray) else near_cav
-    order_list = order.tolist() if isinstance(order, np.ndarray) else list(order)
-    chosen = [0] * n_cav  # executed candidate per CAV (0 = policy action)
-    ci_before, ci_after = [0] * n_cav, [0] * n_cav
-    for r, i in enumerate(order_list):
-        others = [(j, chosen[j]) for j in order_list[:r]]
-        if lower_ranked == "yield":
-            others += [(j, usual_list[j][1]) for j in order_list[r + 1 :]]
-        elif lower_ranked == "proposed":
-            others += [(j, 0) for j in order_list[r + 1 :]]
-        plans = [(j, c) for j, c in others if near[i][j]]  # CAV j driving candidate c, the pairs the cull kept
-        ci0 = conflicts.first(i)
-        for j, c in plans:
-            ci0 += conflicts.plan_points(i, j, c)
-        ci_before[i] = ci_after[i] = ci0
-        if ci0 > 0:
-            ci = conflicts.full(i, plans)
-            sed = safety_enhancement_degree(ci[0], ci)
-            chosen[i] = best_candidate(candidates[i], sed, candidates[i, 0])
-            ci_after[i] = int(ci[chosen[i]])
+    corrected = executed != actions
     rank = np.empty(n_cav, dtype=int)
     rank[order] = np.arange(n_cav)
-    return np.array(chosen, dtype=int), np.array(ci_before, dtype=int), np.array(ci_after, dtype=int), rank
+    ends = plan_travel(scene.speed[cav_rows], config.to_acceleration(np.clip(executed, -1, 1))[:, None],
+                       config.braking, config.speed_max, config.frame, k, fps, config.fallback)[:, 0, fps - 1 :: fps]
+    plans_xy = route_positions(scene, cav_rows, ends)  # (N_cav, T, 2) at the end of each decision step
+    return InspectionResult(executed, corrected, rank, committed, ci_before, ci_after, plans_xy)
+
+
+__all__ = ["CLEARING_TIME", "PAPER_STEPS", "PRESETS", "InspectionResult", "InspectorConfig", "committed_cavs",
+           "conflict_distance", "conflict_index", "default_horizon", "inspect", "inspection_order"]

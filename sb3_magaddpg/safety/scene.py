@@ -1,265 +1,211 @@
-"""The inspector's scene gathered from the simulator in one vectorised pass (the wrapper's step 1).
+"""The inspector's scene: every vehicle on the road as arrays, and how to read it from the simulator.
 
-:func:`gather_paths` returns what ``CAVIntersectionEnv.vehicle_paths`` returns (same keys, same
-meaning) but evaluates the lane geometry of all vehicles and path points at once: per vehicle only
-its route ahead, its lane coordinate and its leader are looked up in Python, the positions along the
-routes are closed-form lane formulas on (N, P) arrays (``StraightLane``: ``start + s * direction``;
-``CircularLane``: ``center + radius * (cos phi, sin phi)``, ``phi = direction * s / radius +
-start_phase``, i.e. highway-env's ``lane.position(s, 0)``). Lanes of another type fall back to the
-env's per-vehicle ``positions_along_route``. The result equals ``vehicle_paths`` to float rounding
-(``tests/test_inspector_fast.py``).
-
-:func:`gather_routes` (the table method's scene; :func:`route_rows`, the same as Python lists) reads
-per vehicle its route id and offset (cached on the vehicle), its lane coordinate (kept by its last lane
-choice) and speed; :func:`hv_model_table` the IDM parameters and leaders of the HVs the inspector
-predicts only.
+A :class:`Scene` is all Algorithm 2 needs, with no simulator object in it (so the inspector is testable on
+hand-made scenes): one row per vehicle (CAVs, HVs, crashed vehicles), its route ahead sampled every ``ds``
+metres (the route geometry of :func:`sb3_magaddpg.envs.routes.route_points`), its speed and footprint, and
+for the HVs what the simulator moves them by: the IDM parameters of their driver style, their leader
+along the route (the road's connected-lane search), and the conflict area they are yielding before (the
+road's yielding rule), if any. :func:`gather_scene` reads one from the env.
 """
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from highway_env.road.lane import AbstractLane, CircularLane, StraightLane
 
-from sb3_magaddpg.envs.geometry import local_xy
-from sb3_magaddpg.envs.routes import positions_along_route, route_ahead
-from sb3_magaddpg.safety.routes import RouteTables
+from sb3_magaddpg.envs.conflicts import VEHICLE_LENGTH, VEHICLE_WIDTH, conflict_entries
+from sb3_magaddpg.envs.routes import RoutePath, route_points, shares_lane_ahead
 
-_STRAIGHT, _CIRCULAR = 0.0, 1.0
-_MODEL_KEYS = ("v0", "a", "b", "time_headway", "d0", "delta", "leader_gap", "leader_speed")
-_NO_MODEL = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, np.inf, 0.0)  # a CAV row of hv_models: zeros, no leader
+CAV, HV, STATIC = 0, 1, 2  # Scene.kind: a CAV (plans from the inspector), an HV (IDM), a crashed vehicle
+BEHIND = 3.0  # [m] of route sampled behind each vehicle (its rear footprint circle; a whole number of samples)
+ENTRY_WINDOW = 40.0  # [m] of route ahead in which the CAVs' conflict areas with each other are looked for
 
 
-def _lane_row(lane: AbstractLane) -> tuple[float, ...] | None:
-    """(kind, x0 or cx, y0 or cy, ux or radius, uy or direction, start_phase, length), cached on the lane."""
-    row = lane.__dict__.get("_inspector_row", False)
-    if row is False:
-        if type(lane) is StraightLane:
-            row = (_STRAIGHT, *map(float, lane.start), *map(float, lane.direction), 0.0, float(lane.length))
-        elif type(lane) is CircularLane:
-            row = (_CIRCULAR, *map(float, lane.center), float(lane.radius), float(lane.direction),
-                   float(lane.start_phase), float(lane.length))
-        else:
-            row = None
-        lane._inspector_row = row
-    return row
+@dataclass
+class Scene:
+    """Every vehicle on the road now, one row each.
 
-
-def route_positions(vehicles: list[Any], distances: np.ndarray) -> np.ndarray:
-    """Positions (N, P, 2) at ``distances`` (P,) metres ahead along each vehicle's route.
-
-    The same points as ``positions_along_route`` (the route's lanes in turn from the vehicle's
-    longitudinal coordinate on its lane; past the route's end the last lane is extended).
+    :param distances: (P,) distances along the routes of the samples, uniform: ``distances[0] + k ds`` [m]
+        (negative = behind the vehicle)
+    :param path_xy: (N, P, 2) route points at ``distances`` from each vehicle's position [m]
+    :param path_heading: (N, P) lane headings there [rad]
+    :param speed: (N,) speeds [m/s]
+    :param kind: (N,) :data:`CAV`, :data:`HV` or :data:`STATIC` (crashed: stays where it is)
+    :param length: (N,) [m], default 5
+    :param width: (N,) [m], default 2
+    :param idm: (N, 5) HV rows: desired speed v0, a, b (> 0), T, d0 (centre to centre); other rows unused
+    :param delta: (N,) IDM exponent (HV rows)
+    :param accel_bound: (N,) HV rows: the bound on every command, the braking limit [m/s^2]
+    :param leader: (N,) row of the vehicle ahead along the route (the road's leader search), -1 none
+    :param leader_gap: (N,) centre-to-centre gap to it along the road [m] (``inf`` none)
+    :param stop_gap: (N,) HV rows yielding: distance ahead of the virtual stopped car at their conflict area's
+        entry [m] (``inf``: not yielding)
+    :param stop_for: (N,) the row of the vehicle it yields to (-1 none)
+    :param stop_clear: (N,) distance that vehicle has to travel to have cleared the area [m] (the yield ends)
+    :param cav_rows: (N_cav,) the CAVs' rows
+    :param cav_entries: (N_cav, N_cav) distance of CAV i to its conflict area with CAV j [m] (0 inside, ``inf``
+        none or one follows the other on a shared lane); default from the paths (no follower exclusion)
+    :param ids: (N,) vehicle identities (default ``arange(N)``)
     """
-    distances = np.asarray(distances, dtype=float)
-    n, p = len(vehicles), distances.shape[0]
-    out = np.empty((n, p, 2))
-    if n == 0:
-        return out
-    routes, starts, fallback = [], [], []
-    for k, vehicle in enumerate(vehicles):
-        network = vehicle.road.network
-        rows = [_lane_row(network.get_lane(index)) for index in route_ahead(vehicle)]
-        if any(row is None for row in rows):
-            fallback.append(k)
-            rows = [(_STRAIGHT, 0.0, 0.0, 1.0, 0.0, 0.0, np.inf)]
-            starts.append(0.0)
-        else:
-            x, y = vehicle.position
-            starts.append(local_xy(network.get_lane(vehicle.lane_index), float(x), float(y))[0])
-        routes.append(rows)
-    depth = max(len(rows) for rows in routes)
-    table = np.zeros((n, depth, 7))
-    table[:, :, 6] = np.inf  # padding lanes are never reached
-    for k, rows in enumerate(routes):
-        table[k, : len(rows)] = rows
-        table[k, len(rows) - 1, 6] = np.inf  # the last lane is extended past its end
-    s = np.asarray(starts)[:, None] + distances[None, :]  # (N, P) along the route
-    ends = np.cumsum(table[:, :, 6], axis=1)  # (N, depth)
-    lane = (s[:, :, None] > ends[:, None, :]).sum(axis=2)  # lanes passed: the first with s <= its end
-    before = np.concatenate([np.zeros((n, 1)), ends[:, :-1]], axis=1)
-    rows = np.arange(n)[:, None]
-    local = s - np.where(lane > 0, before[rows, lane], 0.0)
-    f = table[rows, lane]  # (N, P, 7)
-    circular = f[..., 0] == _CIRCULAR
-    phi = f[..., 4] * local / np.where(circular, f[..., 3], 1.0) + f[..., 5]
-    out[..., 0] = np.where(circular, f[..., 1] + f[..., 3] * np.cos(phi), f[..., 1] + local * f[..., 3])
-    out[..., 1] = np.where(circular, f[..., 2] + f[..., 3] * np.sin(phi), f[..., 2] + local * f[..., 4])
-    for k in fallback:
-        out[k] = positions_along_route(vehicles[k], distances)[0]
-    return out
+
+    distances: np.ndarray
+    path_xy: np.ndarray
+    path_heading: np.ndarray
+    speed: np.ndarray
+    kind: np.ndarray
+    length: np.ndarray | None = None
+    width: np.ndarray | None = None
+    idm: np.ndarray | None = None
+    delta: np.ndarray | None = None
+    accel_bound: np.ndarray | None = None
+    leader: np.ndarray | None = None
+    leader_gap: np.ndarray | None = None
+    stop_gap: np.ndarray | None = None
+    stop_for: np.ndarray | None = None
+    stop_clear: np.ndarray | None = None
+    cav_rows: np.ndarray | None = None
+    cav_entries: np.ndarray | None = None
+    ids: np.ndarray | None = None
+    ds: float = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.distances = np.asarray(self.distances, dtype=float)
+        self.path_xy = np.asarray(self.path_xy, dtype=float)
+        self.path_heading = np.asarray(self.path_heading, dtype=float)
+        self.speed = np.maximum(np.asarray(self.speed, dtype=float).reshape(-1), 0.0)
+        n, p = self.speed.shape[0], self.distances.shape[0]
+        if self.path_xy.shape != (n, p, 2) or self.path_heading.shape != (n, p):
+            raise ValueError(f"Scene: path_xy must be (N={n}, P={p}, 2) and path_heading (N, P), got "
+                             f"{self.path_xy.shape} and {self.path_heading.shape}")
+        steps = np.diff(self.distances)
+        if p < 2 or np.any(steps <= 0) or not np.allclose(steps, steps[0]):
+            raise ValueError("Scene.distances must be at least two uniformly spaced, increasing samples")
+        self.ds = float(steps[0])
+        self.kind = np.asarray(self.kind, dtype=int).reshape(n)
+
+        def column(x: Any, default: float, dtype: type = float) -> np.ndarray:
+            return np.full(n, default, dtype=dtype) if x is None else np.asarray(x, dtype=dtype).reshape(n)
+
+        self.length = column(self.length, VEHICLE_LENGTH)
+        self.width = column(self.width, VEHICLE_WIDTH)
+        self.idm = np.tile([9.0, 3.0, 5.0, 1.5, 10.0], (n, 1)) if self.idm is None else np.asarray(self.idm, float)
+        self.delta = column(self.delta, 4.0)
+        self.accel_bound = column(self.accel_bound, 6.0)
+        self.leader = column(self.leader, -1, int)
+        self.leader_gap = column(self.leader_gap, math.inf)
+        self.stop_gap = column(self.stop_gap, math.inf)
+        self.stop_for = column(self.stop_for, -1, int)
+        self.stop_clear = column(self.stop_clear, 0.0)
+        self.cav_rows = np.flatnonzero(self.kind == CAV) if self.cav_rows is None else np.asarray(self.cav_rows, int)
+        self.ids = np.arange(n) if self.ids is None else np.asarray(self.ids).reshape(n)
+        if self.cav_entries is None:
+            self.cav_entries = cav_conflict_entries(self, np.zeros((self.n_cav, self.n_cav), dtype=bool))
+
+    @property
+    def n_vehicles(self) -> int:
+        """N, the number of vehicles."""
+        return int(self.speed.shape[0])
+
+    @property
+    def n_cav(self) -> int:
+        """N_cav, the number of CAVs."""
+        return int(self.cav_rows.shape[0])
+
+    def route_path(self, row: int, length: float = ENTRY_WINDOW) -> RoutePath:
+        """Row ``row``'s route over ``length`` metres ahead, as the road's conflict-area functions take it."""
+        ahead = (self.distances >= 0.0) & (self.distances <= length + 1e-9)
+        return RoutePath(self.path_xy[row, ahead], self.path_heading[row, ahead], self.distances[ahead])
 
 
-def gather_paths(env: Any, path_length: float = 40.0, points: int = 41) -> dict[str, np.ndarray]:
-    """``env.vehicle_paths(path_length, points)`` computed in one vectorised pass (same keys and values).
+def cav_conflict_entries(scene: Scene, follows: np.ndarray) -> np.ndarray:
+    """(N_cav, N_cav) distance of CAV i along its route to its conflict area with CAV j (the road's definition).
 
-    :param env: the ``CAVIntersectionEnv`` (unwrapped)
-    :param path_length: metres of route ahead to sample
-    :param points: samples along it (point 0 is the vehicle's own position on its lane)
-    :return: ``ids, is_cav, path_xy (N, P, 2), path_s (N, P), speed, v0, a, b, time_headway, d0, delta,
-        leader_gap, leader_speed`` (see ``vehicle_paths``)
+    ``follows[i, j]``: one drives on a lane the other will drive (car following, no conflict area): ``inf``.
     """
-    vehicles = env.road.vehicles
-    n = len(vehicles)
-    distances = np.linspace(0.0, path_length, points)
-    return {
-        "ids": np.array([v.vehicle_id for v in vehicles], dtype=np.int64),
-        "is_cav": np.array([v.is_cav for v in vehicles], dtype=bool),
-        "path_xy": route_positions(vehicles, distances),
-        "path_s": np.broadcast_to(distances, (n, points)).copy(),
-        "speed": np.array([max(v.speed, 0.0) for v in vehicles], dtype=float),
-        **hv_models(env, np.arange(n)),
-    }
+    n_cav = scene.n_cav
+    entries = np.full((n_cav, n_cav), math.inf)
+    paths = [scene.route_path(int(row)) for row in scene.cav_rows]
+    for i in range(n_cav):
+        for j in range(i + 1, n_cav):
+            if not follows[i, j]:
+                entries[i, j], entries[j, i] = conflict_entries(paths[i], paths[j])
+    return entries
 
 
-def vehicle_route(vehicle: Any, tables: RouteTables) -> tuple[int, float]:
-    """The route id (in ``tables``) of a vehicle and the offset of its current lane along that route [m].
+def _reversed(path: RoutePath) -> RoutePath:
+    return RoutePath(path.points[::-1], path.headings[::-1], path.distances[-1] - path.distances[::-1])
 
-    The route is the lanes of ``vehicle.route`` before the current lane (ids left open resolved to the
-    current lane id, as ``route_ahead`` does ahead), then ``route_ahead(vehicle)``: a straight-going
-    HV changing lanes on the approach moves to the route of its new lane. Cached on the vehicle until
-    its lane or route changes, and per network by lane and route. A route with lanes of another type than
-    straight or circular: ``(-1, 0)``.
+
+def conflict_exit(other: RoutePath, stretch: RoutePath) -> float:
+    """How far ``other`` drives along its route until its footprint leaves ``stretch`` for good [m] (0: never on it).
+
+    The last sample of ``other`` whose footprint overlaps ``stretch`` is the first of its reversed route that does
+    (:func:`~sb3_magaddpg.envs.conflicts.conflict_entries`).
     """
-    current, route_list = vehicle.lane_index, vehicle.route
-    cached = vehicle.__dict__.get("_inspector_route")
-    if (cached is not None and cached[1] is route_list and cached[0] == current
-            and cached[2] == len(route_list or ()) and cached[3] == tables.uid):
-        return cached[4], cached[5]
-    network = vehicle.road.network
-    route = list(route_list or [])
-    # per network, the answers by (tables, lane, route): a vehicle's lane change or route step, seen before
-    seen = network.__dict__.setdefault("_inspector_vehicle_routes", {})
-    seen_key = (tables.uid, current, tuple(route))
-    try:
-        answer = seen.get(seen_key)
-        if answer is None:
-            answer = seen[seen_key] = _vehicle_route(vehicle, network, current, route, tables)
-    except TypeError:  # a route of unhashable lane indices: not memoised
-        answer = _vehicle_route(vehicle, network, current, route, tables)
-    rid, offset = answer
-    # the route list itself (not its id: a freed list's id can be reused by the next one)
-    vehicle._inspector_route = (current, route_list, len(route), tables.uid, rid, offset)
-    return rid, offset
+    entry = conflict_entries(_reversed(other), stretch)[0]
+    return 0.0 if math.isinf(entry) else float(other.distances[-1] - entry)
 
 
-def _vehicle_route(vehicle: Any, network: Any, current: tuple, route: list, tables: RouteTables) -> tuple[int, float]:
-    """:func:`vehicle_route` computed (``route``: the vehicle's route as a list)."""
-    start = next((k for k, index in enumerate(route) if index[:2] == current[:2]), 0)
-    before = [(f, t, current[2] if i is None else i) for f, t, i in route[:start]]
-    if any(i >= len(network.graph.get(f, {}).get(t, ())) for f, t, i in before) or (
-            before and before[-1][1] != current[0]):
-        before = []
-    indices = tuple(before + route_ahead(vehicle))
-    # per network, the registered routes by their lanes' indices (hashing the lanes' geometry costs more)
-    known = network.__dict__.setdefault("_inspector_routes", {})
-    entry = known.get((tables.uid, indices))
-    if entry is None:
-        lanes = [network.get_lane(index) for index in indices]
-        rows = tuple(_lane_row(lane) for lane in lanes)
-        if any(row is None for row in rows):
-            entry = (-1, [0.0] * len(lanes))
-        else:
-            starts, total = [], 0.0
-            for lane in lanes:
-                starts.append(total)
-                total += lane.length
-            entry = (tables.route_id(rows), starts)
-        known[(tables.uid, indices)] = entry
-    return entry[0], (entry[1][len(before)] if entry[0] >= 0 else 0.0)
+def gather_scene(env: Any, horizon: float, speed_max: float, ds: float = 1.0) -> Scene:
+    """The :class:`Scene` of the env's current state, with routes long enough for ``horizon`` seconds.
 
-
-def route_rows(vehicles: list[Any], tables: RouteTables) -> tuple[list[int], list[int], list[float], list[float],
-                                                                   list[int]] | None:
-    """:func:`gather_routes` as Python lists: ``ids, route, s, speed`` per vehicle, and the rows of crashed CAVs.
-
-    None if a route cannot be tabulated.
-    """
-    ids, route, s, speed, static = [], [], [], [], []
-    tables_id = tables.uid
-    for k, vehicle in enumerate(vehicles):
-        # vehicle_route's cache test inlined (the common case), else vehicle_route itself
-        cached, route_list = vehicle.__dict__.get("_inspector_route"), vehicle.route
-        if (cached is not None and cached[1] is route_list and cached[0] == vehicle.lane_index
-                and cached[2] == len(route_list or ()) and cached[3] == tables_id):
-            rid, offset = cached[4], cached[5]
-        else:
-            rid, offset = vehicle_route(vehicle, tables)
-        if rid < 0:
-            return None
-        ids.append(vehicle.vehicle_id)
-        route.append(rid)
-        s.append(offset + vehicle.lane_coordinate())
-        speed.append(max(vehicle.speed, 0.0))
-        if vehicle.crashed and vehicle.is_cav:
-            static.append(k)
-    return ids, route, s, speed, static
-
-
-def gather_routes(env: Any, tables: RouteTables, models: bool = True) -> dict[str, np.ndarray] | None:
-    """Every vehicle's route id and arc length along it, with the keys of :func:`gather_paths` but the paths.
-
-    :param env: the ``CAVIntersectionEnv`` (unwrapped)
-    :param tables: the route registry
-    :param models: also gather the HVs' IDM parameters and leaders (else see :func:`hv_models`)
-    :return: ``ids, is_cav, crashed, route (N,) int, s (N,)`` (arc length of the vehicle along its
-        route, from its longitudinal coordinate on its lane), ``speed`` and, with ``models``, the IDM
-        columns, ``leader_gap``, ``leader_speed``; None if a route cannot be tabulated (use
-        :func:`gather_paths`)
-    """
-    vehicles = env.road.vehicles
-    rows = route_rows(vehicles, tables)
-    if rows is None:
-        return None
-    ids, route, s, speed, _ = rows
-    out = {
-        "ids": np.array(ids, dtype=np.int64), "is_cav": np.array([v.is_cav for v in vehicles], dtype=bool),
-        "crashed": np.array([v.crashed for v in vehicles], dtype=bool), "route": np.array(route, dtype=np.int64),
-        "s": np.array(s, dtype=float), "speed": np.array(speed, dtype=float),
-    }
-    if models:
-        out.update(hv_models(env, np.flatnonzero(~out["is_cav"])))
-    return out
-
-
-def hv_models(env: Any, rows: np.ndarray) -> dict[str, np.ndarray]:
-    """IDM parameters and leader (gap, speed) of the vehicles ``rows`` of ``env.road.vehicles``.
-
-    As :func:`gather_paths` (zeros and no leader for CAV rows): ``v0, a, b, time_headway, d0, delta,
-    leader_gap, leader_speed``, each (len(rows),).
-    """
-    return dict(zip(_MODEL_KEYS, hv_model_table(env, rows), strict=True))
-
-
-def hv_model_table(env: Any, rows: np.ndarray | list[int]) -> np.ndarray:
-    """:func:`hv_models` as one (8, len(rows)) array, its keys in order."""
-    return np.array(hv_model_rows(env, rows), dtype=float).reshape(-1, 8).T
-
-
-def hv_model_rows(env: Any, rows: np.ndarray | list[int]) -> list[tuple[float, ...]]:
-    """:func:`hv_models` per vehicle: ``(v0, a, b, time_headway, d0, delta, leader_gap, leader_speed)`` floats.
-
-    The leader is ``road.neighbour_vehicles(vehicle)[0]``, the gap ``vehicle.lane_distance_to(leader)``
-    (with the env's road, both from its ``front_vehicle``: the same vehicle and floats).
+    :param env: the intersection env (``CAVIntersectionEnv``)
+    :param horizon: the inspector's prediction horizon [s]
+    :param speed_max: the CAVs' speed limit [m/s]
+    :param ds: sampling step along the routes [m]
     """
     road = env.road
-    vehicles = road.vehicles
-    front_vehicle = getattr(road, "front_vehicle", None)
-    values = []
-    for row in (rows if isinstance(rows, list) else np.asarray(rows, dtype=int).tolist()):
-        vehicle = vehicles[row]
-        if vehicle.is_cav:
-            values.append(_NO_MODEL)
+    vehicles = list(road.vehicles)
+    n = len(vehicles)
+    row_of = {id(v): k for k, v in enumerate(vehicles)}
+    speed = np.array([max(float(v.speed), 0.0) for v in vehicles])
+    fastest = max([speed_max, *speed.tolist(), *(getattr(v, "target_speed", 0.0) for v in vehicles)])
+    distances = np.arange(-BEHIND, fastest * horizon + VEHICLE_LENGTH + ds, ds)
+    path_xy, path_heading = route_points(vehicles, np.broadcast_to(distances, (n, distances.size)))
+    kind = np.array([STATIC if v.crashed else CAV if v.is_cav else HV for v in vehicles], dtype=int)
+    idm = np.zeros((n, 5))
+    delta, accel_bound = np.full(n, 4.0), np.full(n, 6.0)
+    leader, leader_gap = np.full(n, -1), np.full(n, math.inf)
+    stop_gap, stop_for, stop_clear = np.full(n, math.inf), np.full(n, -1), np.zeros(n)
+    for k, vehicle in enumerate(vehicles):
+        if kind[k] == STATIC:  # where it stands, along its own heading (an impact may have moved it off the lane)
+            direction = np.array([math.cos(vehicle.heading), math.sin(vehicle.heading)])
+            path_xy[k] = np.asarray(vehicle.position, dtype=float) + distances[:, None] * direction
+            path_heading[k] = vehicle.heading
             continue
-        if front_vehicle is not None:
-            front, gap = front_vehicle(vehicle)
-        else:
-            front, _ = road.neighbour_vehicles(vehicle)
-            gap = np.inf
-            if front is not None:  # vehicle.lane_distance_to(front) (the same floats, without numpy's overhead)
-                lane = vehicle.lane
-                gap = local_xy(lane, *front.position.tolist())[0] - local_xy(lane, *vehicle.position.tolist())[0]
-        values.append((vehicle.target_speed, vehicle.COMFORT_ACC_MAX, -vehicle.COMFORT_ACC_MIN, vehicle.TIME_WANTED,
-                       vehicle.DISTANCE_WANTED, vehicle.DELTA, gap, 0.0 if front is None else front.speed))
-    return values
+        front, gap = road.front_vehicle(vehicle)
+        if front is not None and id(front) in row_of:
+            leader[k], leader_gap[k] = row_of[id(front)], gap
+        if kind[k] != HV:
+            continue
+        idm[k] = (vehicle.target_speed_of(vehicle), vehicle.COMFORT_ACC_MAX, -vehicle.COMFORT_ACC_MIN,
+                  vehicle.TIME_WANTED, vehicle.DISTANCE_WANTED)
+        delta[k], accel_bound[k] = vehicle.DELTA, vehicle.ACC_MAX
+        other = getattr(vehicle, "yield_to", None)
+        if getattr(vehicle, "yield_stop", None) is not None and id(other) in row_of:
+            stop_gap[k] = vehicle.yield_stop - vehicle.distance_travelled + vehicle.LENGTH
+            stop_for[k] = j = row_of[id(other)]
+            ahead = (distances >= stop_gap[k] - vehicle.LENGTH) & (distances <= stop_gap[k] + VEHICLE_LENGTH)
+            stretch = RoutePath(path_xy[k, ahead], path_heading[k, ahead], distances[ahead])
+            if stretch.distances.size:
+                other_path = RoutePath(path_xy[j, distances >= 0], path_heading[j, distances >= 0],
+                                       distances[distances >= 0])
+                stop_clear[k] = conflict_exit(other_path, stretch)
+    cav_rows = np.flatnonzero(np.array([v.is_cav for v in vehicles], dtype=bool))
+    cav_rows = cav_rows[kind[cav_rows] == CAV]  # crashed CAVs are static obstacles, not inspected
+    follows = np.array([[a is not b and shares_lane_ahead(vehicles[a], vehicles[b]) for b in cav_rows]
+                        for a in cav_rows], dtype=bool).reshape(len(cav_rows), len(cav_rows))
+    scene = Scene(distances, path_xy, path_heading, speed, kind,
+                  length=[v.LENGTH for v in vehicles], width=[v.WIDTH for v in vehicles], idm=idm, delta=delta,
+                  accel_bound=accel_bound, leader=leader, leader_gap=leader_gap, stop_gap=stop_gap,
+                  stop_for=stop_for, stop_clear=stop_clear, cav_rows=cav_rows,
+                  cav_entries=np.zeros((len(cav_rows), len(cav_rows))), ids=[v.vehicle_id for v in vehicles])
+    scene.cav_entries = cav_conflict_entries(scene, follows)
+    return scene
+
+
+__all__ = ["BEHIND", "CAV", "ENTRY_WINDOW", "HV", "STATIC", "Scene", "cav_conflict_entries", "conflict_exit",
+           "gather_scene"]

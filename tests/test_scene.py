@@ -1,0 +1,80 @@
+"""The inspector's scene read from the simulator, and its prediction of the HVs against the simulator itself."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from sb3_magaddpg.envs.routes import route_points
+from sb3_magaddpg.make_env import make_parallel_env
+from sb3_magaddpg.safety.prediction import plan_travel, predict_traffic
+from sb3_magaddpg.safety.scene import CAV, HV, STATIC, gather_scene
+
+HORIZON, SPEED_MAX = 8.0, 12.0
+
+
+def states(steps: int, seed: int, action: float | None = None, **config):
+    """The env after each of ``steps`` steps of random (or constant) CAV actions, heterogeneous traffic."""
+    env = make_parallel_env(traffic="heterogeneous", seed=seed, **config)
+    rng = np.random.default_rng(seed)
+    for _ in range(steps):
+        if not env.agents:
+            env.reset()
+        env.step({a: np.array([rng.uniform(-1, 1) if action is None else action], np.float32) for a in env.agents})
+        yield env
+
+
+def test_the_scene_is_the_simulators_state():
+    seen_yield = seen_leader = 0
+    for env in states(120, seed=3, hv_arrival_rate=0.8):
+        u = env.unwrapped
+        vehicles = u.road.vehicles
+        scene = gather_scene(u, HORIZON, SPEED_MAX)
+        assert scene.ids.tolist() == [v.vehicle_id for v in vehicles]
+        at_zero = int(np.flatnonzero(scene.distances == 0.0)[0])
+        for k, v in enumerate(vehicles):
+            want = STATIC if v.crashed else CAV if v.is_cav else HV
+            assert scene.kind[k] == want and scene.speed[k] == max(v.speed, 0.0)
+            if want == STATIC:
+                np.testing.assert_allclose(scene.path_xy[k, at_zero], v.position, atol=1e-9)
+                continue
+            np.testing.assert_allclose(scene.path_xy[k], route_points([v], scene.distances[None])[0][0])
+            front, gap = u.road.front_vehicle(v)
+            assert (scene.leader[k] < 0) == (front is None or front not in vehicles)
+            if scene.leader[k] >= 0:
+                assert vehicles[scene.leader[k]] is front and scene.leader_gap[k] == gap
+                seen_leader += 1
+            if want == HV:
+                assert scene.idm[k].tolist() == [v.target_speed_of(v), v.COMFORT_ACC_MAX, -v.COMFORT_ACC_MIN,
+                                                 v.TIME_WANTED, v.DISTANCE_WANTED]
+                if v.yield_stop is not None and v.yield_to in vehicles:
+                    assert scene.stop_gap[k] == v.yield_stop - v.distance_travelled + v.LENGTH
+                    assert vehicles[scene.stop_for[k]] is v.yield_to and scene.stop_clear[k] >= 0
+                    seen_yield += 1
+        assert scene.cav_rows.tolist() == [k for k, v in enumerate(vehicles) if v.is_cav and not v.crashed]
+    assert seen_leader > 100 and seen_yield > 5
+
+
+def test_the_hvs_move_as_predicted():
+    """CAVs braking (so their plans are exact): the HVs' predicted travel over 2 s against the simulator's."""
+    checked, close = 0, 0
+    frames = 20  # 2 s at 10 Hz
+    env = None
+    for step, env in enumerate(states(60, seed=11, action=-1.0, hv_arrival_rate=0.6)):
+        if step % 6 or len(env.agents) < 4:
+            continue
+        u = env.unwrapped
+        scene = gather_scene(u, HORIZON, SPEED_MAX)
+        cavs = scene.cav_rows
+        travel = plan_travel(scene.speed[cavs], np.full((cavs.size, 1), -3.0), 3.0, SPEED_MAX, 0.1, frames, 5)
+        predicted = predict_traffic(scene, travel[:, 0], 0.1, frames)[:, -1]
+        vehicles, start = list(u.road.vehicles), [v.distance_travelled for v in u.road.vehicles]
+        for _ in range(4):
+            if env.agents:
+                env.step({a: np.array([-1.0], np.float32) for a in env.agents})
+        for k, v in enumerate(vehicles):
+            if scene.kind[k] == HV and v in u.road.vehicles and not v.crashed:
+                checked += 1
+                close += math.isclose(v.distance_travelled - start[k], predicted[k], abs_tol=0.5)
+    assert checked > 40 and close >= 0.85 * checked

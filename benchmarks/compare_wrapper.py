@@ -1,6 +1,6 @@
 """The safety wrapper's own time per step: this checkout against an earlier commit, in one process.
 
-Part (c) of ``benchmarks/inspector.py`` gives the wrapper's share of an env step, which moves by a few
+The wrapper's share of an env step (``benchmarks/inspector.py``'s ``inspector`` column) moves by a few
 points between runs as the VM's speed wanders. To compare two versions of the inspector, this script
 imports the package of an earlier commit next to the checkout's (``git archive`` into a temporary
 directory, the package renamed ``sb3_magaddpg_<commit>``), builds a monitoring ``SafetyWrapper`` from

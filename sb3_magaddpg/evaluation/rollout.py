@@ -80,9 +80,10 @@ def frame_time(joint: Any) -> float:
 
 
 def _vehicle_row(episode: int, frame: int, time_s: float, v: Any) -> tuple:
-    return (episode, frame, time_s, v.vehicle_id, bool(v.is_cav), float(v.position[0]), float(v.position[1]),
-            float(v.velocity[0]), float(v.velocity[1]), float(v.heading), bool(v.crashed),
-            bool(getattr(v, "arrived", False)))
+    """A row of :data:`TRAJECTORY_COLUMNS`; positions and velocities to the mm (mm/s), headings to 1e-4 rad."""
+    return (episode, frame, time_s, v.vehicle_id, bool(v.is_cav), round(float(v.position[0]), 3),
+            round(float(v.position[1]), 3), round(float(v.velocity[0]), 3), round(float(v.velocity[1]), 3),
+            round(float(v.heading), 4), bool(v.crashed), bool(getattr(v, "arrived", False)))
 
 
 def _record_vehicles(record: EpisodeRecord, joint: Any, arrived: tuple[Any, ...] = ()) -> None:

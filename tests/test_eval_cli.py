@@ -117,7 +117,9 @@ def test_bad_values_are_one_line_errors(tmp_path: Path, command: str, args: list
     assert not (tmp_path / "out" / "summary.json").exists()
 
 
-def test_ctrl_c_keeps_the_finished_episodes(tmp_path: Path) -> None:
+@pytest.mark.parametrize(("signum", "status"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_an_interrupt_keeps_the_finished_episodes(tmp_path: Path, signum: int, status: int) -> None:
+    """Ctrl-C (SIGINT) or ``kill`` (SIGTERM) during an evaluation: the finished episodes stay, summary included."""
     out = tmp_path / "eval"
     child = subprocess.Popen([sys.executable, "train_cli.py", "evaluate", "--policy", "random", "--env", CAV_ONLY,
                               "--episodes", "500", "--seed", "40", "--out", str(out), "--no-progress"],
@@ -130,12 +132,12 @@ def test_ctrl_c_keeps_the_finished_episodes(tmp_path: Path) -> None:
             if episodes.exists() and len(episodes.read_text().splitlines()) >= 3:  # header + 2 episodes
                 break
             time.sleep(0.2)
-        child.send_signal(signal.SIGINT)
+        child.send_signal(signum)
         _, stderr = child.communicate(timeout=60)
     finally:
         if child.poll() is None:
             child.kill()
-    assert child.returncode == 130, stderr
+    assert child.returncode == status, stderr
     assert "Traceback" not in stderr and "interrupted" in stderr
     summary = json.loads((out / "summary.json").read_text())
     with (out / "episodes.csv").open() as handle:

@@ -16,7 +16,7 @@ import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, NoReturn
 
 from sb3_magaddpg.envs import SCENARIOS, scenario_config
 from sb3_magaddpg.evaluation.models import SafetySetup, algorithm_of, load_model, safety_setup
@@ -61,7 +61,7 @@ def current_commit() -> str:
 class ArgumentParser(argparse.ArgumentParser):
     """argparse with a one-line error (no usage block): ``<prog>: error: <message>``, exit status 2."""
 
-    def error(self, message: str) -> Any:  # argparse's signature says NoReturn
+    def error(self, message: str) -> NoReturn:
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 

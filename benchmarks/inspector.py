@@ -32,6 +32,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -49,6 +50,17 @@ from hv_collisions import FrameMonitor, StopInTurn
 from sb3_magaddpg.make_env import make_parallel_env
 
 SEED = 30_000_000
+
+
+def code_version() -> str:
+    """The commit the package was imported from, ``+dirty`` if ``sb3_magaddpg/`` had uncommitted changes."""
+    root = Path(__file__).resolve().parents[1]
+    status = subprocess.run(["git", "status", "--porcelain", "sb3_magaddpg"], cwd=root, capture_output=True,
+                            text=True).stdout.strip()
+    return commit() + ("+dirty" if status else "")
+
+
+CODE = code_version()  # taken when the package is imported: the code every cell of this process runs
 ROOT = Path(__file__).resolve().parent / "results"
 SCENARIOS = {"cav_only": ("cav_only", 1), "homogeneous": ("homogeneous", 1), "heterogeneous": ("heterogeneous", 1),
              "two_lane": ("heterogeneous", 2), "three_lane": ("heterogeneous", 3)}
@@ -150,7 +162,7 @@ def run_cell(preset: str, scenario: str, policy_name: str, episodes: int, seed: 
     runs = [run_episode(env, policy, seed + k, clock)
             for k in tqdm(range(episodes), desc=f"{preset} / {scenario} / {policy_name}", unit="episode")]
     env.close()
-    return {"commit": commit(), "preset": preset, "scenario": scenario, "policy": policy_name, "seed": seed,
+    return {"commit": CODE, "preset": preset, "scenario": scenario, "policy": policy_name, "seed": seed,
             "summary": summarise(runs, clock),
             "collisions": [{"seed": e["seed"], **c} for e in runs for c in e["collisions"]]}
 

@@ -10,13 +10,14 @@ Algorithm 2, line by line, as :func:`inspect` runs it (docs/safety.md gives the 
   out the CAV keeps; the candidate set always holds full braking;
 - lines 8-9, *predict the other vehicles*: the HVs as the simulator moves them (IDM behind their leaders, yielding
   where the road's rule makes them yield), crashed vehicles static, the vehicle ahead of CAV i also braking at
-  its braking limit (``lead_braking``); the CAVs ranked higher by their final plans (V2V), the CAVs ranked
-  lower by their full braking (``lower_ranked="yield"``: under the level-k prior they give way);
+  its braking limit (``lead_braking``), the vehicles following CAV i left out (they brake behind it); the CAVs
+  ranked higher by their final plans (V2V), the CAVs ranked lower by their full braking
+  (``lower_ranked="yield"``: under the level-k prior they give way);
 - line 10, *CI_i(a')*: the conflict points of CAV i's plan with all of them over the horizon;
 - lines 11-15, *a passes if CI_i(a) = 0, else a* = argmax SED(a, a') = CI_i(a) - CI_i(a')*: with the plans'
   fallback, CI_i(a') = 0 means the CAV can still brake to a stop without a conflict after a', so a passes
   only when it leaves the CAV that way out, and a* is the safe candidate closest to a (ties: the lower
-  acceleration); where none is safe, the one with the fewest conflict points.
+  acceleration); where none is safe (a prediction failed), full braking, the proper response.
 
 ``InspectorConfig.preset("paper", ...)`` is the paper's literal setting: T = 5 decision steps, the candidate held
 over the horizon, the prior's order as it is, no braking leader.
@@ -267,7 +268,9 @@ def inspect(actions: np.ndarray, order: np.ndarray, scene: Scene, config: Inspec
     decided = np.zeros(n_cav, dtype=bool)
     ci_before, ci_after = np.zeros(n_cav, dtype=int), np.zeros(n_cav, dtype=int)
     for i in order:  # line 1
-        others, others_rows = [traffic_circles[seen[i]]], [rows[seen[i]]]
+        # the vehicles following CAV i on its lanes brake behind it (their IDM); the rear is theirs to keep
+        counted = seen[i] & (scene.leader[rows] != cav_rows[i])
+        others, others_rows = [traffic_circles[counted]], [rows[counted]]
         lead = scene.leader[cav_rows[i]]
         if config.lead_braking is not None and lead >= 0 and scene.kind[lead] == HV:
             lead_travel = braking_travel(scene.speed[[lead]], np.array([config.lead_braking]), config.frame, k)

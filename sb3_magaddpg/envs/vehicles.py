@@ -27,6 +27,7 @@ from sb3_magaddpg.envs.geometry import (
     rectangle_corners,
     wrap_to_pi,
 )
+from sb3_magaddpg.envs.idm import idm_acceleration, idm_desired_gap
 
 
 class RouteTrackingMixin:
@@ -312,22 +313,21 @@ class HumanVehicle(RouteTrackingMixin, IDMVehicle):
             self.action["acceleration"] = -self.speed / dt
 
     def idm_acceleration(self, speed: float, target_speed: float, gap: float, approach_rate: float) -> float:
-        """IDM (paper eq. 4) with this HV's parameters, the one formula every HV command comes from.
+        """IDM (paper eq. 4) with this HV's parameters (:func:`sb3_magaddpg.envs.idm.idm_acceleration`).
 
         :param speed: the follower's speed [m/s]
         :param target_speed: its desired speed v0 [m/s]
         :param gap: centre-to-centre distance to the leader [m] (``inf``: free road)
         :param approach_rate: the closing speed dv [m/s]
         """
-        acceleration = self.COMFORT_ACC_MAX * (1 - (max(speed, 0) / abs(not_zero(target_speed))) ** self.DELTA)
-        if math.isfinite(gap):
-            acceleration -= self.COMFORT_ACC_MAX * (self.idm_desired_gap(speed, approach_rate) / not_zero(gap)) ** 2
-        return acceleration
+        return idm_acceleration(float(speed), float(target_speed), float(gap), float(approach_rate),
+                                self.COMFORT_ACC_MAX, -self.COMFORT_ACC_MIN, self.TIME_WANTED, self.DISTANCE_WANTED,
+                                float(self.DELTA))
 
     def idm_desired_gap(self, speed: float, approach_rate: float) -> float:
         """IDM desired gap (paper eq. 5) d0 + v T + v dv / (2 sqrt(a b)), centre to centre."""
-        ab = -self.COMFORT_ACC_MAX * self.COMFORT_ACC_MIN
-        return self.DISTANCE_WANTED + speed * self.TIME_WANTED + speed * approach_rate / (2 * math.sqrt(ab))
+        return idm_desired_gap(float(speed), float(approach_rate), self.COMFORT_ACC_MAX, -self.COMFORT_ACC_MIN,
+                               self.TIME_WANTED, self.DISTANCE_WANTED)
 
     @staticmethod
     def target_speed_of(vehicle: Any) -> float:

@@ -28,7 +28,6 @@ from sb3_magaddpg.envs.road import (
     make_intersection_network,
     route_lanes,
 )
-from sb3_magaddpg.envs.routes import positions_along_route
 from sb3_magaddpg.envs.traffic import IntersectionRoad
 from sb3_magaddpg.envs.vehicles import CAVehicle, HumanVehicle
 
@@ -210,41 +209,6 @@ class CAVIntersectionEnv(AbstractEnv):
                 self.vehicle_arrays(), self.cav_ids, [cav.arm for cav in self.controlled_vehicles],
                 cfg["vehicles_count"], cfg["perception_range"], cfg["features_range"], cfg["observation_frame"])
         return self._observations
-
-    def vehicle_paths(self, path_length: float = 40.0, points: int = 41) -> dict[str, np.ndarray]:
-        """Every vehicle's state as arrays for trajectory prediction (the safety inspector's scene).
-
-        :param path_length: metres of route ahead to sample
-        :param points: samples along it (point 0 is the vehicle's own position on its lane)
-        :return: ``ids (N,)``, ``is_cav (N,)``, ``path_xy (N, P, 2)``, ``path_s (N, P)``, ``speed (N,)``,
-            IDM parameters ``v0, a, b, time_headway, d0, delta`` (N,) (zeros for CAVs),
-            ``leader_gap (N,)`` (centre to centre along the lane, ``inf`` if none) and ``leader_speed (N,)``
-        """
-        vehicles = self.road.vehicles
-        n = len(vehicles)
-        distances = np.linspace(0.0, path_length, points)
-        path_xy = np.empty((n, points, 2))
-        idm = np.zeros((6, n))
-        leader_gap, leader_speed = np.full(n, np.inf), np.zeros(n)
-        for k, vehicle in enumerate(vehicles):
-            path_xy[k] = positions_along_route(vehicle, distances)[0]
-            if not vehicle.is_cav:
-                idm[:, k] = (vehicle.target_speed, vehicle.COMFORT_ACC_MAX, -vehicle.COMFORT_ACC_MIN,
-                             vehicle.TIME_WANTED, vehicle.DISTANCE_WANTED, vehicle.DELTA)
-                front, gap = self.road.front_vehicle(vehicle)
-                if front is not None:
-                    leader_gap[k] = gap
-                    leader_speed[k] = front.speed
-        return {
-            "ids": np.array([v.vehicle_id for v in vehicles], dtype=np.int64),
-            "is_cav": np.array([v.is_cav for v in vehicles], dtype=bool),
-            "path_xy": path_xy,
-            "path_s": np.broadcast_to(distances, (n, points)).copy(),
-            "speed": np.array([max(v.speed, 0.0) for v in vehicles], dtype=float),
-            "v0": idm[0], "a": idm[1], "b": idm[2], "time_headway": idm[3], "d0": idm[4], "delta": idm[5],
-            "leader_gap": leader_gap,
-            "leader_speed": leader_speed,
-        }
 
     # -- step ----------------------------------------------------------------------------------------
     def agent_reward(self, speed: float, crashed: bool, arrived: bool) -> float:

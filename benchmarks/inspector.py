@@ -8,7 +8,8 @@ Usage::
 
 Cells: every (preset, scenario, policy); each cell is written to
 ``benchmarks/results/inspector/<preset>/<scenario>/<policy>.json`` when it finishes, and skipped when that file
-exists (so an interrupted run resumes). ``--table`` writes ``benchmarks/results/inspector.md``.
+exists (so an interrupted run resumes; processes running at once share the cells: a ``.running`` file marks a
+cell taken, ``--force`` reruns). ``--table`` writes ``benchmarks/results/inspector.md``.
 
 - presets: ``default`` (the inspector's defaults: horizon from the stopping distance, plans with a braking
   fallback, committed CAVs first, a braking leader) and ``paper`` (T = 5 decision steps, candidates held);
@@ -207,13 +208,18 @@ def main(argv: list[str] | None = None) -> None:
             for scenario in args.scenarios:
                 for policy in args.policies:
                     path = cell_path(preset, scenario, policy)
-                    if path.exists() and not args.force:
+                    running = path.with_suffix(".running")  # another process of this script has the cell
+                    if (path.exists() or running.exists()) and not args.force:
                         continue
-                    data = run_cell(preset, scenario, policy, args.episodes, args.seed)
                     path.parent.mkdir(parents=True, exist_ok=True)
-                    tmp = path.with_suffix(".tmp")
-                    tmp.write_text(json.dumps(data, indent=1))
-                    os.replace(tmp, path)
+                    running.write_text(str(os.getpid()))
+                    try:
+                        data = run_cell(preset, scenario, policy, args.episodes, args.seed)
+                        tmp = path.with_suffix(".tmp")
+                        tmp.write_text(json.dumps(data, indent=1))
+                        os.replace(tmp, path)
+                    finally:
+                        running.unlink(missing_ok=True)
     text = table()
     (ROOT / "inspector.md").write_text(f"`python benchmarks/inspector.py --table`\n\n{text}\n")
     print(text)

@@ -8,9 +8,12 @@ on floats, with each lane's geometry cached on it; ``rotated_rectangles_overlap`
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from highway_env.road.lane import AbstractLane, CircularLane, StraightLane
+from highway_env.road.road import RoadNetwork
+from numba import njit
 
 STRAIGHT, CIRCULAR, OTHER = 0, 1, 2  # the kinds of lane_frame
 
@@ -31,22 +34,57 @@ def lane_frame(lane: AbstractLane) -> tuple:
     return frame
 
 
-def on_lane_bounds(lane: AbstractLane, margin: float = 1.0) -> tuple[float, float, float, float]:
-    """An axis-aligned box (x_min, y_min, x_max, y_max) holding every point ``lane.on_lane(margin=margin)`` accepts.
+@dataclass(frozen=True)
+class LaneTable:
+    """Every lane of a road network as arrays, for the compiled searches over many lanes and vehicles.
 
-    The centre line sampled every metre, grown by the half width plus ``margin`` and by one vehicle length (the
-    lane counts that far beyond either end). Cached on the lane.
+    Row ``k`` is ``lanes[k]``: its kind (straight or circular), its :func:`lane_frame` floats after the kind
+    (the arguments of :func:`frame_xy`), its half width plus the ``on_lane`` margin, its length.
     """
-    key = ("_on_lane_bounds", margin)
-    bounds = lane.__dict__.get(key)
-    if bounds is None:
-        s = np.linspace(0.0, lane.length, max(2, math.ceil(lane.length) + 1))
-        points = np.array([lane.position(x, 0.0) for x in s])
-        grow = lane.width / 2 + margin + lane.VEHICLE_LENGTH + 0.5  # + half a sample's chord on arcs
-        bounds = (float(points[:, 0].min() - grow), float(points[:, 1].min() - grow),
-                  float(points[:, 0].max() + grow), float(points[:, 1].max() + grow))
-        lane.__dict__[key] = bounds
-    return bounds
+
+    lanes: tuple[AbstractLane, ...]
+    rows: dict[int, int]  # Python id of a lane -> its row
+    kinds: np.ndarray  # (L,) STRAIGHT or CIRCULAR
+    frames: np.ndarray  # (L, 5)
+    half_widths: np.ndarray  # (L,)
+    lengths: np.ndarray  # (L,)
+
+
+def lane_table(network: RoadNetwork, margin: float = 1.0) -> LaneTable:
+    """The network's lanes as a :class:`LaneTable`, cached on the network (networks are not changed once built).
+
+    :param margin: lateral margin [m] of the ``on_lane`` test (highway-env's neighbour search: 1 m)
+    """
+    key = ("_lane_table", margin)
+    table = network.__dict__.get(key)
+    if table is None:
+        lanes = tuple(lane for ends in network.graph.values() for parallel in ends.values() for lane in parallel)
+        frames = [lane_frame(lane) for lane in lanes]
+        if any(frame[0] not in (STRAIGHT, CIRCULAR) for frame in frames):
+            raise ValueError(f"lane tables need straight or circular lanes, got {[type(x).__name__ for x in lanes]}")
+        table = LaneTable(lanes=lanes, rows={id(lane): k for k, lane in enumerate(lanes)},
+                          kinds=np.array([frame[0] for frame in frames], dtype=np.int64),
+                          frames=np.array([frame[1:6] for frame in frames], dtype=float),
+                          half_widths=np.array([lane.width / 2 + margin for lane in lanes], dtype=float),
+                          lengths=np.array([lane.length for lane in lanes], dtype=float))
+        network.__dict__[key] = table
+    return table
+
+
+@njit(cache=True)
+def frame_xy(kind: int, a: float, b: float, c: float, d: float, e: float, x: float, y: float,
+             ) -> tuple[float, float]:
+    """The lane coordinates (s, r) of the point (x, y) on a straight or circular lane given by its frame floats.
+
+    The one implementation of highway-env's ``local_coordinates`` here: :func:`local_xy` calls it from Python,
+    the compiled searches over many vehicles from their loops. Straight: ``a, b`` the start, ``c, d`` the
+    direction; circular: ``a, b`` the centre, ``c`` the radius, ``d`` the direction (+-1), ``e`` the start phase.
+    """
+    dx, dy = x - a, y - b
+    if kind == STRAIGHT:
+        return dx * c + dy * d, dx * -d + dy * c
+    phi = e + (((math.atan2(dy, dx) - e) + math.pi) % (2 * math.pi) - math.pi)  # e + wrap_to_pi(phi - e)
+    return d * (phi - e) * c, d * (c - math.sqrt(dx * dx + dy * dy))
 
 
 def wrap_to_pi(angle: float) -> float:
@@ -57,17 +95,10 @@ def wrap_to_pi(angle: float) -> float:
 def local_xy(lane: AbstractLane, x: float, y: float) -> tuple[float, float]:
     """``lane.local_coordinates((x, y))`` as two floats."""
     f = getattr(lane, "_scalar_frame", None) or lane_frame(lane)
-    if f[0] == STRAIGHT:
-        dx, dy = x - f[1], y - f[2]
-        return dx * f[3] + dy * f[4], dx * -f[4] + dy * f[3]
-    if f[0] == CIRCULAR:
-        dx, dy = x - f[1], y - f[2]
-        phi = math.atan2(dy, dx)
-        phi = f[5] + wrap_to_pi(phi - f[5])
-        r = math.sqrt(dx * dx + dy * dy)
-        return f[4] * (phi - f[5]) * f[3], f[4] * (f[3] - r)
-    s, r = lane.local_coordinates(np.array([x, y]))
-    return float(s), float(r)
+    if f[0] == OTHER:
+        s, r = lane.local_coordinates(np.array([x, y]))
+        return float(s), float(r)
+    return frame_xy(f[0], f[1], f[2], f[3], f[4], f[5], x, y)
 
 
 def heading_at(lane: AbstractLane, s: float) -> float:
@@ -86,18 +117,11 @@ def lane_fit(lane: AbstractLane, x: float, y: float, heading: float) -> tuple[fl
     s is ``local_xy(lane, x, y)[0]`` (the same floats): the current lane's choice yields it for free.
     """
     f = getattr(lane, "_scalar_frame", None) or lane_frame(lane)
-    if f[0] == STRAIGHT:
-        dx, dy = x - f[1], y - f[2]
-        s, r = dx * f[3] + dy * f[4], dx * -f[4] + dy * f[3]
-        lane_heading = f[5]
-    elif f[0] == CIRCULAR:
-        dx, dy = x - f[1], y - f[2]
-        phi = f[5] + wrap_to_pi(math.atan2(dy, dx) - f[5])
-        s, r = f[4] * (phi - f[5]) * f[3], f[4] * (f[3] - math.sqrt(dx * dx + dy * dy))
-        lane_heading = f[4] * s / f[3] + f[5] + math.pi / 2 * f[4]
-    else:
+    if f[0] == OTHER:
         point = np.array([x, y])
         return float(lane.distance_with_heading(point, heading)), float(lane.local_coordinates(point)[0])
+    s, r = frame_xy(f[0], f[1], f[2], f[3], f[4], f[5], x, y)
+    lane_heading = f[5] if f[0] == STRAIGHT else f[4] * s / f[3] + f[5] + math.pi / 2 * f[4]
     length = f[6]
     return abs(r) + max(s - length, 0.0) + max(-s, 0.0) + abs(wrap_to_pi(heading - lane_heading)), s
 

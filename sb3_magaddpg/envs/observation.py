@@ -20,6 +20,7 @@ the distance of every row's vehicle to the ego (``row_distances``): the game pri
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -48,12 +49,6 @@ class Observations:
     row_distances: np.ndarray  # (n_cav, rows) metres to the ego, inf for empty rows
 
 
-def _rotate(vectors: np.ndarray, angle: np.ndarray | float) -> np.ndarray:
-    c, s = np.cos(angle), np.sin(angle)
-    x, y = vectors[..., 0], vectors[..., 1]
-    return np.stack([c * x - s * y, s * x + c * y], axis=-1)
-
-
 def build_observations(state: VehicleArrays, cav_ids: list[int], cav_arms: list[int], rows: int,
                        perception_range: float, features_range: dict[str, list[float]],
                        frame: str = "approach") -> Observations:
@@ -68,46 +63,43 @@ def build_observations(state: VehicleArrays, cav_ids: list[int], cav_arms: list[
     :param frame: ``"approach"`` (rotate each CAV's view so its arm is south) or ``"world"``
     """
     n_cav = len(cav_ids)
-    n_features = len(OBSERVATION_FEATURES)
-    matrices = np.zeros((n_cav, rows, n_features), dtype=np.float32)
+    matrices = np.zeros((n_cav, rows, len(OBSERVATION_FEATURES)))
     row_ids = np.full((n_cav, rows), -1, dtype=np.int64)
     row_distances = np.full((n_cav, rows), np.inf)
-    index = {int(vid): k for k, vid in enumerate(state.ids.tolist())}
-    present = [a for a, ego_id in enumerate(cav_ids) if ego_id in index]
-    if not present:
-        return Observations(matrices, row_ids, row_distances)
-    scale = np.array([features_range[key][1] for key in ("x", "y", "vx", "vy")], dtype=float)
-    egos = np.array([index[cav_ids[a]] for a in present])
-    # chosen[p, r]: the vehicle (row of ``state``) in observation row r of CAV present[p], -1 if none
-    chosen = np.full((len(present), rows), -1, dtype=np.int64)
-    for p, a in enumerate(present):
-        chosen[p, :n_cav] = [index.get(cav_ids[(a + k) % n_cav], -1) for k in range(n_cav)]
-    hv_rows = np.flatnonzero(~state.is_cav)
-    n_hv_rows = min(rows - n_cav, hv_rows.size)
-    if n_hv_rows > 0:
-        gaps = np.linalg.norm(state.positions[hv_rows][None, :, :] - state.positions[egos][:, None, :], axis=-1)
-        gaps = np.where(gaps <= perception_range, gaps, np.inf)
-        nearest = np.argsort(gaps, axis=1, kind="stable")[:, :n_hv_rows]
-        seen = np.isfinite(np.take_along_axis(gaps, nearest, axis=1))
-        chosen[:, n_cav:n_cav + n_hv_rows] = np.where(seen, hv_rows[nearest], -1)
-    valid = chosen >= 0
-    take = np.where(valid, chosen, egos[:, None])
-    angle = (-np.pi / 2 * np.array([cav_arms[a] for a in present], dtype=float) if frame == "approach"
-             else np.zeros(len(present)))[:, None]
-    pos = _rotate(state.positions[take], angle)
-    vel = _rotate(state.velocities[take], angle)
-    heading = state.headings[take] + angle
-    pos[:, 1:] -= pos[:, :1]
-    vel[:, 1:] -= vel[:, :1]
-    features = np.empty((len(present), rows, n_features))
-    features[..., 0] = 1.0
-    features[..., 1:5] = np.clip(np.concatenate([pos, vel], axis=-1) / scale, -1.0, 1.0)
-    features[..., 5] = np.cos(heading)
-    features[..., 6] = np.sin(heading)
-    features[..., 7] = state.priority_road[take]
-    features[~valid] = 0.0
-    matrices[present] = features
-    row_ids[present] = np.where(valid, state.ids[take], -1)
-    distances = np.linalg.norm(state.positions[take] - state.positions[egos][:, None, :], axis=-1)
-    row_distances[present] = np.where(valid, distances, np.inf)
-    return Observations(matrices, row_ids, row_distances)
+    ids, positions, velocities = state.ids.tolist(), state.positions.tolist(), state.velocities.tolist()
+    headings, priority_road = state.headings.tolist(), state.priority_road.tolist()
+    index = {vid: k for k, vid in enumerate(ids)}
+    hv_rows = [k for k, is_cav in enumerate(state.is_cav.tolist()) if not is_cav]
+    scale_x, scale_y, scale_vx, scale_vy = (features_range[key][1] for key in ("x", "y", "vx", "vy"))
+    for agent, ego_id in enumerate(cav_ids):
+        ego = index.get(ego_id)
+        if ego is None:
+            continue
+        ego_x, ego_y = positions[ego]
+        distances = [math.sqrt((x - ego_x) * (x - ego_x) + (y - ego_y) * (y - ego_y)) for x, y in positions]
+        # rows: the ego, the other CAVs from the next arm on, then the HVs within range, nearest first
+        hvs = sorted((distances[k], k) for k in hv_rows if distances[k] <= perception_range)[:rows - n_cav]
+        chosen = [index.get(cav_ids[(agent + k) % n_cav], -1) for k in range(n_cav)] + [k for _, k in hvs]
+        angle = -math.pi / 2 * cav_arms[agent] if frame == "approach" else 0.0
+        c, s = math.cos(angle), math.sin(angle)
+        origin = (0.0, 0.0, 0.0, 0.0)
+        for row, k in enumerate(chosen):
+            if k < 0:
+                continue
+            (x, y), (vx, vy) = positions[k], velocities[k]
+            kinematics = (c * x - s * y, s * x + c * y, c * vx - s * vy, s * vx + c * vy)
+            if row == 0:
+                origin = kinematics  # the ego row in the (rotated) junction frame, the others relative to it
+            else:
+                kinematics = tuple(value - base for value, base in zip(kinematics, origin, strict=True))
+            heading = headings[k] + angle
+            matrices[agent, row] = (1.0, *(_clip(value / scale) for value, scale in zip(
+                kinematics, (scale_x, scale_y, scale_vx, scale_vy), strict=True)),
+                math.cos(heading), math.sin(heading), priority_road[k])
+            row_ids[agent, row] = ids[k]
+            row_distances[agent, row] = distances[k]
+    return Observations(matrices.astype(np.float32), row_ids, row_distances)
+
+
+def _clip(value: float) -> float:
+    return -1.0 if value < -1.0 else 1.0 if value > 1.0 else value

@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from highway_env.road.lane import AbstractLane
 from highway_env.road.road import LaneIndex
 from highway_env.vehicle.kinematics import Vehicle
 
@@ -19,13 +20,22 @@ from sb3_magaddpg.envs.geometry import CIRCULAR, STRAIGHT, lane_frame, local_xy
 
 def route_ahead(vehicle: Vehicle) -> list[LaneIndex]:
     """The lanes a vehicle will drive, starting with its current lane, with every lane id resolved."""
-    graph = vehicle.road.network.graph
+    return list(_route_ahead(vehicle))
+
+
+def _route_ahead(vehicle: Vehicle) -> tuple[LaneIndex, ...]:
+    """:func:`route_ahead`, cached on the vehicle while its lane and route stay (highway-env pops driven lanes)."""
+    route = getattr(vehicle, "route", None)
     current = vehicle.lane_index
+    cached = vehicle.__dict__.get("_route_ahead")
+    if cached is not None and cached[0] == current and cached[1] is route and cached[2] == len(route or ()):
+        return cached[3]
+    graph = vehicle.road.network.graph
     path = [current]
-    route = list(getattr(vehicle, "route", None) or [])
-    start = next((k + 1 for k, index in enumerate(route) if index[:2] == current[:2]), 0)
+    lanes = list(route or [])
+    start = next((k + 1 for k, index in enumerate(lanes) if index[:2] == current[:2]), 0)
     lane_id = current[2]
-    for _from, _to, _id in route[start:]:
+    for _from, _to, _id in lanes[start:]:
         if _from != path[-1][1]:
             break
         n = len(graph[_from][_to])
@@ -33,7 +43,9 @@ def route_ahead(vehicle: Vehicle) -> list[LaneIndex]:
             _id = lane_id if lane_id < n else 0
         path.append((_from, _to, _id))
         lane_id = _id
-    return path
+    ahead = tuple(path)
+    vehicle.__dict__["_route_ahead"] = (current, route, len(route or ()), ahead)
+    return ahead
 
 
 def _resolved(graph: dict, index: tuple, lane_id: int) -> LaneIndex:
@@ -57,10 +69,11 @@ def connected_on_route(vehicle: Vehicle, lane_index: LaneIndex) -> tuple[LaneInd
     return following, preceding
 
 
-def _route_frames(vehicle: Vehicle) -> tuple:
-    """The first lane of the route ahead and the ``lane_frame`` of every lane on it, cached on the vehicle.
+def _route_frames(vehicle: Vehicle) -> tuple[AbstractLane, np.ndarray]:
+    """The first lane of the route ahead and the ``lane_frame`` of every lane on it (M, 7), cached on the vehicle.
 
-    The cache key is the current lane and the route (its identity and length: highway-env pops driven lanes).
+    The last lane's length is ``inf``: past the route's end the last lane is extended. The cache key is the
+    current lane and the route (its identity and length: highway-env pops driven lanes).
     """
     route = getattr(vehicle, "route", None)
     key = (vehicle.lane_index, id(route), len(route or ()))
@@ -68,10 +81,11 @@ def _route_frames(vehicle: Vehicle) -> tuple:
     if cached is not None and cached[0] == key:
         return cached[1]
     network = vehicle.road.network
-    lanes = [network.get_lane(index) for index in route_ahead(vehicle)]
-    frames = [lane_frame(lane) for lane in lanes]
-    if any(frame[0] not in (STRAIGHT, CIRCULAR) for frame in frames):
+    lanes = [network.get_lane(index) for index in _route_ahead(vehicle)]
+    if any(lane_frame(lane)[0] not in (STRAIGHT, CIRCULAR) for lane in lanes):
         raise ValueError(f"route points need straight or circular lanes, got {[type(x).__name__ for x in lanes]}")
+    frames = np.array([lane_frame(lane) for lane in lanes], dtype=float)
+    frames[-1, 6] = np.inf
     value = (lanes[0], frames)
     vehicle.__dict__["_route_frames"] = (key, value)
     return value
@@ -100,7 +114,6 @@ def route_points(vehicles: list[Vehicle], distances: np.ndarray) -> tuple[np.nda
     table[:, :, 6] = np.inf  # padding lanes are never reached
     for k, frames in enumerate(routes):
         table[k, : len(frames)] = frames
-        table[k, len(frames) - 1, 6] = np.inf  # the last lane is extended past its end
     s = np.asarray(starts, dtype=float)[:, None] + distances  # (N, K) along the route
     ends = np.cumsum(table[:, :, 6], axis=1)  # (N, depth)
     lane = (s[:, :, None] > ends[:, None, :]).sum(axis=2)  # the first lane whose end s does not pass
@@ -162,7 +175,7 @@ def route_priority(vehicle: Vehicle) -> int:
     vehicle keeps it from its approach to its exit.
     """
     network = vehicle.road.network
-    for index in route_ahead(vehicle):
+    for index in _route_ahead(vehicle):
         if index[0].startswith("ir"):
             return int(network.get_lane(index).priority)
     return int(vehicle.lane.priority)
@@ -170,4 +183,4 @@ def route_priority(vehicle: Vehicle) -> int:
 
 def shares_lane_ahead(a: Vehicle, b: Vehicle) -> bool:
     """Whether one vehicle drives on a lane the other one will drive: one follows the other (car following)."""
-    return b.lane_index in route_ahead(a) or a.lane_index in route_ahead(b)
+    return b.lane_index in _route_ahead(a) or a.lane_index in _route_ahead(b)

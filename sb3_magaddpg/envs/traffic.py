@@ -22,16 +22,15 @@
 from __future__ import annotations
 
 import math
-from bisect import bisect_left
 from typing import Any
 
 import numpy as np
-from highway_env.road.lane import AbstractLane
 from highway_env.road.road import LaneIndex, Road, RoadNetwork
 from highway_env.vehicle.kinematics import Vehicle
 
 from sb3_magaddpg.envs.conflicts import FOOTPRINT_MARGIN, ConflictSide, conflict_entries, yielding_side
-from sb3_magaddpg.envs.geometry import local_xy, on_lane_bounds, rotated_rectangles_overlap
+from sb3_magaddpg.envs.geometry import lane_table, rotated_rectangles_overlap
+from sb3_magaddpg.envs.leaders import chain_neighbours
 from sb3_magaddpg.envs.routes import (
     RoutePath,
     connected_on_route,
@@ -43,6 +42,7 @@ from sb3_magaddpg.envs.routes import (
 )
 
 YIELD_RULES = ("committed", "lane_priority")
+CHAIN_LENGTH = 3  # a neighbour search chains the lane and at most the route's next and previous lanes
 MIN_LOOK_AHEAD = 15.0  # [m] the shortest route stretch the yielding rule looks at, even at a standstill
 
 
@@ -86,72 +86,61 @@ class IntersectionRoad(Road):
         self.yield_rule = yield_rule
         self.steps = 0
         self._positions_list: list[list[float]] | None = None
-        self._projections: dict[int, tuple[list[float], list[int], set[int]]] = {}
+        self._positions: np.ndarray | None = None
         self._index: dict[int, int] = {}
-        self._chains: dict[tuple, list[tuple[AbstractLane, float]]] = {}
+        self._neighbour_rows: dict[tuple, tuple[int, int]] = {}
+        self._chains: dict[tuple, tuple[tuple[int, ...], tuple[float, ...]]] = {}
 
     # -- per-frame cache of positions ------------------------------------------------------------
     def invalidate(self) -> None:
-        """Drop the cached positions and lane projections: call it after adding, removing or moving vehicles."""
+        """Drop the cached positions and neighbour searches: call it after adding, removing or moving vehicles."""
         self._positions_list = None
-        self._projections = {}
+        self._positions = None
+        self._neighbour_rows = {}
 
     def _ensure_positions(self) -> list[list[float]]:
         if self._positions_list is None or len(self._positions_list) != len(self.vehicles):
             self._positions_list = [v.position.tolist() for v in self.vehicles]
+            self._positions = None
             self._index = {id(v): k for k, v in enumerate(self.vehicles)}
-            self._projections = {}
+            self._neighbour_rows = {}
         return self._positions_list
 
-    def _chain(self, lane_index: LaneIndex, vehicle: Vehicle) -> list[tuple[AbstractLane, float]]:
-        """The lanes searched for neighbours on ``lane_index`` with the offsets into its coordinate, in order.
+    def _chain(self, lane_index: LaneIndex, vehicle: Vehicle) -> tuple[tuple[int, ...], tuple[float, ...]]:
+        """The lanes (rows of the network's lane table) searched for neighbours on ``lane_index``, and their offsets.
 
         highway-env's order and offsets: the lane itself; then, with connected lanes, the route's next lane at
-        offset ``+length`` and the route's previous lane at offset ``-(its length)``.
+        offset ``+length`` and the route's previous lane at offset ``-(its length)``. Three entries, the
+        missing lanes as row -1.
         """
-        cached = vehicle.__dict__.get("_neighbour_chain")
         route = vehicle.route
-        if (cached is not None and cached[0] == lane_index and cached[1] is self and cached[2] is route
-                and cached[3] == len(route or ()) and cached[4] == self.connected_lanes):
-            return cached[5]
+        # the vehicle's chains per lane, valid for this road and route; highway-env pops the driven lanes off
+        # the route list itself, so its length is kept beside it
+        valid_for = (self, route, len(route or ()), self.connected_lanes)
+        cached = vehicle.__dict__.get("_neighbour_chains")
+        if cached is None or cached[0] != valid_for:
+            cached = vehicle.__dict__["_neighbour_chains"] = (valid_for, {})
+        chain = cached[1].get(lane_index)
+        if chain is not None:
+            return chain
         following, preceding = connected_on_route(vehicle, lane_index) if self.connected_lanes else (None, None)
         key = (lane_index, following, preceding)
         chain = self._chains.get(key)
         if chain is None:
+            rows = lane_table(self.network).rows
             lane = self.network.get_lane(lane_index)
-            chain = [(lane, 0.0)]
+            lanes, offsets = [rows[id(lane)]], [0.0]
             if following is not None:
-                chain.append((self.network.get_lane(following), lane.length))
+                lanes.append(rows[id(self.network.get_lane(following))])
+                offsets.append(lane.length)
             if preceding is not None:
                 before = self.network.get_lane(preceding)
-                chain.append((before, -before.length))
-            self._chains[key] = chain
-        # highway-env pops the driven lanes off a route: its length is part of the key
-        vehicle.__dict__["_neighbour_chain"] = (lane_index, self, route, len(route or ()), self.connected_lanes, chain)
+                lanes.append(rows[id(before)])
+                offsets.append(-before.length)
+            missing = CHAIN_LENGTH - len(lanes)
+            chain = self._chains[key] = (tuple(lanes) + (-1,) * missing, tuple(offsets) + (0.0,) * missing)
+        cached[1][lane_index] = chain
         return chain
-
-    def _projection(self, lane: AbstractLane) -> tuple[list[float], list[int], set[int]]:
-        """The vehicles on ``lane`` sorted by their coordinate on it: values, rows (into ``vehicles``), the row set.
-
-        "On the lane" is highway-env's ``on_lane(margin=1)``: 1 m of lateral margin, one vehicle length beyond
-        either end. Vehicles outside the lane's bounding box are not projected.
-        """
-        projection = self._projections.get(id(lane))
-        if projection is None:
-            x_min, y_min, x_max, y_max = on_lane_bounds(lane)
-            positions = self._ensure_positions()
-            near = [k for k, (x, y) in enumerate(positions) if x_min <= x <= x_max and y_min <= y <= y_max]
-            half_width, low, high = lane.width / 2 + 1.0, -lane.VEHICLE_LENGTH, lane.length + lane.VEHICLE_LENGTH
-            on_lane = []
-            for k in near:
-                s, r = local_xy(lane, *positions[k])
-                if abs(r) <= half_width and low <= s < high:
-                    on_lane.append((s, k))
-            on_lane.sort()
-            rows = [m[1] for m in on_lane]
-            projection = ([m[0] for m in on_lane], rows, set(rows))
-            self._projections[id(lane)] = projection
-        return projection
 
     def validate(self) -> None:
         """Drop the caches if the vehicle list changed or a vehicle moved since they were built.
@@ -172,49 +161,46 @@ class IntersectionRoad(Road):
         for vehicle in self.vehicles:
             vehicle.act()
 
-    def _neighbours(self, vehicle: Vehicle, lane_index: LaneIndex, rear: bool = True) -> tuple[int, int]:
+    def _neighbours(self, vehicle: Vehicle, lane_index: LaneIndex) -> tuple[int, int]:
         """Rows (into ``vehicles``) of the vehicle's front and rear neighbours on the lane's chain (-1: none).
 
-        A vehicle counts on the first lane of the chain it is on, its coordinate offset into the lane's frame
-        (highway-env's loop over the chain with ``break``); each lane's sorted projection is searched by bisection.
-        With ``rear=False`` only the front is searched, and a lane of the chain on which no vehicle can be ahead
-        (every coordinate it accepts is behind the vehicle) is not projected.
+        The first search of a frame runs the search of every vehicle on its own lane at once
+        (:func:`sb3_magaddpg.envs.leaders.chain_neighbours`); the results are kept until the vehicles move.
         """
         self._ensure_positions()
-        chain = self._chain(lane_index, vehicle)
-        k = self._index.get(id(vehicle))
-        if k is None or self.vehicles[k] is not vehicle:
-            k = -1
-        own = chain[0][0]
-        if own is vehicle.lane and hasattr(vehicle, "lane_coordinate"):
-            s = vehicle.lane_coordinate()  # kept from its last lane choice: local_xy(own, position)[0]
-        else:
-            s = local_xy(own, float(vehicle.position[0]), float(vehicle.position[1]))[0]
-        front_value, front, rear_value, rear = math.inf, -1, -math.inf, -1
-        earlier: list[set[int]] = []
-        for index, (lane, offset) in enumerate(chain):
-            if not rear and index > 0 and (s - offset >= lane.length + lane.VEHICLE_LENGTH
-                                           or front_value < offset - lane.VEHICLE_LENGTH):
-                # no vehicle on this connected lane can be ahead, or nearer than the front found so far (a lane
-                # accepts coordinates from -VEHICLE_LENGTH on): the next and the previous lane of a route lie at
-                # the two ends of the lane, so no vehicle is on both and the exclusion of later lanes holds
-                continue
-            values, rows, members = self._projection(lane)
-            first = bisect_left(values, s - offset)
-            for position in range(first, len(rows)):
-                row = rows[position]
-                if row != k and not any(row in seen for seen in earlier):
-                    if values[position] + offset < front_value:
-                        front_value, front = values[position] + offset, row
-                    break
-            for position in range(first - 1 if rear else -1, -1, -1):
-                row = rows[position]
-                if row != k and not any(row in seen for seen in earlier):
-                    if values[position] + offset > rear_value:
-                        rear_value, rear = values[position] + offset, row
-                    break
-            earlier.append(members)
-        return front, rear
+        key = (id(vehicle), lane_index)
+        found = self._neighbour_rows.get(key)
+        if found is None:
+            queries = [(vehicle, lane_index)]
+            if not self._neighbour_rows:
+                queries += [(other, other.lane_index) for other in self.vehicles
+                            if other.lane_index and (id(other), other.lane_index) != key]
+            for query, rows in zip(queries, zip(*self._search(queries), strict=True), strict=True):
+                self._neighbour_rows[(id(query[0]), query[1])] = rows
+            found = self._neighbour_rows[key]
+        return found
+
+    def _search(self, queries: list[tuple[Vehicle, LaneIndex]]) -> tuple[list[int], list[int]]:
+        """The front and rear rows of each ``(vehicle, lane index)`` search, along the lane's chain."""
+        positions = self._positions_list
+        chains, offsets, own_rows, own_positions = [], [], [], []
+        for vehicle, lane_index in queries:
+            lanes, lane_offsets = self._chain(lane_index, vehicle)
+            chains.append(lanes)
+            offsets.append(lane_offsets)
+            k = self._index.get(id(vehicle), -1)
+            if k < 0 or self.vehicles[k] is not vehicle:
+                own_rows.append(-1)
+                own_positions.append(vehicle.position.tolist())
+            else:
+                own_rows.append(k)
+                own_positions.append(positions[k])
+        if self._positions is None:
+            self._positions = np.array(positions, dtype=float).reshape(-1, 2)
+        fronts, rears = chain_neighbours(lane_table(self.network), self._positions, np.array(chains, dtype=np.int64),
+                                         np.array(offsets, dtype=float), np.array(own_rows, dtype=np.int64),
+                                         np.array(own_positions, dtype=float))
+        return fronts.tolist(), rears.tolist()
 
     def neighbour_vehicles(
         self, vehicle: Vehicle, lane_index: LaneIndex = None
@@ -234,14 +220,14 @@ class IntersectionRoad(Road):
     def front_vehicle(self, vehicle: Vehicle, lane_index: LaneIndex = None) -> tuple[Vehicle | None, float]:
         """The leader on ``lane_index`` (own lane by default, connected lanes included) and the gap, ``inf`` if none.
 
-        The HVs' IDM inputs: ``neighbour_vehicles(vehicle, lane_index)[0]`` (searched for the front only) and
-        ``vehicle.lane_distance_to(leader)``, the gap centre to centre along the vehicle's own lane (extended past
-        its end for a leader on the next segment), as highway-env's IDM measures it.
+        The HVs' IDM inputs: ``neighbour_vehicles(vehicle, lane_index)[0]`` and ``vehicle.lane_distance_to(leader)``,
+        the gap centre to centre along the vehicle's own lane (extended past its end for a leader on the next
+        segment), as highway-env's IDM measures it.
         """
         lane_index = lane_index or vehicle.lane_index
         if not lane_index:
             return None, math.inf
-        row, _ = self._neighbours(vehicle, lane_index, rear=False)
+        row, _ = self._neighbours(vehicle, lane_index)
         if row < 0:
             return None, math.inf
         front = self.vehicles[row]

@@ -158,6 +158,14 @@ def test_step_with_something_else_than_a_dict_names_it(actions, kind):
         env.step({"cav_0": "fast", **{a: [0.0] for a in env.agents[1:]}})
 
 
+def test_joint_action_is_the_checked_input_of_step():
+    env = make_parallel_env(traffic="cav_only", seed=0)
+    joint = env.joint_action({"cav_0": 0.5, "cav_1": [-1.0], "cav_2": np.float32(0.25), "cav_3": np.zeros(1)})
+    assert joint.dtype == np.float32 and joint.tolist() == [[0.5], [-1.0], [0.25], [0.0]]
+    with pytest.raises(ValueError, match="got list"):
+        env.joint_action([0.0] * 4)
+
+
 def test_step_before_reset_and_after_the_end_needs_a_reset():
     env = make_parallel_env(traffic="cav_only")  # no seed: not reset yet
     time = env.unwrapped.time

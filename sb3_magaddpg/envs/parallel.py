@@ -8,7 +8,8 @@ vehicle each observation row shows.
 
 ``step`` takes a dict ``{agent: action}``; anything else (a list, an array, ``None``), an action for an unknown
 agent, a missing action for a live one or one that is not a single number raises a one-line ``ValueError``;
-``step`` before the first ``reset`` or after the episode ended raises ``gymnasium.error.ResetNeeded``.
+``step`` before the first ``reset`` or after the episode ended raises ``gymnasium.error.ResetNeeded``
+(:meth:`IntersectionParallelEnv.joint_action` holds the checks).
 """
 
 from __future__ import annotations
@@ -64,7 +65,16 @@ class IntersectionParallelEnv(ParallelEnv):
         self._needs_reset = False
         return self._split(obs), {a: dict(info["agents"][k]) for k, a in enumerate(AGENTS)}
 
-    def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
+    def joint_action(self, actions: Any) -> np.ndarray:
+        """The checked ``(4, 1)`` joint action of ``actions`` ``{agent: action}`` (zeros for finished CAVs).
+
+        Wrappers that read the actions before :meth:`step` (the safety inspector) call it first, so that bad
+        input gets the same errors through them.
+
+        :raises gymnasium.error.ResetNeeded: no episode is running (before the first reset, after the end)
+        :raises ValueError: not a dict, an unknown agent, a live agent without an action, an action that is not
+            one number
+        """
         if self._needs_reset:
             raise gymnasium.error.ResetNeeded("call reset() before step(): no episode is running")
         if not isinstance(actions, Mapping):
@@ -85,6 +95,10 @@ class IntersectionParallelEnv(ParallelEnv):
                 if value.size != 1:
                     raise ValueError(f"action of {agent!r} must have shape (1,), got shape {value.shape}")
                 joint[k, 0] = value.reshape(())
+        return joint
+
+    def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
+        joint = self.joint_action(actions)
         obs, _, terminated, truncated, info = self.env.step(joint)
         live = list(self.agents)
         observations, rewards, terms, truncs, infos = {}, {}, {}, {}, {}

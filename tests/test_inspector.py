@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from sb3_magaddpg.envs.config import DRIVER_STYLES
-from sb3_magaddpg.safety.conflict import conflict_points, footprint_circles
+from sb3_magaddpg.safety.conflict import conflict_points, footprint_circles, separations
 from sb3_magaddpg.safety.inspector import InspectorConfig, default_horizon, inspect
 from sb3_magaddpg.safety.prediction import plan_travel, predict_traffic
 from sb3_magaddpg.safety.scene import CAV, HV, STATIC, Scene
@@ -47,8 +47,8 @@ def replay_conflicts(scene: Scene, executed: np.ndarray, config: InspectorConfig
     total = 0
     for i in range(len(rows)):
         for j in range(i + 1, len(rows)):
-            total += int(conflict_points(circles[i][None], circles[j][None], np.array([3.7]),
-                                         config.frames_per_step).sum())
+            separation = separations(circles[i][None], circles[j][None], config.frames_per_step)
+            total += int(conflict_points(separation, np.array([3.7])).sum())
     return total
 
 
@@ -206,14 +206,16 @@ def test_plans_equal_the_simulators_integration():
 
 
 @pytest.mark.parametrize("seed", range(3))
-def test_conflict_points_equal_the_pair_by_pair_reference(seed):
+def test_separations_equal_the_pair_by_pair_reference(seed):
     rng = np.random.default_rng(seed)
     own, others = rng.uniform(0, 12, (4, 23, 2, 2)), rng.uniform(0, 12, (6, 23, 2, 2))
-    threshold = rng.uniform(1.0, 4.0, 6)
-    points = conflict_points(own, others, threshold, 5)
+    separation = separations(own, others, 5)
+    assert separation.shape == (4, 6, 5)
     for c in range(4):
         for m in range(6):
             for step in range(5):
-                want = any(math.dist(own[c, k, p], others[m, k, q]) < threshold[m]
+                want = min(math.dist(own[c, k, p], others[m, k, q])
                            for k in range(step * 5, min(step * 5 + 5, 23)) for p in range(2) for q in range(2))
-                assert points[c, m, step] == want
+                assert separation[c, m, step] == pytest.approx(want, abs=1e-12)
+    threshold = rng.uniform(1.0, 4.0, 6)
+    np.testing.assert_array_equal(conflict_points(separation, threshold), separation < threshold[None, :, None])

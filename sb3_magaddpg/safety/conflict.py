@@ -7,8 +7,9 @@ vehicles are *in conflict* at a frame when a circle of one and a circle of the o
 adjacent lanes (centres 4 m apart) are not, a car within ~1.2 m of the rear of the car ahead is.
 
 A *conflict point* is a (vehicle pair, predicted decision step) with a conflict at any of that step's frames
-(so two fast crossing vehicles cannot jump over each other between two decisions). CI is the number of
-conflict points over the horizon.
+(so two fast crossing vehicles cannot jump over each other between two decisions): :func:`separations` gives
+the closest the two footprints come in each step, :func:`conflict_points` compares it with the conflict
+distance. CI is the number of conflict points over the horizon.
 """
 
 from __future__ import annotations
@@ -55,36 +56,38 @@ def footprint_circles(scene: Scene, rows: np.ndarray, travel: np.ndarray) -> np.
 
 
 @njit(cache=True)
-def conflict_points(own: np.ndarray, others: np.ndarray, threshold: np.ndarray, frames_per_step: int) -> np.ndarray:
-    """Conflict points (C, M, T) of a CAV's plans with other vehicles, from footprint circles at every frame.
+def separations(own: np.ndarray, others: np.ndarray, frames_per_step: int) -> np.ndarray:
+    """The closest two footprints come in each decision step: (C, M, T) [m], a CAV's plans against other vehicles.
 
-    A decision step of a pair counts once if some frame of it has a circle of each closer than the pair's
-    threshold. Compiled (numba): the inspector's hot loop, and its only implementation.
+    The distance between the nearest circle of each, minimised over the step's frames. Compiled (numba): the
+    inspector's hot loop, and its only implementation.
 
-    :param own: (C, K, 2, 2) the CAV's footprint circles (front, rear) under each of its C plans
+    :param own: (C, K, 2, 2) the CAV's footprint circles (front, rear) under each of its C plans, per frame
     :param others: (M, K, 2, 2) the other vehicles' circles over the same K frames
-    :param threshold: (M,) conflict distance of each pair ``r_i + r_m + margin`` [m]
     :param frames_per_step: frames per decision step
-    :return: (C, M, T) bool, T = ceil(K / frames_per_step)
+    :return: (C, M, T), T = ceil(K / frames_per_step)
     """
     plans, frames = own.shape[0], own.shape[1]
     count = others.shape[0]
     steps = (frames + frames_per_step - 1) // frames_per_step
-    out = np.zeros((plans, count, steps), dtype=np.bool_)
-    for m in range(count):
-        limit = threshold[m] * threshold[m]
-        for c in range(plans):
+    out = np.full((plans, count, steps), np.inf)
+    for c in range(plans):
+        for m in range(count):
             for k in range(frames):
                 step = k // frames_per_step
-                if out[c, m, step]:
-                    continue
                 for p in range(2):
                     for q in range(2):
                         dx = own[c, k, p, 0] - others[m, k, q, 0]
                         dy = own[c, k, p, 1] - others[m, k, q, 1]
-                        if dx * dx + dy * dy < limit:
-                            out[c, m, step] = True
+                        d = math.sqrt(dx * dx + dy * dy)
+                        if d < out[c, m, step]:
+                            out[c, m, step] = d
     return out
+
+
+def conflict_points(separation: np.ndarray, threshold: np.ndarray) -> np.ndarray:
+    """Conflict points (C, M, T) from :func:`separations`: the steps a pair comes closer than its ``threshold`` (M,)."""
+    return separation < np.asarray(threshold)[None, :, None]
 
 
 def safety_enhancement_degree(ci_action: np.ndarray, ci_candidates: np.ndarray) -> np.ndarray:
@@ -108,4 +111,4 @@ def best_candidate(candidates: np.ndarray, sed: np.ndarray, policy_action: float
 
 
 __all__ = ["DEFAULT_MARGIN", "best_candidate", "circle_radius", "conflict_points", "footprint_circles",
-           "route_positions", "safety_enhancement_degree"]
+           "route_positions", "safety_enhancement_degree", "separations"]

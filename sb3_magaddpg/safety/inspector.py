@@ -25,7 +25,6 @@ over the horizon, the prior's order as it is, no braking leader.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
@@ -40,6 +39,7 @@ from sb3_magaddpg.safety.conflict import (
     footprint_circles,
     route_positions,
     safety_enhancement_degree,
+    separations,
 )
 from sb3_magaddpg.safety.prediction import braking_travel, plan_travel, predict_traffic
 from sb3_magaddpg.safety.scene import HV, STATIC, Scene
@@ -178,43 +178,19 @@ def inspection_order(order: np.ndarray, committed: np.ndarray) -> np.ndarray:
     return np.concatenate([order[committed[order]], order[~committed[order]]])
 
 
-def _boxes(circles: np.ndarray) -> np.ndarray:
-    """(M, 2, 2) bounding boxes (min, max corner) of footprint circles (M, ..., 2)."""
-    flat = circles.reshape(circles.shape[0], math.prod(circles.shape[1:-1]), 2)
-    return np.stack([flat.min(axis=1), flat.max(axis=1)], axis=1)
-
-
-def conflict_distance(fallback: np.ndarray, others: np.ndarray, radius_sum: np.ndarray, margin: float) -> np.ndarray:
-    """(M,) the distance a CAV's footprint circles must keep from each other vehicle's over the horizon [m].
+def conflict_distance(fallback_separation: np.ndarray, radius_sum: np.ndarray, margin: float) -> np.ndarray:
+    """(M,) the distance a CAV's footprints must keep from each other vehicle's over the horizon [m].
 
     ``r_i + r_m + margin``, unless the CAV's full braking already comes closer to vehicle m than that: the margin
     absorbs prediction errors, so a pair can drift into it, and the requirement is then what braking keeps (no
     closer than that), down to ``r_i + r_m`` (footprints touching).
 
-    :param fallback: (K, 2, 2) the CAV's circles braking fully from now
-    :param others: (M, K, 2, 2) the others' circles
+    :param fallback_separation: (M, T) :func:`~sb3_magaddpg.safety.conflict.separations` of the CAV's full braking
     :param radius_sum: (M,) ``r_i + r_m``
     :param margin: the safety margin [m]
     """
-    gap = np.sqrt(((fallback[None, :, :, None, :] - others[:, :, None, :, :]) ** 2).sum(axis=-1)).min(axis=(1, 2, 3))
-    return np.minimum(radius_sum + margin, np.maximum(radius_sum, gap - 1e-6))
-
-
-def conflict_index(own: np.ndarray, others: np.ndarray, threshold: np.ndarray, frames_per_step: int) -> np.ndarray:
-    """CI (C,) of each of a CAV's plans (C, K, 2, 2) with the other vehicles' trajectories (M, K, 2, 2).
-
-    :param own: the CAV's footprint circles under each plan, per frame
-    :param others: the others' footprint circles per frame
-    :param threshold: (M,) conflict distance of each pair ``r_i + r_m + margin`` [m]
-    :param frames_per_step: frames per decision step (a conflict point is a pair and a decision step)
-    """
-    box, boxes = _boxes(own[None])[0], _boxes(others)
-    near = np.all((boxes[:, 0] - threshold[:, None] <= box[1]) & (box[0] <= boxes[:, 1] + threshold[:, None]), axis=1)
-    if not near.any():
-        return np.zeros(own.shape[0], dtype=int)
-    points = conflict_points(np.ascontiguousarray(own), np.ascontiguousarray(others[near]),
-                             np.ascontiguousarray(threshold[near]), frames_per_step)
-    return points.sum(axis=(1, 2))
+    closest = fallback_separation.min(axis=1) if fallback_separation.shape[1] else np.full(radius_sum.shape, np.inf)
+    return np.minimum(radius_sum + margin, np.maximum(radius_sum, closest - 1e-6))
 
 
 def inspect(actions: np.ndarray, order: np.ndarray, scene: Scene, config: InspectorConfig | None = None,
@@ -279,16 +255,18 @@ def inspect(actions: np.ndarray, order: np.ndarray, scene: Scene, config: Inspec
         cavs = [j for j in range(n_cav) if j != i and (decided[j] or config.lower_ranked != "ignore")]
         others.append(final[cavs])
         others_rows.append(cav_rows[cavs])
-        other_circles, other_rows = np.concatenate(others), np.concatenate(others_rows)
-        threshold = conflict_distance(circles[i, 1], other_circles, radius[cav_rows[i]] + radius[other_rows],
-                                      config.margin)
-        ci_before[i] = ci_after[i] = conflict_index(circles[i, :1], other_circles, threshold, fps)[0]  # line 10
+        other_circles = np.ascontiguousarray(np.concatenate(others))
+        other_rows = np.concatenate(others_rows)
+        first = separations(np.ascontiguousarray(circles[i]), other_circles, fps)  # (proposal, braking) x M x T
+        threshold = conflict_distance(first[1], radius[cav_rows[i]] + radius[other_rows], config.margin)
+        ci_before[i] = ci_after[i] = conflict_points(first[:1], threshold).sum()  # line 10
         final[i] = circles[i, 0]
         if ci_before[i] > 0:  # lines 11-13: a* = argmax SED among the candidates
             candidates = np.unique(np.append(np.asarray(config.candidates, dtype=float), -1.0))
             candidates = np.concatenate([[proposed[i]], candidates])
             _, own = plans(np.array([i]), candidates)
-            ci = conflict_index(own[0], other_circles, threshold, fps)
+            ci = conflict_points(separations(np.ascontiguousarray(own[0]), other_circles, fps),
+                                 threshold).sum(axis=(1, 2))
             ci[0] = ci_before[i]
             if ci.min() == 0:  # the safe candidate closest to a
                 best = best_candidate(candidates, safety_enhancement_degree(ci[0], ci), candidates[0])
@@ -308,4 +286,4 @@ def inspect(actions: np.ndarray, order: np.ndarray, scene: Scene, config: Inspec
 
 
 __all__ = ["CLEARING_TIME", "PAPER_STEPS", "PRESETS", "InspectionResult", "InspectorConfig", "committed_cavs",
-           "conflict_distance", "conflict_index", "default_horizon", "inspect", "inspection_order"]
+           "conflict_distance", "default_horizon", "inspect", "inspection_order"]

@@ -146,3 +146,11 @@ def test_config_from_env_and_kwargs_through_make_vec_env():
     _, _, _, infos = venv.step(np.zeros((8, 1), dtype=np.float32))
     assert all(info["safety"]["prior"] == "attention" for info in infos)
     venv.close()
+
+
+@pytest.mark.parametrize("bad", [[1.0, 1.0, 1.0, 1.0], None, np.zeros(4), {"cav_0": [np.nan], "cav_1": [0.0],
+                                                                          "cav_2": [0.0], "cav_3": [0.0]}])
+def test_bad_actions_get_the_envs_one_line_errors_through_the_wrapper(bad):
+    env = make_parallel_env(traffic="cav_only", safety=True, seed=0)
+    with pytest.raises(ValueError, match="must be a dict|NaN"):
+        env.step(bad)

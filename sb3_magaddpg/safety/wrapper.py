@@ -125,13 +125,13 @@ class SafetyWrapper(BaseParallelWrapper):
         one used) and the episode's running totals over all CAVs: ``episode_decisions`` (CAV-steps inspected),
         ``episode_conflicts`` (of them with ``ci_before > 0``), ``episode_corrections`` (corrected).
         """
-        live = [agent for agent in self.env.agents if agent in actions]
-        proposed = [np.asarray(actions[agent], dtype=np.float32).reshape(-1) if actions[agent] is not None
-                    else np.zeros(0, dtype=np.float32) for agent in live]
+        joint = self.env.joint_action(actions)  # the env's one-line errors for bad input, before any inspection
+        live = list(self.env.agents)
+        proposed = [float(joint[self._agent_row[agent], 0]) for agent in live]
         executed = dict(actions)
         decided = None
-        if live and all(p.size == 1 and math.isfinite(float(p[0])) for p in proposed):
-            result, used, agents = self._inspect(live, [float(p[0]) for p in proposed])
+        if live and all(math.isfinite(x) for x in proposed):  # (a NaN goes to the env, which names it)
+            result, used, agents = self._inspect(live, proposed)
             self.last_result = result
             for k, agent in enumerate(agents):
                 if self.inspector and result.corrected[k]:

@@ -9,6 +9,7 @@ into a PettingZoo parallel env.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -173,14 +174,13 @@ class CAVIntersectionEnv(AbstractEnv):
     @staticmethod
     def _has_left(vehicle: Any) -> bool:
         _from, _to, _ = vehicle.lane_index
-        return _from.startswith("il") and vehicle.lane.local_coordinates(vehicle.position)[0] >= (
-            vehicle.lane.length - 4 * vehicle.LENGTH)
+        return _from.startswith("il") and vehicle.lane_coordinate() >= vehicle.lane.length - 4 * vehicle.LENGTH
 
     def has_arrived(self, vehicle: CAVehicle) -> bool:
         """On the exit lane and at least ``arrival_distance`` metres along it."""
         _from, _to, _ = vehicle.lane_index
         return (_from.startswith("il") and _to.startswith("o")
-                and vehicle.lane.local_coordinates(vehicle.position)[0] >= self.config["arrival_distance"])
+                and vehicle.lane_coordinate() >= self.config["arrival_distance"])
 
     # -- observation --------------------------------------------------------------------------------
     def vehicle_arrays(self) -> VehicleArrays:
@@ -193,8 +193,9 @@ class CAVIntersectionEnv(AbstractEnv):
         priority_arms = [is_priority_arm(self.road.network, arm) for arm in range(4)]
         return VehicleArrays(
             ids=np.array([v.vehicle_id for v in vehicles], dtype=np.int64),
-            positions=np.array([v.position for v in vehicles], dtype=float).reshape(-1, 2),
-            velocities=np.array([v.velocity for v in vehicles], dtype=float).reshape(-1, 2),
+            positions=np.array([v.position.tolist() for v in vehicles], dtype=float).reshape(-1, 2),
+            velocities=np.array([(v.speed * math.cos(v.heading), v.speed * math.sin(v.heading)) for v in vehicles],
+                                dtype=float).reshape(-1, 2),  # highway-env's speed * direction
             headings=np.array([v.heading for v in vehicles], dtype=float),
             is_cav=np.array([v.is_cav for v in vehicles], dtype=bool),
             priority_road=np.array([priority_arms[v.arm if v.is_cav else approach_arm(v.lane_index, v.turn)]
@@ -216,7 +217,7 @@ class CAVIntersectionEnv(AbstractEnv):
         cfg = self.config
         v_min, v_max = cfg["reward_speed_range"]
         r_c = cfg["collision_reward"] if crashed else 0.0
-        r_e = cfg["efficiency_reward"] * float(np.clip((speed - v_min) / (v_max - v_min), 0.0, 1.0))
+        r_e = cfg["efficiency_reward"] * min(max((speed - v_min) / (v_max - v_min), 0.0), 1.0)
         r_a = cfg["arrived_reward"] if arrived else 0.0
         w = cfg["reward_weights"]
         return w["collision"] * r_c + w["efficiency"] * r_e + w["arrival"] * r_a

@@ -36,10 +36,11 @@ def _held(table_kinds: np.ndarray, table_frames: np.ndarray, half_widths: np.nda
 @njit(cache=True)
 def _chain_neighbours(kinds: np.ndarray, frames: np.ndarray, half_widths: np.ndarray, lengths: np.ndarray,
                       positions: np.ndarray, chains: np.ndarray, offsets: np.ndarray, own_rows: np.ndarray,
-                      own_positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                      own_positions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     n = positions.shape[0]
     fronts = np.full(chains.shape[0], -1, dtype=np.int64)
     rears = np.full(chains.shape[0], -1, dtype=np.int64)
+    gaps = np.full(chains.shape[0], np.inf)
     for q in range(chains.shape[0]):
         own = _held(kinds, frames, half_widths, lengths, chains[q, 0], own_positions[q, 0], own_positions[q, 1])[1]
         front_value, rear_value = np.inf, -np.inf
@@ -72,12 +73,19 @@ def _chain_neighbours(kinds: np.ndarray, frames: np.ndarray, half_widths: np.nda
                 front_value, fronts[q] = ahead + offsets[q, c], ahead_row
             if behind_row >= 0 and behind + offsets[q, c] > rear_value:
                 rear_value, rears[q] = behind + offsets[q, c], behind_row
-    return fronts, rears
+        if fronts[q] >= 0:  # the front's coordinate on the chain's first lane, extended past its end
+            front = fronts[q]
+            gaps[q] = _held(kinds, frames, half_widths, lengths, chains[q, 0], positions[front, 0],
+                            positions[front, 1])[1] - own
+    return fronts, rears, gaps
 
 
 def chain_neighbours(table: LaneTable, positions: np.ndarray, chains: np.ndarray, offsets: np.ndarray,
-                     own_rows: np.ndarray, own_positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Rows of each searching vehicle's front and rear neighbours along its chain (-1: none).
+                     own_rows: np.ndarray, own_positions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rows of each searching vehicle's front and rear neighbours along its chain (-1: none), and the front gaps.
+
+    The gap is the front's coordinate on the chain's first lane minus the searching vehicle's (``inf`` with no
+    front): highway-env's ``lane_distance_to`` along that lane, the IDM's gap centre to centre.
 
     :param table: the road network's lanes
     :param positions: (N, 2) every vehicle's position
@@ -85,7 +93,7 @@ def chain_neighbours(table: LaneTable, positions: np.ndarray, chains: np.ndarray
     :param offsets: (Q, C) each chain lane's offset into the frame of the chain's first lane
     :param own_rows: (Q,) the searching vehicle's own row, never its own neighbour (-1: not among the N)
     :param own_positions: (Q, 2) its position
-    :return: the front rows (Q,) and the rear rows (Q,)
+    :return: the front rows (Q,), the rear rows (Q,), the gaps to the fronts (Q,)
     """
     return _chain_neighbours(table.kinds, table.frames, table.half_widths, table.lengths, positions, chains,
                              offsets, own_rows, own_positions)

@@ -88,7 +88,7 @@ class IntersectionRoad(Road):
         self._positions_list: list[list[float]] | None = None
         self._positions: np.ndarray | None = None
         self._index: dict[int, int] = {}
-        self._neighbour_rows: dict[tuple, tuple[int, int]] = {}
+        self._neighbour_rows: dict[tuple, tuple[int, int, float]] = {}
         self._chains: dict[tuple, tuple[tuple[int, ...], tuple[float, ...]]] = {}
 
     # -- per-frame cache of positions ------------------------------------------------------------
@@ -161,11 +161,13 @@ class IntersectionRoad(Road):
         for vehicle in self.vehicles:
             vehicle.act()
 
-    def _neighbours(self, vehicle: Vehicle, lane_index: LaneIndex) -> tuple[int, int]:
-        """Rows (into ``vehicles``) of the vehicle's front and rear neighbours on the lane's chain (-1: none).
+    def _neighbours(self, vehicle: Vehicle, lane_index: LaneIndex) -> tuple[int, int, float]:
+        """Rows (into ``vehicles``) of the vehicle's front and rear neighbours on the lane's chain (-1: none), and
+        the front's distance along the lane (``inf``: none).
 
-        The first search of a frame runs the search of every vehicle on its own lane at once
-        (:func:`sb3_magaddpg.envs.leaders.chain_neighbours`); the results are kept until the vehicles move.
+        The first search of a frame also runs the search of every HV on its own lane (the HVs' IDM needs their
+        leaders at every frame), all in one compiled pass (:func:`sb3_magaddpg.envs.leaders.chain_neighbours`);
+        the results are kept until the vehicles move.
         """
         self._ensure_positions()
         key = (id(vehicle), lane_index)
@@ -174,14 +176,15 @@ class IntersectionRoad(Road):
             queries = [(vehicle, lane_index)]
             if not self._neighbour_rows:
                 queries += [(other, other.lane_index) for other in self.vehicles
-                            if other.lane_index and (id(other), other.lane_index) != key]
+                            if not getattr(other, "is_cav", False) and other.lane_index
+                            and (id(other), other.lane_index) != key]
             for query, rows in zip(queries, zip(*self._search(queries), strict=True), strict=True):
                 self._neighbour_rows[(id(query[0]), query[1])] = rows
             found = self._neighbour_rows[key]
         return found
 
-    def _search(self, queries: list[tuple[Vehicle, LaneIndex]]) -> tuple[list[int], list[int]]:
-        """The front and rear rows of each ``(vehicle, lane index)`` search, along the lane's chain."""
+    def _search(self, queries: list[tuple[Vehicle, LaneIndex]]) -> tuple[list[int], list[int], list[float]]:
+        """The front and rear rows and the front gap of each ``(vehicle, lane index)`` search along its chain."""
         positions = self._positions_list
         chains, offsets, own_rows, own_positions = [], [], [], []
         for vehicle, lane_index in queries:
@@ -197,10 +200,10 @@ class IntersectionRoad(Road):
                 own_positions.append(positions[k])
         if self._positions is None:
             self._positions = np.array(positions, dtype=float).reshape(-1, 2)
-        fronts, rears = chain_neighbours(lane_table(self.network), self._positions, np.array(chains, dtype=np.int64),
-                                         np.array(offsets, dtype=float), np.array(own_rows, dtype=np.int64),
-                                         np.array(own_positions, dtype=float))
-        return fronts.tolist(), rears.tolist()
+        fronts, rears, gaps = chain_neighbours(
+            lane_table(self.network), self._positions, np.array(chains, dtype=np.int64), np.array(offsets, dtype=float),
+            np.array(own_rows, dtype=np.int64), np.array(own_positions, dtype=float))
+        return fronts.tolist(), rears.tolist(), gaps.tolist()
 
     def neighbour_vehicles(
         self, vehicle: Vehicle, lane_index: LaneIndex = None
@@ -214,7 +217,7 @@ class IntersectionRoad(Road):
         lane_index = lane_index or vehicle.lane_index
         if not lane_index or vehicle is None:
             return None, None
-        front, rear = self._neighbours(vehicle, lane_index)
+        front, rear, _ = self._neighbours(vehicle, lane_index)
         return (self.vehicles[front] if front >= 0 else None, self.vehicles[rear] if rear >= 0 else None)
 
     def front_vehicle(self, vehicle: Vehicle, lane_index: LaneIndex = None) -> tuple[Vehicle | None, float]:
@@ -227,11 +230,12 @@ class IntersectionRoad(Road):
         lane_index = lane_index or vehicle.lane_index
         if not lane_index:
             return None, math.inf
-        row, _ = self._neighbours(vehicle, lane_index)
+        row, _, gap = self._neighbours(vehicle, lane_index)
         if row < 0:
             return None, math.inf
         front = self.vehicles[row]
-        return front, vehicle.lane_distance_to(front)
+        # the search measured the gap along the lane searched: the vehicle's own lane, unless another was asked for
+        return front, gap if lane_index == vehicle.lane_index else vehicle.lane_distance_to(front)
 
     def step(self, dt: float) -> None:
         self.steps += 1
@@ -243,18 +247,23 @@ class IntersectionRoad(Road):
         self._handle_collisions(dt)
 
     def _handle_collisions(self, dt: float) -> None:
-        """highway-env's pairwise ``handle_collisions`` (i < j), run only on pairs passing its own pre-check."""
+        """highway-env's pairwise ``handle_collisions`` (i < j), run only on pairs passing its own pre-check.
+
+        The pre-check: centres no farther apart than the two half diagonals plus the first vehicle's travel in
+        ``dt`` (1e-9 m of slack, so that no pair highway-env's ``_is_colliding`` would test is left out).
+        """
         vehicles = self.vehicles
         n = len(vehicles)
         if n < 2:
             return
         points = self._ensure_positions()
         half_diagonals = [v.diagonal / 2 for v in vehicles]
-        pairs = [(i, j) for i in range(n - 1) for j in range(i + 1, n)
-                 if math.hypot(points[j][0] - points[i][0], points[j][1] - points[i][1])
-                 <= half_diagonals[i] + half_diagonals[j] + abs(vehicles[i].speed) * dt + 1e-9]
-        for i, j in pairs:
-            vehicles[i].handle_collisions(vehicles[j], dt)
+        for i in range(n - 1):
+            (x, y), vehicle = points[i], vehicles[i]
+            reach = half_diagonals[i] + abs(vehicle.speed) * dt + 1e-9
+            for j in range(i + 1, n):
+                if math.hypot(points[j][0] - x, points[j][1] - y) <= reach + half_diagonals[j]:
+                    vehicle.handle_collisions(vehicles[j], dt)
 
     # -- yielding ---------------------------------------------------------------------------------
     def predict_constant_speed(self, times: np.ndarray, speeds: dict[int, float] | None = None,
@@ -408,18 +417,18 @@ class IntersectionRoad(Road):
                 if getattr(yielding, "YIELDS", False) and not yielding.crashed:
                     yielding.yield_target_speed()
             return
-        paths: dict[int, RoutePath] = {}  # each vehicle's route stretch, once per check
         vehicles = self.vehicles
         pairs = [(i, j) for i, j in self.conflicting_pairs()  # only pairs where an HV may have to yield
                  if any(getattr(vehicles[k], "YIELDS", False) and not vehicles[k].crashed for k in (i, j))]
+        present = {id(v) for v in vehicles}
+        last = [(vehicle, yielded[id(vehicle)]) for vehicle in vehicles  # last check's yields to vehicles still here
+                if id(yielded.get(id(vehicle))) in present and not vehicle.crashed]
+        paths: dict[int, RoutePath] = {}  # each vehicle's route stretch, sampled once per check
+        self._fill_paths([vehicles[k] for pair in pairs for k in pair] + [v for pair in last for v in pair], paths)
         for yielding, other, entry in self.yield_decisions(pairs, paths=paths):
             if getattr(yielding, "YIELDS", False) and not yielding.crashed:
                 yielding.yield_before(entry, other)
-        present = {id(v) for v in vehicles}
-        kept = [(vehicle, yielded[id(vehicle)]) for vehicle in vehicles  # last check's yields to vehicles still here
-                if id(yielded.get(id(vehicle))) in present and not vehicle.crashed
-                and getattr(vehicle, "yield_to", None) is not yielded[id(vehicle)]]
-        self._fill_paths([v for pair in kept for v in pair], paths)
+        kept = [(vehicle, other) for vehicle, other in last if getattr(vehicle, "yield_to", None) is not other]
         for vehicle, other in kept:  # keep waiting for a committed vehicle until it has cleared the area
             entry = self._still_blocked(vehicle, other, paths)
             if entry is not None:

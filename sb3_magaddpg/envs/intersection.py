@@ -108,6 +108,7 @@ class CAVIntersectionEnv(AbstractEnv):
                                      record_history=cfg["show_trajectories"], yield_horizon=cfg["yield_horizon"],
                                      connected_lanes=cfg["neighbour_vehicles_connected_lanes"],
                                      yield_rule=cfg["hv_yield_rule"])
+        self._priority_arms = [is_priority_arm(self.road.network, arm) for arm in range(4)]
         self._next_id = 0
         self.controlled_vehicles = []
         for arm in range(N_CAVS):
@@ -190,7 +191,7 @@ class CAVIntersectionEnv(AbstractEnv):
         an HV's from its lane and route turn, see :func:`sb3_magaddpg.envs.road.approach_arm`).
         """
         vehicles = self.road.vehicles
-        priority_arms = [is_priority_arm(self.road.network, arm) for arm in range(4)]
+        priority_arms = self._priority_arms
         return VehicleArrays(
             ids=np.array([v.vehicle_id for v in vehicles], dtype=np.int64),
             positions=np.array([v.position.tolist() for v in vehicles], dtype=float).reshape(-1, 2),

@@ -83,8 +83,12 @@ def build_observations(state: VehicleArrays, cav_ids: list[int], cav_arms: list[
         angle = -math.pi / 2 * cav_arms[agent] if frame == "approach" else 0.0
         c, s = math.cos(angle), math.sin(angle)
         origin = (0.0, 0.0, 0.0, 0.0)
+        features, observed, gaps = [], [], []
         for row, k in enumerate(chosen):
-            if k < 0:
+            if k < 0:  # a CAV no longer on the road: an empty row
+                features.append((0.0,) * len(OBSERVATION_FEATURES))
+                observed.append(-1)
+                gaps.append(math.inf)
                 continue
             (x, y), (vx, vy) = positions[k], velocities[k]
             kinematics = (c * x - s * y, s * x + c * y, c * vx - s * vy, s * vx + c * vy)
@@ -93,11 +97,14 @@ def build_observations(state: VehicleArrays, cav_ids: list[int], cav_arms: list[
             else:
                 kinematics = tuple(value - base for value, base in zip(kinematics, origin, strict=True))
             heading = headings[k] + angle
-            matrices[agent, row] = (1.0, *(_clip(value / scale) for value, scale in zip(
+            features.append((1.0, *(_clip(value / scale) for value, scale in zip(
                 kinematics, (scale_x, scale_y, scale_vx, scale_vy), strict=True)),
-                math.cos(heading), math.sin(heading), priority_road[k])
-            row_ids[agent, row] = ids[k]
-            row_distances[agent, row] = distances[k]
+                math.cos(heading), math.sin(heading), priority_road[k]))
+            observed.append(ids[k])
+            gaps.append(distances[k])
+        matrices[agent, :len(chosen)] = features
+        row_ids[agent, :len(chosen)] = observed
+        row_distances[agent, :len(chosen)] = gaps
     return Observations(matrices.astype(np.float32), row_ids, row_distances)
 
 

@@ -103,8 +103,9 @@ def alternate(runners: list[Runner], rounds: int, budget: float, max_steps: int 
 
 def growth_config(target: int) -> dict[str, Any]:
     """Our config holding about ``target`` vehicles (4 CAVs + HVs): full at reset, fast arrivals, capped."""
-    # initial_hv_count is a number of placement attempts (a spot within 15 m of another vehicle is skipped)
-    return {"initial_hv_count": 2 * target, "hv_arrival_rate": 4.0, "max_vehicles": target}
+    # initial_hv_count is a number of placement attempts (a spot within 15 m of another vehicle is skipped), at most
+    # max_vehicles; the fast arrivals fill the rest during the warm-up steps
+    return {"initial_hv_count": target, "hv_arrival_rate": 4.0, "max_vehicles": target}
 
 
 def stock_growth_config(target: int) -> dict[str, Any]:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from sb3_magaddpg.make_env import make_parallel_env
@@ -11,7 +13,8 @@ from tests.reference_roads import reference_neighbours
 def test_leaders_between_steps_match_highway_env_after_spawns_and_removals() -> None:
     """After every env step (HVs spawned and removed, CAVs leaving), the leader search equals highway-env's.
 
-    highway-env's connected-lane search on each vehicle's route (``tests/reference_roads.py``), 1 and 3 lanes.
+    highway-env's connected-lane search on each vehicle's route (``tests/reference_roads.py``), 1 and 3 lanes;
+    the leader's gap is ``lane_distance_to`` (the IDM's gap).
     """
     checked = 0
     for lanes in (1, 3):
@@ -32,6 +35,9 @@ def _check(lanes: int) -> int:
                 if vehicle.lane_index:
                     reference = reference_neighbours(road, vehicle)
                     assert road.neighbour_vehicles(vehicle) == reference
-                    assert road.front_vehicle(vehicle)[0] is reference[0]  # the front-only search
+                    front, gap = road.front_vehicle(vehicle)
+                    assert front is reference[0]
+                    # the search's gap is highway-env's lane_distance_to, the same floats
+                    assert gap == (math.inf if front is None else vehicle.lane_distance_to(front))
                     checked += 1
     return checked

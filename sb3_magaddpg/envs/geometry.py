@@ -3,6 +3,8 @@
 highway-env's lanes convert numpy 2-vectors one point at a time; these functions compute the same numbers
 as the lanes' own methods (``local_coordinates``, ``heading_at``, ``position``, ``distance_with_heading``)
 on floats, with each lane's geometry cached on it; ``rotated_rectangles_overlap`` tests many pairs at once.
+``frame_xy`` (a lane's coordinates of a point) is compiled: Python calls it through ``local_xy``, and the
+compiled neighbour search (``leaders.py``) over the network's lanes (``lane_table``) calls it directly.
 """
 
 from __future__ import annotations

@@ -82,7 +82,7 @@ def build_observations(state: VehicleArrays, cav_ids: list[int], cav_arms: list[
         chosen = [index.get(cav_ids[(agent + k) % n_cav], -1) for k in range(n_cav)] + [k for _, k in hvs]
         angle = -math.pi / 2 * cav_arms[agent] if frame == "approach" else 0.0
         c, s = math.cos(angle), math.sin(angle)
-        origin = (0.0, 0.0, 0.0, 0.0)
+        ego_frame = (0.0, 0.0, 0.0, 0.0)
         features, observed, gaps = [], [], []
         for row, k in enumerate(chosen):
             if k < 0:  # a CAV no longer on the road: an empty row
@@ -91,15 +91,14 @@ def build_observations(state: VehicleArrays, cav_ids: list[int], cav_arms: list[
                 gaps.append(math.inf)
                 continue
             (x, y), (vx, vy) = positions[k], velocities[k]
-            kinematics = (c * x - s * y, s * x + c * y, c * vx - s * vy, s * vx + c * vy)
+            x, y, vx, vy = c * x - s * y, s * x + c * y, c * vx - s * vy, s * vx + c * vy
             if row == 0:
-                origin = kinematics  # the ego row in the (rotated) junction frame, the others relative to it
+                ego_frame = (x, y, vx, vy)  # the ego row in the (rotated) junction frame, the others relative to it
             else:
-                kinematics = tuple(value - base for value, base in zip(kinematics, origin, strict=True))
+                x, y, vx, vy = x - ego_frame[0], y - ego_frame[1], vx - ego_frame[2], vy - ego_frame[3]
             heading = headings[k] + angle
-            features.append((1.0, *(_clip(value / scale) for value, scale in zip(
-                kinematics, (scale_x, scale_y, scale_vx, scale_vy), strict=True)),
-                math.cos(heading), math.sin(heading), priority_road[k]))
+            features.append((1.0, _clip(x / scale_x), _clip(y / scale_y), _clip(vx / scale_vx), _clip(vy / scale_vy),
+                             math.cos(heading), math.sin(heading), priority_road[k]))
             observed.append(ids[k])
             gaps.append(distances[k])
         matrices[agent, :len(chosen)] = features

@@ -1,8 +1,9 @@
-"""The junction's road: highway-env's ``Road`` with its per-frame work on cached lane projections, and the HVs' rules.
+"""The junction's road: highway-env's ``Road`` with its per-frame work done once per frame, and the HVs' rules.
 
-- **Leaders across connected lanes** (``neighbour_vehicles``, ``front_vehicle``): the vehicles on a lane and on the
-  lanes of the vehicle's route just after and just before it are projected once per frame and sorted; the
-  leader is the nearest vehicle ahead in that chain, whatever segment it is on. This is highway-env's
+- **Leaders across connected lanes** (``neighbour_vehicles``, ``front_vehicle``): a vehicle's lane, chained with
+  the lanes of its route just after and just before it; the leader is the nearest vehicle ahead in that chain,
+  whatever segment it is on, searched for every HV of a frame in one compiled pass
+  (:mod:`sb3_magaddpg.envs.leaders`) and kept until the vehicles move. This is highway-env's
   ``Road.neighbour_vehicles`` with ``neighbour_vehicles_connected_lanes`` (its PR #667) restricted to the route:
   highway-env chains every lane leaving the end node, and on this junction the lane leaving an exit lane's end
   is the same arm's approach lane, in the other direction, so oncoming HVs became leaders at a zero gap.

@@ -25,6 +25,10 @@ collision is a vehicle that becomes crashed at a frame, paired with the nearest 
 crashed at the same frame within 6 m (centres), else with the nearest vehicle already crashed within 6 m
 (a vehicle driving into a wreck). Fault rules, in order:
 
+- **lane-change**: exactly one of the two moved to a parallel lane (a MOBIL lane change, also inside the
+  junction box) within the 3 s before the crash: that one is at fault (it must give way to the traffic on
+  the lane it enters);
+
 - **rear-end**: at the frame before the crash the two share a lane ahead (``routes.shares_lane_ahead``) or
   their headings are within 30 degrees; the follower (the one behind the other along its own heading,
   ``front_distance_to``) is at fault;
@@ -82,6 +86,7 @@ WORLDS: dict[str, dict[str, Any]] = {
 PAIR_DISTANCE = 6.0  # [m] centres of a colliding pair
 TRACK_DISTANCE = 40.0  # [m] pairs tracked for conflict-area entries
 REAR_END_HEADING = math.radians(30.0)
+LANE_CHANGE_FRAMES = 30  # a crash within 3 s (10 Hz) of one vehicle's move to a parallel lane is that vehicle's
 
 
 # -- policies ---------------------------------------------------------------------------------------
@@ -139,6 +144,8 @@ class FrameMonitor:
         self.frame = 0
         self.entries: dict[tuple[int, int], dict[int, tuple[int, bool]]] = defaultdict(dict)  # pair -> id -> entry
         self.collisions: list[dict[str, Any]] = []
+        self.lane_changed: dict[int, int] = {}  # vehicle id -> last frame it moved to a parallel lane (MOBIL)
+        self._lanes: dict[int, tuple] = {}
         original = road.step
 
         def step(dt: float) -> None:
@@ -146,6 +153,7 @@ class FrameMonitor:
             crashed_before = {id(v) for v in road.vehicles if v.crashed}
             original(dt)
             self.frame += 1
+            self._track_lane_changes()
             self._track_entries()
             new = [v for v in road.vehicles if v.crashed and id(v) not in crashed_before]
             if new:
@@ -166,6 +174,13 @@ class FrameMonitor:
                 follower = a if a.front_distance_to(b) > b.front_distance_to(a) else b
                 out[self._key(a, b)] = (following, follower.vehicle_id)
         return out
+
+    def _track_lane_changes(self) -> None:
+        for v in self.road.vehicles:
+            lane, last = v.lane_index, self._lanes.get(v.vehicle_id)
+            if last is not None and last[:2] == lane[:2] and last[2] != lane[2]:
+                self.lane_changed[v.vehicle_id] = self.frame
+            self._lanes[v.vehicle_id] = lane
 
     @staticmethod
     def _key(a: Any, b: Any) -> tuple[int, int]:
@@ -220,7 +235,11 @@ class FrameMonitor:
                 wreck = True
             key = self._key(a, b)
             following, follower = before.get(key, (False, None))
-            if following and follower is not None:
+            changers = [v.vehicle_id for v in (a, b) if self.frame - self.lane_changed.get(v.vehicle_id, -10**9)
+                        <= LANE_CHANGE_FRAMES]
+            if len(changers) == 1:
+                kind_type, fault = "lane-change", changers[0]
+            elif following and follower is not None:
                 kind_type, fault = "rear-end", follower
             else:
                 kind_type = "crossing"

@@ -21,8 +21,9 @@ cell taken, ``--force`` reruns). ``--table`` writes ``benchmarks/results/inspect
   randomness is seeded by the episode seed.
 
 Collisions are found and classified at every simulation frame by ``benchmarks/hv_collisions.py``'s monitor
-(the same fault rules as the simulator issue). Columns, shares of episodes: ``CAV-CAV`` (a collision between
-two CAVs), ``CAV rear-end`` (a CAV at fault in a rear-end, into any vehicle), ``CAV-HV crossing`` by fault
+(the simulator's fault rules: lane change, rear-end, crossing). Columns, shares of episodes: ``CAV-CAV`` (a
+collision between two CAVs), ``CAV rear-end`` (a CAV at fault in a rear-end, into any vehicle), ``HV lane
+change into CAV`` (an HV that changed lanes into a CAV, the HV at fault), ``CAV-HV crossing`` by fault
 (``CAV fault``, ``HV fault``, ``unknown``), ``success``; ``corrected`` is the share of inspected CAV-steps whose
 action was replaced; ``no way out`` the share where no candidate was safe; ``inspector`` the inspector's share
 of the wall time of a step (scene, prior and Algorithm 2 against the whole wrapped step).
@@ -132,6 +133,8 @@ def summarise(episodes: list[dict[str, Any]], clock: dict[str, float]) -> dict[s
         "episodes": len(episodes),
         "cav_cav": share(lambda c: c["kind"] == "CAV-CAV"),
         "cav_rear_end": share(lambda c: c["type"] == "rear-end" and c["fault_is_cav"] is True),
+        "hv_lane_change": share(lambda c: c["kind"] == "CAV-HV" and c["type"] == "lane-change"
+                                and c["fault_is_cav"] is False),
         "crossing_cav_fault": share(cav_hv_crossing(lambda c: c["fault_is_cav"] is True)),
         "crossing_hv_fault": share(cav_hv_crossing(lambda c: c["fault_is_cav"] is False)),
         "crossing_unknown": share(cav_hv_crossing(lambda c: c["fault"] is None)),
@@ -169,7 +172,8 @@ def run_cell(preset: str, scenario: str, policy_name: str, episodes: int, seed: 
 
 
 COLUMNS = [("episodes", "episodes", "{:d}"), ("cav_cav", "CAV-CAV", "{:.3f}"),
-           ("cav_rear_end", "CAV rear-end", "{:.3f}"), ("crossing_cav_fault", "crossing, CAV fault", "{:.3f}"),
+           ("cav_rear_end", "CAV rear-end", "{:.3f}"), ("hv_lane_change", "HV lane change into CAV", "{:.3f}"),
+           ("crossing_cav_fault", "crossing, CAV fault", "{:.3f}"),
            ("crossing_hv_fault", "crossing, HV fault", "{:.3f}"), ("crossing_unknown", "crossing, unknown", "{:.3f}"),
            ("success", "success", "{:.3f}"),
            ("corrected", "corrected", "{:.3f}"), ("no_way_out", "no way out", "{:.4f}"),

@@ -31,7 +31,7 @@ def test_the_scene_is_the_simulators_state():
         u = env.unwrapped
         vehicles = u.road.vehicles
         scene = gather_scene(u, HORIZON, SPEED_MAX)
-        assert scene.ids.tolist() == [v.vehicle_id for v in vehicles]
+        assert scene.ids[: len(vehicles)].tolist() == [v.vehicle_id for v in vehicles]  # then the lane changers
         at_zero = int(np.flatnonzero(scene.distances == 0.0)[0])
         for k, v in enumerate(vehicles):
             want = STATIC if v.crashed else CAV if v.is_cav else HV
@@ -78,3 +78,24 @@ def test_the_hvs_move_as_predicted():
                 checked += 1
                 close += math.isclose(v.distance_travelled - start[k], predicted[k], abs_tol=0.5)
     assert checked > 40 and close >= 0.85 * checked
+
+
+def test_an_hv_changing_lanes_is_on_both_lanes():
+    from sb3_magaddpg.envs.geometry import local_xy
+
+    seen = 0
+    for env in states(150, seed=5, lanes=3, hv_arrival_rate=1.0):
+        u = env.unwrapped
+        vehicles = list(u.road.vehicles)
+        changing = [v for v in vehicles if not v.is_cav and not v.crashed and v.target_lane_index != v.lane_index]
+        scene = gather_scene(u, HORIZON, SPEED_MAX)
+        assert scene.n_vehicles == len(vehicles) + len(changing)
+        at_zero = int(np.flatnonzero(scene.distances == 0.0)[0])
+        for k, v in enumerate(changing):
+            row = len(vehicles) + k
+            assert scene.ids[row] == v.vehicle_id and scene.kind[row] == HV
+            target = u.road.network.get_lane(v.target_lane_index)
+            s = local_xy(target, *v.position.tolist())[0]
+            np.testing.assert_allclose(scene.path_xy[row, at_zero], target.position(s, 0.0), atol=1e-6)
+            seen += 1
+    assert seen > 0

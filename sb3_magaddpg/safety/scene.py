@@ -149,8 +149,23 @@ def conflict_exit(other: RoutePath, stretch: RoutePath) -> float:
     return 0.0 if math.isinf(entry) else float(other.distances[-1] - entry)
 
 
+class OnTargetLane:
+    """An HV changing lanes as seen on the lane it moves to: its route, leader and path from there.
+
+    MOBIL moves an HV over in a few seconds; until it has, the scene holds it on both lanes (two rows with the
+    same identity), so no CAV plans on the lane it is leaving or the one it is entering.
+    """
+
+    def __init__(self, vehicle: Any) -> None:
+        self.lane_index = vehicle.target_lane_index
+        self.lane = vehicle.road.network.get_lane(self.lane_index)
+        self.route, self.road, self.position = vehicle.route, vehicle.road, vehicle.position
+
+
 def gather_scene(env: Any, horizon: float, speed_max: float, ds: float = 1.0) -> Scene:
     """The :class:`Scene` of the env's current state, with routes long enough for ``horizon`` seconds.
+
+    Rows: the road's vehicles in order, then one more row for each HV changing lanes (:class:`OnTargetLane`).
 
     :param env: the intersection env (``CAVIntersectionEnv``)
     :param horizon: the inspector's prediction horizon [s]
@@ -159,24 +174,28 @@ def gather_scene(env: Any, horizon: float, speed_max: float, ds: float = 1.0) ->
     """
     road = env.road
     vehicles = list(road.vehicles)
-    n = len(vehicles)
     row_of = {id(v): k for k, v in enumerate(vehicles)}
-    speed = np.array([max(float(v.speed), 0.0) for v in vehicles])
+    # an HV changing lanes is on both lanes until it has moved over: one more row, on its target lane
+    changing = [v for v in vehicles if not v.is_cav and not v.crashed and v.target_lane_index != v.lane_index]
+    movers = vehicles + [OnTargetLane(v) for v in changing]
+    sources = vehicles + changing
+    n = len(movers)
+    speed = np.array([max(float(v.speed), 0.0) for v in sources])
     fastest = max([speed_max, *speed.tolist(), *(getattr(v, "target_speed", 0.0) for v in vehicles)])
     distances = np.arange(-BEHIND, fastest * horizon + VEHICLE_LENGTH + ds, ds)
-    path_xy, path_heading = route_points(vehicles, np.broadcast_to(distances, (n, distances.size)))
-    kind = np.array([STATIC if v.crashed else CAV if v.is_cav else HV for v in vehicles], dtype=int)
+    path_xy, path_heading = route_points(movers, np.broadcast_to(distances, (n, distances.size)))
+    kind = np.array([STATIC if v.crashed else CAV if v.is_cav else HV for v in sources], dtype=int)
     idm = np.zeros((n, 5))
     delta, accel_bound = np.full(n, 4.0), np.full(n, 6.0)
     leader, leader_gap = np.full(n, -1), np.full(n, math.inf)
     stop_gap, stop_for, stop_clear = np.full(n, math.inf), np.full(n, -1), np.zeros(n)
-    for k, vehicle in enumerate(vehicles):
+    for k, (vehicle, mover) in enumerate(zip(sources, movers, strict=True)):
         if kind[k] == STATIC:  # where it stands, along its own heading (an impact may have moved it off the lane)
             direction = np.array([math.cos(vehicle.heading), math.sin(vehicle.heading)])
             path_xy[k] = np.asarray(vehicle.position, dtype=float) + distances[:, None] * direction
             path_heading[k] = vehicle.heading
             continue
-        front, gap = road.front_vehicle(vehicle)
+        front, gap = road.front_vehicle(vehicle, mover.lane_index)
         if front is not None and id(front) in row_of:
             leader[k], leader_gap[k] = row_of[id(front)], gap
         if kind[k] != HV:
@@ -199,13 +218,13 @@ def gather_scene(env: Any, horizon: float, speed_max: float, ds: float = 1.0) ->
     follows = np.array([[a is not b and shares_lane_ahead(vehicles[a], vehicles[b]) for b in cav_rows]
                         for a in cav_rows], dtype=bool).reshape(len(cav_rows), len(cav_rows))
     scene = Scene(distances, path_xy, path_heading, speed, kind,
-                  length=[v.LENGTH for v in vehicles], width=[v.WIDTH for v in vehicles], idm=idm, delta=delta,
+                  length=[v.LENGTH for v in sources], width=[v.WIDTH for v in sources], idm=idm, delta=delta,
                   accel_bound=accel_bound, leader=leader, leader_gap=leader_gap, stop_gap=stop_gap,
                   stop_for=stop_for, stop_clear=stop_clear, cav_rows=cav_rows,
-                  cav_entries=np.zeros((len(cav_rows), len(cav_rows))), ids=[v.vehicle_id for v in vehicles])
+                  cav_entries=np.zeros((len(cav_rows), len(cav_rows))), ids=[v.vehicle_id for v in sources])
     scene.cav_entries = cav_conflict_entries(scene, follows)
     return scene
 
 
-__all__ = ["BEHIND", "CAV", "ENTRY_WINDOW", "HV", "STATIC", "Scene", "cav_conflict_entries", "conflict_exit",
-           "gather_scene"]
+__all__ = ["BEHIND", "CAV", "ENTRY_WINDOW", "HV", "STATIC", "OnTargetLane", "Scene", "cav_conflict_entries",
+           "conflict_exit", "gather_scene"]

@@ -167,7 +167,7 @@ class SafetyWrapper(BaseParallelWrapper):
         """Algorithm 2 on the current state: the result (in the scene's CAV order), the prior used, the agents."""
         env = self.unwrapped
         scene = gather_scene(env, self.config.horizon, self.config.speed_max)
-        row_of_id = {int(vid): k for k, vid in enumerate(scene.ids.tolist())}
+        row_of_id = {int(scene.ids[row]): int(row) for row in scene.cav_rows}
         cav_id_of = {agent: int(env.cav_ids[self._agent_row[agent]]) for agent in live}
         agent_of_row = {row_of_id[vid]: agent for agent, vid in cav_id_of.items() if vid in row_of_id}
         agents = [agent_of_row[int(row)] for row in scene.cav_rows if int(row) in agent_of_row]
@@ -177,10 +177,7 @@ class SafetyWrapper(BaseParallelWrapper):
         actions = np.array([proposed[live.index(agent)] for agent in agents])
         observations = env.observe()
         obs_rows = [self._agent_row[agent] for agent in agents]
-        visible = np.zeros((scene.n_cav, scene.n_vehicles), dtype=bool)
-        for i, row in enumerate(obs_rows):
-            seen = [row_of_id[int(vid)] for vid in observations.row_ids[row] if int(vid) in row_of_id]
-            visible[i, seen] = True
+        visible = np.stack([np.isin(scene.ids, observations.row_ids[row]) for row in obs_rows])
         stand_in = fcfs_score(scene.cav_entries, scene.speed[scene.cav_rows])
         if self.prior == "attention" and self._attention_fn is not None:
             attention = np.asarray(self._attention_fn(observations.matrices), dtype=float)[obs_rows]

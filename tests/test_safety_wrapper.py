@@ -152,5 +152,5 @@ def test_config_from_env_and_kwargs_through_make_vec_env():
                                                                           "cav_2": [0.0], "cav_3": [0.0]}])
 def test_bad_actions_get_the_envs_one_line_errors_through_the_wrapper(bad):
     env = make_parallel_env(traffic="cav_only", safety=True, seed=0)
-    with pytest.raises(ValueError, match="must be a dict|NaN"):
+    with pytest.raises(ValueError, match=r"must be a dict|NaN"):
         env.step(bad)

@@ -16,8 +16,9 @@ from tqdm import tqdm
 
 from sb3_magaddpg.envs import SCENARIOS, scenario_config
 from sb3_magaddpg.make_env import make_parallel_env
+from sb3_magaddpg.zoo import CONFIG_DIR
 
-STABLE_CONFIG = Path(__file__).resolve().parent.parent / "zoo_configs" / "stable.py"
+STABLE_CONFIG = CONFIG_DIR / "stable.py"  # the source tree's zoo_configs/, or the installed copy
 
 
 def random_rollout(env_id: str, episodes: int, seed: int) -> dict[str, float]:

@@ -190,7 +190,8 @@ def table() -> str:
                 path = cell_path(preset, scenario, policy)
                 if path.exists():
                     data = json.loads(path.read_text())
-                    values = " | ".join(f.format(data["summary"][k]) for k, _, f in COLUMNS)
+                    summary = data["summary"]  # (a column added after a cell ran shows as "-")
+                    values = " | ".join(f.format(summary[k]) if k in summary else "-" for k, _, f in COLUMNS)
                     lines.append(f"| {preset} | {scenario} | {policy} | {values} | `{data['commit']}` |")
     return "\n".join(lines)
 

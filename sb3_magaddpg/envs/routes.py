@@ -130,12 +130,6 @@ def route_points(vehicles: list[Vehicle], distances: np.ndarray) -> tuple[np.nda
     return positions, headings
 
 
-def positions_along_route(vehicle: Vehicle, distances: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """World positions (K, 2) and headings (K,) at ``distances`` (K,) metres ahead on the route (``route_points``)."""
-    positions, headings = route_points([vehicle], np.asarray(distances, dtype=float)[None, :])
-    return positions[0], headings[0]
-
-
 @dataclass(frozen=True)
 class RoutePath:
     """A vehicle's route ahead sampled by distance: sample 0 is the vehicle's own position on its lane."""

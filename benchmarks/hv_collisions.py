@@ -176,9 +176,11 @@ class FrameMonitor:
         return out
 
     def _track_lane_changes(self) -> None:
-        for v in self.road.vehicles:
+        for v in self.road.vehicles:  # a move begins when MOBIL targets a parallel lane, or the lane changes
             lane, last = v.lane_index, self._lanes.get(v.vehicle_id)
-            if last is not None and last[:2] == lane[:2] and last[2] != lane[2]:
+            target = getattr(v, "target_lane_index", lane)
+            moving = target[:2] == lane[:2] and target[2] != lane[2]
+            if moving or (last is not None and last[:2] == lane[:2] and last[2] != lane[2]):
                 self.lane_changed[v.vehicle_id] = self.frame
             self._lanes[v.vehicle_id] = lane
 

@@ -39,16 +39,21 @@ EAST, NORTH = 0.0, math.pi / 2
 
 
 def replay_conflicts(scene: Scene, executed: np.ndarray, config: InspectorConfig = CONFIG) -> int:
-    """Conflict points between the CAVs when every one drives its executed action's plan (a, then braking)."""
+    """Conflict points between the CAVs when every one drives its executed action's plan (a, then braking).
+
+    Circle to circle, pair by pair: the inspector's footprints (circles against a swept route stretch) are the
+    more cautious, so a plan it passes has none here.
+    """
     rows = scene.cav_rows
     travel = plan_travel(scene.speed[rows], config.to_acceleration(executed)[:, None], config.braking,
                          config.speed_max, config.frame, config.frames, config.frames_per_step)
-    circles = footprint_circles(scene, rows, travel[:, 0])
+    circles = footprint_circles(scene, rows, travel[:, 0])  # (N_cav, K, 2, 2)
     total = 0
     for i in range(len(rows)):
         for j in range(i + 1, len(rows)):
-            separation = separations(circles[i][None], circles[j][None], config.frames_per_step)
-            total += int(conflict_points(separation, np.array([3.7])).sum())
+            gaps = np.linalg.norm(circles[i][:, :, None] - circles[j][:, None, :], axis=-1).min(axis=(1, 2))
+            steps = gaps.reshape(-1, config.frames_per_step).min(axis=1)
+            total += int((steps < 3.7).sum())
     return total
 
 
@@ -58,7 +63,7 @@ def test_default_horizon_covers_a_stop_from_the_speed_limit_and_the_clearing_of_
     assert config.horizon == pytest.approx(8.0) and config.fallback and config.committed_first
     paper = InspectorConfig.preset("paper", dt=0.5, frame=0.1)
     assert paper.horizon == pytest.approx(2.5) and not paper.fallback and not paper.committed_first
-    assert paper.lead_braking is None
+    assert not paper.hv_braking
     with pytest.raises(ValueError, match="unknown inspector preset 'long'"):
         InspectorConfig.preset("long")
     with pytest.raises(ValueError, match="whole number of frames"):
@@ -124,7 +129,27 @@ def test_the_vehicle_ahead_may_brake_harder_than_the_cav():
                 {"start": (-28, 0), "heading": EAST, "speed": 10.0, "kind": HV, "v0": 10.0})
     scene = scene_of(*vehicles, leader=[1, -1], leader_gap=[12.0, math.inf])
     assert inspect(np.array([0.0]), np.array([0]), scene).corrected[0]
-    assert not inspect(np.array([0.0]), np.array([0]), scene, InspectorConfig(lead_braking=None)).corrected[0]
+    assert not inspect(np.array([0.0]), np.array([0]), scene, InspectorConfig(hv_braking=False)).corrected[0]
+
+
+def test_an_hv_that_may_slow_down_is_not_passed_right_behind():
+    # the HV crosses 2 m ahead of the CAV's path at 6 m/s: as predicted it has cleared before the CAV arrives,
+    # braking at its limit it would stop on the CAV's path
+    scene = scene_of({"start": (-16, 0), "heading": EAST, "speed": 8.0},
+                     {"start": (0, -2), "heading": NORTH, "speed": 6.0, "kind": HV})
+    assert not inspect(np.array([0.0]), np.array([0]), scene, InspectorConfig(hv_braking=False)).corrected[0]
+    result = inspect(np.array([0.0]), np.array([0]), scene)
+    assert result.corrected[0] and result.ci_after[0] == 0
+
+
+def test_an_hv_whose_leader_is_the_crossing_cav_is_not_a_follower():
+    # the CAV crosses the lane of a stopped HV in front of it (the HV's leader search finds it on its lane)
+    vehicles = ({"start": (-4, 0), "heading": EAST, "speed": 5.0},
+                {"start": (3, -4.5), "heading": NORTH, "speed": 0.0, "kind": HV})
+    crossing = scene_of(*vehicles, leader=[-1, 0], leader_gap=[math.inf, 5.0], following=[False, False])
+    following = scene_of(*vehicles, leader=[-1, 0], leader_gap=[math.inf, 5.0], following=[False, True])
+    assert inspect(np.array([1.0]), np.array([0]), crossing).corrected[0]
+    assert not inspect(np.array([1.0]), np.array([0]), following).corrected[0]
 
 
 def test_a_crashed_vehicle_stays_where_it_is():
@@ -205,17 +230,32 @@ def test_plans_equal_the_simulators_integration():
             assert travel[r, c] == pytest.approx(reference_plans(speed, accel, 3.0, 12.0, 0.1, 60, 5), abs=1e-9)
 
 
+def dense_stretch_distance(point: np.ndarray, path: np.ndarray, d0: float, ds: float, a: float, b: float) -> float:
+    """Distance from ``point`` to the route stretch [a, b], the stretch sampled every millimetre."""
+    s = np.linspace(a, b, max(int((b - a) / 1e-3), 1) + 1)
+    x = (s - d0) / ds
+    i = np.clip(np.floor(x).astype(int), 0, path.shape[0] - 2)
+    points = path[i] + (x - i)[:, None] * (path[i + 1] - path[i])
+    return float(np.linalg.norm(points - point, axis=1).min())
+
+
 @pytest.mark.parametrize("seed", range(3))
-def test_separations_equal_the_pair_by_pair_reference(seed):
+def test_separations_equal_the_dense_reference(seed):
     rng = np.random.default_rng(seed)
-    own, others = rng.uniform(0, 12, (4, 23, 2, 2)), rng.uniform(0, 12, (6, 23, 2, 2))
-    separation = separations(own, others, 5)
-    assert separation.shape == (4, 6, 5)
-    for c in range(4):
-        for m in range(6):
-            for step in range(5):
-                want = min(math.dist(own[c, k, p], others[m, k, q])
-                           for k in range(step * 5, min(step * 5 + 5, 23)) for p in range(2) for q in range(2))
-                assert separation[c, m, step] == pytest.approx(want, abs=1e-12)
-    threshold = rng.uniform(1.0, 4.0, 6)
+    d0, ds, frames = -3.0, 1.0, 12
+    paths = np.cumsum(rng.uniform(-1, 1, (3, 40, 2)), axis=1)  # wiggly routes, one sample per metre
+    own = rng.uniform(-4, 4, (2, frames, 2, 2))
+    lower = np.cumsum(rng.uniform(0, 1.5, (3, frames)), axis=1)
+    upper = lower + rng.uniform(0, 6, (3, frames)) * (np.arange(3) > 0)[:, None]  # vehicle 0: one trajectory
+    reach = np.array([1.25, 1.25, 0.8])
+    separation = separations(own, paths, lower, upper, reach, d0, ds, 5)
+    assert separation.shape == (2, 3, 3)
+    for c in range(2):
+        for m in range(3):
+            for step in range(3):
+                want = min(dense_stretch_distance(own[c, k, p], paths[m], d0, ds, lower[m, k] - reach[m],
+                                                  upper[m, k] + reach[m])
+                           for k in range(step * 5, min(step * 5 + 5, frames)) for p in range(2))
+                assert want - 2e-3 <= separation[c, m, step] <= want + 1e-9
+    threshold = rng.uniform(1.0, 4.0, 3)
     np.testing.assert_array_equal(conflict_points(separation, threshold), separation < threshold[None, :, None])

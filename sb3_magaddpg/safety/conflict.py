@@ -1,10 +1,12 @@
 """Conflict points, the conflict index CI and the safety enhancement degree SED (paper Algorithm 2, eq. SED).
 
 Footprint: two circles per vehicle, centred on its route at ``s + L/4`` and ``s - L/4`` (so they follow the
-lane's curvature), radius ``r = sqrt((L/4)^2 + (W/2)^2)``; together they cover the L x W rectangle. Two
-vehicles are *in conflict* at a frame when a circle of one and a circle of the other are closer than
-``r_a + r_b + margin``: 3.70 m for two 5 m x 2 m cars and the default 0.5 m margin, so cars side by side in
-adjacent lanes (centres 4 m apart) are not, a car within ~1.2 m of the rear of the car ahead is.
+lane's curvature), radius ``r = sqrt((L/4)^2 + (W/2)^2)``; together they cover the L x W rectangle. The other
+vehicle's circle centres are swept along its route between them, and over every travel it may have at the
+frame (an HV between its prediction and its hardest braking). Two vehicles are *in conflict* at a frame when
+a circle centre of the CAV comes closer than ``r_a + r_b + margin`` to the other's swept centres: 3.70 m for
+two 5 m x 2 m cars and the default 0.5 m margin, so cars side by side in adjacent lanes (centres 4 m apart)
+are not, a car within ~1.2 m of the rear of the car ahead is.
 
 A *conflict point* is a (vehicle pair, predicted decision step) with a conflict at any of that step's frames
 (so two fast crossing vehicles cannot jump over each other between two decisions): :func:`separations` gives
@@ -56,32 +58,66 @@ def footprint_circles(scene: Scene, rows: np.ndarray, travel: np.ndarray) -> np.
 
 
 @njit(cache=True)
-def separations(own: np.ndarray, others: np.ndarray, frames_per_step: int) -> np.ndarray:
-    """The closest two footprints come in each decision step: (C, M, T) [m], a CAV's plans against other vehicles.
+def _route_point(path: np.ndarray, d0: float, ds: float, s: float) -> tuple[float, float]:
+    """The point ``s`` metres along a route sampled at ``d0 + i ds`` (linear; the end segments extended)."""
+    x = (s - d0) / ds
+    i = min(max(math.floor(x), 0), path.shape[0] - 2)
+    f = x - i
+    return (path[i, 0] + f * (path[i + 1, 0] - path[i, 0]), path[i, 1] + f * (path[i + 1, 1] - path[i, 1]))
 
-    The distance between the nearest circle of each, minimised over the step's frames. Compiled (numba): the
+
+@njit(cache=True)
+def _segment_distance(px: float, py: float, ax: float, ay: float, bx: float, by: float) -> float:
+    """Distance from the point p to the segment ab."""
+    ux, uy = bx - ax, by - ay
+    length = ux * ux + uy * uy
+    t = 0.0 if length == 0.0 else min(max(((px - ax) * ux + (py - ay) * uy) / length, 0.0), 1.0)
+    dx, dy = px - ax - t * ux, py - ay - t * uy
+    return math.sqrt(dx * dx + dy * dy)
+
+
+@njit(cache=True)
+def separations(own: np.ndarray, paths: np.ndarray, lower: np.ndarray, upper: np.ndarray, reach: np.ndarray,
+                d0: float, ds: float, frames_per_step: int) -> np.ndarray:
+    """The closest a CAV's plans come to other vehicles in each decision step: (C, M, T) [m].
+
+    Each other vehicle m is, at frame k, anywhere between ``lower[m, k]`` and ``upper[m, k]`` metres along its
+    route ``paths[m]`` (one trajectory: ``lower == upper``), so the centres of its footprint circles sweep the
+    route from ``lower - reach`` to ``upper + reach``. The separation is the distance from the nearer of the
+    CAV's two circle centres to that stretch of route, minimised over the step's frames. Compiled (numba): the
     inspector's hot loop, and its only implementation.
 
     :param own: (C, K, 2, 2) the CAV's footprint circles (front, rear) under each of its C plans, per frame
-    :param others: (M, K, 2, 2) the other vehicles' circles over the same K frames
+    :param paths: (M, P, 2) the other vehicles' routes, sampled at ``d0 + i ds`` [m]
+    :param lower: (M, K) the least each has travelled at each frame [m]
+    :param upper: (M, K) the most
+    :param reach: (M,) from a footprint's centre to its circles' centres (a quarter length) [m]
     :param frames_per_step: frames per decision step
     :return: (C, M, T), T = ceil(K / frames_per_step)
     """
     plans, frames = own.shape[0], own.shape[1]
-    count = others.shape[0]
+    count, samples = paths.shape[0], paths.shape[1]
     steps = (frames + frames_per_step - 1) // frames_per_step
     out = np.full((plans, count, steps), np.inf)
-    for c in range(plans):
-        for m in range(count):
-            for k in range(frames):
-                step = k // frames_per_step
+    for m in range(count):
+        for k in range(frames):
+            step = k // frames_per_step
+            a, b = lower[m, k] - reach[m], upper[m, k] + reach[m]
+            first = min(max(math.floor((a - d0) / ds) + 1, 0), samples)  # the samples strictly inside (a, b)
+            last = min(max(math.ceil((b - d0) / ds) - 1, first - 1), samples - 1)
+            ax, ay = _route_point(paths[m], d0, ds, a)
+            bx, by = _route_point(paths[m], d0, ds, b)
+            for c in range(plans):
                 for p in range(2):
-                    for q in range(2):
-                        dx = own[c, k, p, 0] - others[m, k, q, 0]
-                        dy = own[c, k, p, 1] - others[m, k, q, 1]
-                        d = math.sqrt(dx * dx + dy * dy)
-                        if d < out[c, m, step]:
-                            out[c, m, step] = d
+                    px, py = own[c, k, p, 0], own[c, k, p, 1]
+                    qx, qy = ax, ay
+                    d = math.inf
+                    for i in range(first, last + 1):
+                        d = min(d, _segment_distance(px, py, qx, qy, paths[m, i, 0], paths[m, i, 1]))
+                        qx, qy = paths[m, i, 0], paths[m, i, 1]
+                    d = min(d, _segment_distance(px, py, qx, qy, bx, by))
+                    if d < out[c, m, step]:
+                        out[c, m, step] = d
     return out
 
 

@@ -9,8 +9,9 @@ Algorithm 2, line by line, as :func:`inspect` runs it (docs/safety.md gives the 
   a plan, the candidate for one decision step and then (``fallback``) full braking to a standstill, the way
   out the CAV keeps; the candidate set always holds full braking;
 - lines 8-9, *predict the other vehicles*: the HVs as the simulator moves them (IDM behind their leaders, yielding
-  where the road's rule makes them yield), crashed vehicles static, the vehicle ahead of CAV i also braking at
-  its braking limit (``lead_braking``), the vehicles following CAV i left out (they brake behind it); the CAVs
+  where the road's rule makes them yield), each HV anywhere between that prediction and braking at its limit
+  from now on (``hv_braking``: it may slow down at any time), crashed vehicles static, the vehicles following
+  CAV i on its lanes left out (they brake behind it); the CAVs
   ranked higher by their final plans (V2V), the CAVs ranked lower by their full braking
   (``lower_ranked="yield"``: under the level-k prior they give way);
 - line 10, *CI_i(a')*: the conflict points of CAV i's plan with all of them over the horizon;
@@ -20,7 +21,7 @@ Algorithm 2, line by line, as :func:`inspect` runs it (docs/safety.md gives the 
   acceleration); where none is safe (a prediction failed), full braking, the proper response.
 
 ``InspectorConfig.preset("paper", ...)`` is the paper's literal setting: T = 5 decision steps, the candidate held
-over the horizon, the prior's order as it is, no braking leader.
+over the horizon, the prior's order as it is, the HVs at their predictions.
 """
 
 from __future__ import annotations
@@ -73,8 +74,8 @@ class InspectorConfig:
     :param margin: safety margin of the two-circle conflict test [m]
     :param fallback: plans brake after their first decision step (``False``: the candidate is held)
     :param committed_first: inspect committed CAVs before the others
-    :param lead_braking: the braking [m/s^2] the vehicle ahead of a CAV on its lanes is assumed able to use
-        (``None``: only its prediction)
+    :param hv_braking: an HV may brake at its braking limit at any time: it is anywhere between that braking and
+        its prediction (``False``: at its prediction)
     :param lower_ranked: how a CAV sees the CAVs not inspected yet: ``"yield"`` (full braking), ``"proposed"``
         (their policy's action, then braking if ``fallback``) or ``"ignore"``
     """
@@ -88,7 +89,7 @@ class InspectorConfig:
     margin: float = DEFAULT_MARGIN
     fallback: bool = True
     committed_first: bool = True
-    lead_braking: float | None = 6.0
+    hv_braking: bool = True
     lower_ranked: LowerRanked = "yield"
 
     def __post_init__(self) -> None:
@@ -117,7 +118,7 @@ class InspectorConfig:
         base = cls(**{k: v for k, v in values.items() if k != "horizon"})
         if name == "paper":
             base = replace(base, horizon=PAPER_STEPS * base.dt, fallback=False, committed_first=False,
-                           lead_braking=None)
+                           hv_braking=False)
         else:
             base = replace(base, horizon=default_horizon(base.speed_max, base.braking, base.dt))
         return replace(base, **values) if "horizon" in values else base
@@ -229,51 +230,51 @@ def inspect(actions: np.ndarray, order: np.ndarray, scene: Scene, config: Inspec
     # lines 3-4 for the policy's actions (clipped for the prediction only), and every CAV's full braking
     proposed = np.clip(actions, -1.0, 1.0)
     travel, circles = plans(slice(None), np.stack([proposed, np.full(n_cav, -1.0)], axis=1))
-    # lines 8-9: the HVs (behind the CAVs' proposals), crashed vehicles, a braking leader as one more vehicle
+    # lines 8-9: the HVs (behind the CAVs' proposals) and crashed vehicles; an HV anywhere between that
+    # prediction and its hardest braking from now on (hv_braking)
     rows = np.flatnonzero((scene.kind == HV) | (scene.kind == STATIC))
-    traffic = predict_traffic(scene, travel[:, 0], config.frame, k)
-    traffic_circles = footprint_circles(scene, rows, traffic[rows])  # (H, K, 2, 2)
-    radius = circle_radius(scene.length, scene.width)
+    upper = predict_traffic(scene, travel[:, 0], config.frame, k)  # (N, K), every row
+    lower = upper.copy()
+    if config.hv_braking:
+        hvs = rows[scene.kind[rows] == HV]
+        lower[hvs] = np.minimum(braking_travel(scene.speed[hvs], scene.accel_bound[hvs], config.frame, k), upper[hvs])
+    radius, reach = circle_radius(scene.length, scene.width), scene.length / 4.0
     seen = np.ones((n_cav, rows.size), dtype=bool) if visible is None else np.asarray(visible, bool)[:, rows]
     seen |= scene.kind[rows] == STATIC
 
     executed = actions.copy()
-    final = circles[:, 1].copy()  # each CAV's plan as the others see it: full braking until it is inspected
+    final = travel[:, 1].copy()  # each CAV's plan as the others see it: full braking until it is inspected
     if config.lower_ranked == "proposed":
-        final = circles[:, 0].copy()
+        final = travel[:, 0].copy()
     decided = np.zeros(n_cav, dtype=bool)
     ci_before, ci_after = np.zeros(n_cav, dtype=int), np.zeros(n_cav, dtype=int)
     for i in order:  # line 1
-        # the vehicles following CAV i on its lanes brake behind it (their IDM); the rear is theirs to keep
-        counted = seen[i] & (scene.leader[rows] != cav_rows[i])
-        others, others_rows = [traffic_circles[counted]], [rows[counted]]
-        lead = scene.leader[cav_rows[i]]
-        if config.lead_braking is not None and lead >= 0 and scene.kind[lead] == HV:
-            lead_travel = braking_travel(scene.speed[[lead]], np.array([config.lead_braking]), config.frame, k)
-            others.append(footprint_circles(scene, np.array([lead]), lead_travel))
-            others_rows.append(np.array([lead]))
+        # the HVs it perceives and the vehicle ahead of it; those following it on its lanes brake behind it
+        # (their IDM): the rear is theirs to keep
+        ahead = rows == scene.leader[cav_rows[i]]
+        counted = (seen[i] | ahead) & ~((scene.leader[rows] == cav_rows[i]) & scene.following[rows])
         cavs = [j for j in range(n_cav) if j != i and (decided[j] or config.lower_ranked != "ignore")]
-        others.append(final[cavs])
-        others_rows.append(cav_rows[cavs])
-        other_circles = np.ascontiguousarray(np.concatenate(others))
-        other_rows = np.concatenate(others_rows)
-        first = separations(np.ascontiguousarray(circles[i]), other_circles, fps)  # (proposal, braking) x M x T
+        other_rows = np.concatenate([rows[counted], cav_rows[cavs]])
+        low = np.concatenate([lower[rows[counted]], final[cavs]])
+        high = np.concatenate([upper[rows[counted]], final[cavs]])
+        others = (np.ascontiguousarray(scene.path_xy[other_rows]), low, high, reach[other_rows],
+                  scene.distances[0], scene.ds, fps)
+        first = separations(np.ascontiguousarray(circles[i]), *others)  # (proposal, braking) x M x T
         threshold = conflict_distance(first[1], radius[cav_rows[i]] + radius[other_rows], config.margin)
         ci_before[i] = ci_after[i] = conflict_points(first[:1], threshold).sum()  # line 10
-        final[i] = circles[i, 0]
+        final[i] = travel[i, 0]
         if ci_before[i] > 0:  # lines 11-13: a* = argmax SED among the candidates
             candidates = np.unique(np.append(np.asarray(config.candidates, dtype=float), -1.0))
             candidates = np.concatenate([[proposed[i]], candidates])
-            _, own = plans(np.array([i]), candidates)
-            ci = conflict_points(separations(np.ascontiguousarray(own[0]), other_circles, fps),
-                                 threshold).sum(axis=(1, 2))
+            own_travel, own = plans(np.array([i]), candidates)
+            ci = conflict_points(separations(np.ascontiguousarray(own[0]), *others), threshold).sum(axis=(1, 2))
             ci[0] = ci_before[i]
             if ci.min() == 0:  # the safe candidate closest to a
                 best = best_candidate(candidates, safety_enhancement_degree(ci[0], ci), candidates[0])
             else:  # none is safe (a prediction error broke the way out): the proper response, full braking
                 best = 1 + int(np.argmin(candidates[1:]))
             if best != 0:
-                executed[i], ci_after[i], final[i] = candidates[best], ci[best], own[0, best]
+                executed[i], ci_after[i], final[i] = candidates[best], ci[best], own_travel[0, best]
         decided[i] = True
 
     corrected = executed != actions

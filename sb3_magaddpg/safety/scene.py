@@ -41,6 +41,8 @@ class Scene:
     :param accel_bound: (N,) HV rows: the bound on every command, the braking limit [m/s^2]
     :param leader: (N,) row of the vehicle ahead along the route (the road's leader search), -1 none
     :param leader_gap: (N,) centre-to-centre gap to it along the road [m] (``inf`` none)
+    :param following: (N,) the row drives behind its leader on a lane of the leader's route (car following);
+        ``False`` where the leader only stands on its lane while crossing it (default: every row with a leader)
     :param stop_gap: (N,) HV rows yielding: distance ahead of the virtual stopped car at their conflict area's
         entry [m] (``inf``: not yielding)
     :param stop_for: (N,) the row of the vehicle it yields to (-1 none)
@@ -63,6 +65,7 @@ class Scene:
     accel_bound: np.ndarray | None = None
     leader: np.ndarray | None = None
     leader_gap: np.ndarray | None = None
+    following: np.ndarray | None = None
     stop_gap: np.ndarray | None = None
     stop_for: np.ndarray | None = None
     stop_clear: np.ndarray | None = None
@@ -70,6 +73,7 @@ class Scene:
     cav_entries: np.ndarray | None = None
     ids: np.ndarray | None = None
     ds: float = field(init=False)
+    origin: int = field(init=False)
 
     def __post_init__(self) -> None:
         self.distances = np.asarray(self.distances, dtype=float)
@@ -84,6 +88,7 @@ class Scene:
         if p < 2 or np.any(steps <= 0) or not np.allclose(steps, steps[0]):
             raise ValueError("Scene.distances must be at least two uniformly spaced, increasing samples")
         self.ds = float(steps[0])
+        self.origin = int(np.argmin(np.abs(self.distances)))  # the sample where each vehicle stands (distance 0)
         self.kind = np.asarray(self.kind, dtype=int).reshape(n)
 
         def column(x: Any, default: float, dtype: type = float) -> np.ndarray:
@@ -96,6 +101,7 @@ class Scene:
         self.accel_bound = column(self.accel_bound, 6.0)
         self.leader = column(self.leader, -1, int)
         self.leader_gap = column(self.leader_gap, math.inf)
+        self.following = self.leader >= 0 if self.following is None else column(self.following, False, bool)
         self.stop_gap = column(self.stop_gap, math.inf)
         self.stop_for = column(self.stop_for, -1, int)
         self.stop_clear = column(self.stop_clear, 0.0)
@@ -113,6 +119,10 @@ class Scene:
     def n_cav(self) -> int:
         """N_cav, the number of CAVs."""
         return int(self.cav_rows.shape[0])
+
+    def positions(self) -> np.ndarray:
+        """(N, 2) where each vehicle stands: its route sample at distance 0."""
+        return self.path_xy[:, self.origin]
 
     def route_path(self, row: int, length: float = ENTRY_WINDOW) -> RoutePath:
         """Row ``row``'s route over ``length`` metres ahead, as the road's conflict-area functions take it."""
@@ -187,7 +197,7 @@ def gather_scene(env: Any, horizon: float, speed_max: float, ds: float = 1.0) ->
     kind = np.array([STATIC if v.crashed else CAV if v.is_cav else HV for v in sources], dtype=int)
     idm = np.zeros((n, 5))
     delta, accel_bound = np.full(n, 4.0), np.full(n, 6.0)
-    leader, leader_gap = np.full(n, -1), np.full(n, math.inf)
+    leader, leader_gap, following = np.full(n, -1), np.full(n, math.inf), np.zeros(n, dtype=bool)
     stop_gap, stop_for, stop_clear = np.full(n, math.inf), np.full(n, -1), np.zeros(n)
     for k, (vehicle, mover) in enumerate(zip(sources, movers, strict=True)):
         if kind[k] == STATIC:  # where it stands, along its own heading (an impact may have moved it off the lane)
@@ -198,6 +208,7 @@ def gather_scene(env: Any, horizon: float, speed_max: float, ds: float = 1.0) ->
         front, gap = road.front_vehicle(vehicle, mover.lane_index)
         if front is not None and id(front) in row_of:
             leader[k], leader_gap[k] = row_of[id(front)], gap
+            following[k] = shares_lane_ahead(mover, front)  # (else the leader crosses its lane in the box)
         if kind[k] != HV:
             continue
         idm[k] = (vehicle.target_speed_of(vehicle), vehicle.COMFORT_ACC_MAX, -vehicle.COMFORT_ACC_MIN,
@@ -219,8 +230,8 @@ def gather_scene(env: Any, horizon: float, speed_max: float, ds: float = 1.0) ->
                         for a in cav_rows], dtype=bool).reshape(len(cav_rows), len(cav_rows))
     scene = Scene(distances, path_xy, path_heading, speed, kind,
                   length=[v.LENGTH for v in sources], width=[v.WIDTH for v in sources], idm=idm, delta=delta,
-                  accel_bound=accel_bound, leader=leader, leader_gap=leader_gap, stop_gap=stop_gap,
-                  stop_for=stop_for, stop_clear=stop_clear, cav_rows=cav_rows,
+                  accel_bound=accel_bound, leader=leader, leader_gap=leader_gap, following=following,
+                  stop_gap=stop_gap, stop_for=stop_for, stop_clear=stop_clear, cav_rows=cav_rows,
                   cav_entries=np.zeros((len(cav_rows), len(cav_rows))), ids=[v.vehicle_id for v in sources])
     scene.cav_entries = cav_conflict_entries(scene, follows)
     return scene

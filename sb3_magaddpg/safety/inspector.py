@@ -195,7 +195,8 @@ def conflict_distance(fallback_separation: np.ndarray, radius_sum: np.ndarray, m
 
 
 def inspect(actions: np.ndarray, order: np.ndarray, scene: Scene, config: InspectorConfig | None = None,
-            visible: np.ndarray | None = None) -> InspectionResult:
+            visible: np.ndarray | None = None, until: int | None = None,
+            received: dict[int, np.ndarray] | None = None) -> InspectionResult:
     """Correct the CAVs' actions in priority order (paper Algorithm 2; the module docstring maps the lines).
 
     :param actions: (N_cav,) the policy's normalised actions a, in the order of ``scene.cav_rows``
@@ -204,6 +205,10 @@ def inspect(actions: np.ndarray, order: np.ndarray, scene: Scene, config: Inspec
     :param config: the inspector's settings
     :param visible: optional (N_cav, N) bool, the HVs each CAV perceives (its N_i); default all. CAVs share
         their plans by V2V and crashed vehicles are always counted.
+    :param until: one CAV's part only (each CAV in its own process, ``sb3_magaddpg.deploy``): the inspection stops
+        once CAV ``until`` is decided; the CAVs after it keep their actions
+    :param received: the final plans of CAVs inspected before ``until``, as their V2V messages give them (CAV
+        index -> (frames,) travel of the executed action's plan): taken as they are instead of inspected
     """
     config = InspectorConfig() if config is None else config
     actions = np.asarray(actions, dtype=float).reshape(-1)
@@ -249,6 +254,9 @@ def inspect(actions: np.ndarray, order: np.ndarray, scene: Scene, config: Inspec
     decided = np.zeros(n_cav, dtype=bool)
     ci_before, ci_after = np.zeros(n_cav, dtype=int), np.zeros(n_cav, dtype=int)
     for i in order:  # line 1
+        if received is not None and i in received:  # a higher-ranked CAV's final plan, received by V2V
+            final[i], decided[i] = received[i], True
+            continue
         # the HVs it perceives and the vehicle ahead of it; those following it on its lanes brake behind it
         # (their IDM): the rear is theirs to keep
         ahead = rows == scene.leader[cav_rows[i]]
@@ -276,6 +284,8 @@ def inspect(actions: np.ndarray, order: np.ndarray, scene: Scene, config: Inspec
             if best != 0:
                 executed[i], ci_after[i], final[i] = candidates[best], ci[best], own_travel[0, best]
         decided[i] = True
+        if i == until:
+            break
 
     corrected = executed != actions
     rank = np.empty(n_cav, dtype=int)

@@ -34,6 +34,18 @@ def _aggregate(argv: list[str]) -> None:
     aggregate(argv)
 
 
+def _export(argv: list[str]) -> None:
+    from sb3_magaddpg.deploy.cli import export
+
+    export(argv)
+
+
+def _deploy(argv: list[str]) -> None:
+    from sb3_magaddpg.deploy.cli import deploy
+
+    deploy(argv)
+
+
 def _demo(argv: list[str]) -> None:
     from sb3_magaddpg.demo import main as demo
 
@@ -41,7 +53,8 @@ def _demo(argv: list[str]) -> None:
 
 
 SUBCOMMANDS: dict[str, Callable[[list[str]], int | None]] = {
-    "train": _train, "evaluate": _evaluate, "record": _record, "aggregate": _aggregate, "demo": _demo}
+    "train": _train, "evaluate": _evaluate, "record": _record, "aggregate": _aggregate, "demo": _demo,
+    "export": _export, "deploy": _deploy}
 
 SUMMARIES = {
     "train": "train with rl-zoo3 (the default when the first word is an option); flags below",
@@ -50,6 +63,8 @@ SUMMARIES = {
     "record": "write an episode GIF with the attention lines and the inspector's corrections",
     "aggregate": "the grid's results/<algo>_<scenario>_seed<k>/ summaries over seeds as markdown tables",
     "demo": "train a short MA-GA-DDPG run and evaluate it (--random: a random-policy rollout instead)",
+    "export": "the shared actor and its attention weights as an ONNX model, checked against torch",
+    "deploy": "run a model in real time, one process per CAV, messages over DDS: evaluate's files and latencies",
 }
 
 

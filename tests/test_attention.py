@@ -91,3 +91,21 @@ def test_action_is_invariant_to_the_order_of_non_ego_rows(algo: type[AttentionMA
     assert weights.shape == (16, N_VEHICLES)
     assert np.allclose(model.attention_weights(obs[:, perm]), weights[:, perm], atol=1e-5)
     assert model.attention_weights(obs[0]).shape == (N_VEHICLES,)
+
+
+def test_the_prior_reads_the_attention_of_the_decision_pass() -> None:
+    venv = parallel_env_to_vec_env(lambda: VehicleMatrixEnv(n_agents=2, n_vehicles=N_VEHICLES), seed=0)
+    model = MAGADDPG("MlpPolicy", venv, seed=0)
+    obs, other = observations(batch=4, present=9), observations(batch=4, present=9, seed=7)
+    passes = []
+    extractor = model.attention_extractor
+    forward = extractor.forward
+    extractor.forward = lambda x: passes.append(x.shape) or forward(x)
+    model.predict(obs, deterministic=True)
+    decided = model.attention_weights(obs)  # the decision's pass: no second one
+    assert len(passes) == 1
+    fresh = model.attention_weights(other)  # other observations: a pass of their own
+    assert len(passes) == 2 and not np.allclose(fresh, decided)
+    extractor.forward = forward
+    extractor.inputs = None  # forget the decision: a fresh pass gives the same weights
+    np.testing.assert_array_equal(model.attention_weights(obs), decided)

@@ -244,11 +244,14 @@ def test_separations_equal_the_dense_reference(seed):
     rng = np.random.default_rng(seed)
     d0, ds, frames = -3.0, 1.0, 12
     paths = np.cumsum(rng.uniform(-1, 1, (3, 40, 2)), axis=1)  # wiggly routes, one sample per metre
+    paths[:, :, 0] += np.array([0.0, 6.0, 16.0])[:, None]  # near the CAV, and farther away
     own = rng.uniform(-4, 4, (2, frames, 2, 2))
     lower = np.cumsum(rng.uniform(0, 1.5, (3, frames)), axis=1)
     upper = lower + rng.uniform(0, 6, (3, frames)) * (np.arange(3) > 0)[:, None]  # vehicle 0: one trajectory
     reach = np.array([1.25, 1.25, 0.8])
-    separation = separations(own, paths, lower, upper, reach, d0, ds, 5)
+    exact = separations(own, paths, lower, upper, reach, np.full(3, np.inf), d0, ds, 5)
+    cutoff = np.array([3.7, 2.0, 5.0])  # the farther ones may be a lower bound, at least the cutoff
+    separation = separations(own, paths, lower, upper, reach, cutoff, d0, ds, 5)
     assert separation.shape == (2, 3, 3)
     for c in range(2):
         for m in range(3):
@@ -256,6 +259,9 @@ def test_separations_equal_the_dense_reference(seed):
                 want = min(dense_stretch_distance(own[c, k, p], paths[m], d0, ds, lower[m, k] - reach[m],
                                                   upper[m, k] + reach[m])
                            for k in range(step * 5, min(step * 5 + 5, frames)) for p in range(2))
-                assert want - 2e-3 <= separation[c, m, step] <= want + 1e-9
+                assert want - 2e-3 <= exact[c, m, step] <= want + 1e-9
+                if separation[c, m, step] != exact[c, m, step]:
+                    assert cutoff[m] <= separation[c, m, step] <= exact[c, m, step]
+    assert (separation != exact).any() and (separation == exact).any()
     threshold = rng.uniform(1.0, 4.0, 3)
     np.testing.assert_array_equal(conflict_points(separation, threshold), separation < threshold[None, :, None])

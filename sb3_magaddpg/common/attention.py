@@ -11,7 +11,9 @@ Input: one agent's observation matrix ``(n_vehicles, n_features)``, the ego's ro
 
 The attention weights of the last forward pass are kept on the module: ``attention`` (heads averaged, so
 each row sums to 1 as the paper's ``At_i``; ``(batch, n_vehicles)``) and ``head_attention``
-``(batch, n_heads, n_vehicles)``. The output does not depend on the order of the non-ego rows.
+``(batch, n_heads, n_vehicles)``; after a pass without gradients (a decision), ``inputs`` holds its
+observations, so the game prior can read the attention of the pass that chose the actions. The output does
+not depend on the order of the non-ego rows.
 """
 
 from __future__ import annotations
@@ -73,6 +75,7 @@ class EgoAttentionExtractor(BaseFeaturesExtractor):
         self.decoder = mlp(feature_size + embed, decoder_arch)
         self.attention: th.Tensor | None = None
         self.head_attention: th.Tensor | None = None
+        self.inputs: th.Tensor | None = None
 
     def presence_mask(self, observations: th.Tensor) -> th.Tensor:
         """``(batch, n_vehicles)`` booleans: rows attended to (the ego's row always is)."""
@@ -99,4 +102,5 @@ class EgoAttentionExtractor(BaseFeaturesExtractor):
 
         self.head_attention = weights[:, :, 0].detach()
         self.attention = self.head_attention.mean(dim=1)
+        self.inputs = None if th.is_grad_enabled() else observations.clone()
         return self.decoder(th.cat([self.combine(attended), ego], dim=1))

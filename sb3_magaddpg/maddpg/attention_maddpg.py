@@ -55,15 +55,20 @@ class AttentionMADDPG(MADDPG):
     def attention_weights(self, observations: np.ndarray) -> np.ndarray:
         """The actor's attention of each agent over its observed vehicles (heads averaged, rows sum to 1).
 
+        The attention of the actor's last decision when ``observations`` are the ones it decided on (the
+        prior reads the pass that chose the actions), else of a new pass.
+
         :param observations: ``(n_vehicles, n_features)`` or a batch ``(n, n_vehicles, n_features)``
         :return: ``(n_vehicles,)`` or ``(n, n_vehicles)``
         """
         single = np.ndim(observations) == 2
         batch = np.asarray(observations, dtype=np.float32)
-        batch = batch[None] if single else batch
+        batch = th.as_tensor(batch[None] if single else batch, device=self.device)
         extractor = self.attention_extractor
-        with th.no_grad():
-            extractor(th.as_tensor(batch, device=self.device))
+        last = extractor.inputs  # the observations of the last decision: its pass already has the weights
+        if last is None or last.shape != batch.shape or not th.equal(last, batch):
+            with th.no_grad():
+                extractor(batch)
         assert extractor.attention is not None
         weights = extractor.attention.cpu().numpy()
         return weights[0] if single else weights

@@ -77,47 +77,83 @@ def _segment_distance(px: float, py: float, ax: float, ay: float, bx: float, by:
 
 
 @njit(cache=True)
+def _stretch(path: np.ndarray, d0: float, ds: float, a: float, b: float) -> tuple[int, int, float, float, float,
+                                                                                    float]:
+    """The route samples strictly inside ``(a, b)`` (first, last) and the stretch's ends A and B."""
+    samples = path.shape[0]
+    first = min(max(math.floor((a - d0) / ds) + 1, 0), samples)
+    last = min(max(math.ceil((b - d0) / ds) - 1, first - 1), samples - 1)
+    ax, ay = _route_point(path, d0, ds, a)
+    bx, by = _route_point(path, d0, ds, b)
+    return first, last, ax, ay, bx, by
+
+
+@njit(cache=True)
 def separations(own: np.ndarray, paths: np.ndarray, lower: np.ndarray, upper: np.ndarray, reach: np.ndarray,
-                d0: float, ds: float, frames_per_step: int) -> np.ndarray:
+                cutoff: np.ndarray, d0: float, ds: float, frames_per_step: int) -> np.ndarray:
     """The closest a CAV's plans come to other vehicles in each decision step: (C, M, T) [m].
 
     Each other vehicle m is, at frame k, anywhere between ``lower[m, k]`` and ``upper[m, k]`` metres along its
     route ``paths[m]`` (one trajectory: ``lower == upper``), so the centres of its footprint circles sweep the
     route from ``lower - reach`` to ``upper + reach``. The separation is the distance from the nearer of the
-    CAV's two circle centres to that stretch of route, minimised over the step's frames. Compiled (numba): the
-    inspector's hot loop, and its only implementation.
+    CAV's two circle centres to that stretch of route, minimised over the step's frames. Where the bounding
+    boxes of the CAV's circles and of the stretch over a step are ``cutoff[m]`` or more apart, their gap (a
+    lower bound, at least ``cutoff[m]``) stands in for the exact value. Compiled (numba): the inspector's hot
+    loop, and its only implementation.
 
     :param own: (C, K, 2, 2) the CAV's footprint circles (front, rear) under each of its C plans, per frame
     :param paths: (M, P, 2) the other vehicles' routes, sampled at ``d0 + i ds`` [m]
     :param lower: (M, K) the least each has travelled at each frame [m]
     :param upper: (M, K) the most
     :param reach: (M,) from a footprint's centre to its circles' centres (a quarter length) [m]
+    :param cutoff: (M,) the separations at least this large need not be exact (the largest conflict distance)
     :param frames_per_step: frames per decision step
     :return: (C, M, T), T = ceil(K / frames_per_step)
     """
     plans, frames = own.shape[0], own.shape[1]
-    count, samples = paths.shape[0], paths.shape[1]
+    count = paths.shape[0]
     steps = (frames + frames_per_step - 1) // frames_per_step
     out = np.full((plans, count, steps), np.inf)
+    box = np.full((steps, 4), np.inf)  # the CAV's circles per step: -x_min, x_max, -y_min, y_max
+    box[:, 0] = box[:, 1] = box[:, 2] = box[:, 3] = -np.inf
+    for k in range(frames):
+        step = k // frames_per_step
+        for c in range(plans):
+            for p in range(2):
+                x, y = own[c, k, p, 0], own[c, k, p, 1]
+                box[step, 0], box[step, 1] = max(box[step, 0], -x), max(box[step, 1], x)
+                box[step, 2], box[step, 3] = max(box[step, 2], -y), max(box[step, 3], y)
     for m in range(count):
-        for k in range(frames):
-            step = k // frames_per_step
-            a, b = lower[m, k] - reach[m], upper[m, k] + reach[m]
-            first = min(max(math.floor((a - d0) / ds) + 1, 0), samples)  # the samples strictly inside (a, b)
-            last = min(max(math.ceil((b - d0) / ds) - 1, first - 1), samples - 1)
-            ax, ay = _route_point(paths[m], d0, ds, a)
-            bx, by = _route_point(paths[m], d0, ds, b)
-            for c in range(plans):
-                for p in range(2):
-                    px, py = own[c, k, p, 0], own[c, k, p, 1]
-                    qx, qy = ax, ay
-                    d = math.inf
-                    for i in range(first, last + 1):
-                        d = min(d, _segment_distance(px, py, qx, qy, paths[m, i, 0], paths[m, i, 1]))
-                        qx, qy = paths[m, i, 0], paths[m, i, 1]
-                    d = min(d, _segment_distance(px, py, qx, qy, bx, by))
-                    if d < out[c, m, step]:
-                        out[c, m, step] = d
+        for step in range(steps):
+            start, end = step * frames_per_step, min((step + 1) * frames_per_step, frames)
+            x0, x1, y0, y1 = np.inf, -np.inf, np.inf, -np.inf  # the stretch's box over the step
+            for k in range(start, end):
+                first, last, ax, ay, bx, by = _stretch(paths[m], d0, ds, lower[m, k] - reach[m],
+                                                       upper[m, k] + reach[m])
+                x0, x1, y0, y1 = min(x0, ax, bx), max(x1, ax, bx), min(y0, ay, by), max(y1, ay, by)
+                for i in range(first, last + 1):
+                    x0, x1 = min(x0, paths[m, i, 0]), max(x1, paths[m, i, 0])
+                    y0, y1 = min(y0, paths[m, i, 1]), max(y1, paths[m, i, 1])
+            gap_x = max(x0 - box[step, 1], -box[step, 0] - x1, 0.0)
+            gap_y = max(y0 - box[step, 3], -box[step, 2] - y1, 0.0)
+            gap = math.sqrt(gap_x * gap_x + gap_y * gap_y)
+            if gap >= cutoff[m]:
+                out[:, m, step] = gap
+                continue
+            for k in range(start, end):
+                first, last, ax, ay, bx, by = _stretch(paths[m], d0, ds, lower[m, k] - reach[m],
+                                                       upper[m, k] + reach[m])
+                for c in range(plans):
+                    for p in range(2):
+                        px, py = own[c, k, p, 0], own[c, k, p, 1]
+                        qx, qy = ax, ay
+                        d = math.inf
+                        for i in range(first, last + 1):
+                            d = min(d, _segment_distance(px, py, qx, qy, paths[m, i, 0], paths[m, i, 1]))
+                            qx, qy = paths[m, i, 0], paths[m, i, 1]
+                        d = min(d, _segment_distance(px, py, qx, qy, bx, by))
+                        if d < out[c, m, step]:
+                            out[c, m, step] = d
     return out
 
 

@@ -265,10 +265,11 @@ def inspect(actions: np.ndarray, order: np.ndarray, scene: Scene, config: Inspec
         other_rows = np.concatenate([rows[counted], cav_rows[cavs]])
         low = np.concatenate([lower[rows[counted]], final[cavs]])
         high = np.concatenate([upper[rows[counted]], final[cavs]])
+        radius_sum = radius[cav_rows[i]] + radius[other_rows]
         others = (np.ascontiguousarray(scene.path_xy[other_rows]), low, high, reach[other_rows],
-                  scene.distances[0], scene.ds, fps)
+                  radius_sum + config.margin, scene.distances[0], scene.ds, fps)
         first = separations(np.ascontiguousarray(circles[i]), *others)  # (proposal, braking) x M x T
-        threshold = conflict_distance(first[1], radius[cav_rows[i]] + radius[other_rows], config.margin)
+        threshold = conflict_distance(first[1], radius_sum, config.margin)
         ci_before[i] = ci_after[i] = conflict_points(first[:1], threshold).sum()  # line 10
         final[i] = travel[i, 0]
         if ci_before[i] > 0:  # lines 11-13: a* = argmax SED among the candidates

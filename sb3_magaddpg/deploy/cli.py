@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from sb3_magaddpg.envs import SCENARIOS, scenario_config
+from sb3_magaddpg.envs.config import MAX_SIMULATION_FREQUENCY
 from sb3_magaddpg.evaluation.cli import ArgumentParser, current_commit, interruptible
 from sb3_magaddpg.evaluation.models import algorithm_of, load_model
 from sb3_magaddpg.evaluation.rollout import EVALUATION_SEED, run_episode
@@ -79,16 +80,19 @@ def deployment_env_config(env_id: str, decision_rate: int | None, duration: floa
     config = dict(scenario_config(env_id))
     base = make_parallel_env(**config).unwrapped.config
     if decision_rate is not None:
-        if decision_rate < 1:
-            raise ValueError(f"--decision-rate must be a whole number of decisions per second >= 1, got "
-                             f"{decision_rate}")
+        if not 1 <= decision_rate <= MAX_SIMULATION_FREQUENCY:
+            raise ValueError(f"--decision-rate must be a whole number of decisions per second in [1, "
+                             f"{MAX_SIMULATION_FREQUENCY}] (the simulator's highest frequency), got {decision_rate}")
         frequency = base["simulation_frequency"]
         config["policy_frequency"] = decision_rate
         config["simulation_frequency"] = frequency if frequency % decision_rate == 0 else \
             decision_rate * -(-frequency // decision_rate)
     if duration is not None:
         config["duration"] = duration
-    make_parallel_env(**config).close()  # the env's own one-line errors for a bad value
+    try:
+        make_parallel_env(**config).close()  # the env's own one-line errors for a bad value
+    except ValueError as error:
+        raise ValueError(f"--decision-rate {decision_rate} / --duration {duration}: {error}") from None
     return config
 
 
@@ -152,8 +156,8 @@ def deploy(argv: list[str]) -> dict[str, Any]:
     parser.add_argument("--time-scale", type=float, default=1.0,
                         help="wall-clock seconds per simulated second (1: real time)")
     parser.add_argument("--guard-ms", type=float, default=None,
-                        help="a CAV gives up waiting for another's message this long before the deadline "
-                             "(default: a tenth of the cycle)")
+                        help="a CAV gives up waiting for another's plan this long before the deadline, for an "
+                             "intent twice as long (default: a tenth of the cycle)")
     parser.add_argument("--preset", default="default", help="the inspector's preset (default, paper)")
     parser.add_argument("--inject-delay", action="append", default=[], metavar="AGENT:CYCLE:MS",
                         help="fault: CAV AGENT sends its plan MS late at paced cycle CYCLE (from 0)")
@@ -176,8 +180,8 @@ def deploy(argv: list[str]) -> dict[str, Any]:
     inspector = inspector_config_from_env(env_config, args.preset)
     cycle = inspector.dt * args.time_scale
     guard = cycle / 10 if args.guard_ms is None else args.guard_ms / 1000.0
-    if not 0 <= guard < cycle:
-        raise ValueError(f"--guard-ms must be in [0, {1000 * cycle:g}) (the cycle), got {1000 * guard:g}")
+    if not 0 <= 2 * guard < cycle:
+        raise ValueError(f"--guard-ms must be in [0, {500 * cycle:g}) (half the cycle), got {1000 * guard:g}")
     settings = {"env_config": {key: env_config[key] for key in INSPECTOR_KEYS}, "preset": args.preset,
                 "prior": dict(PRIOR_DEFAULTS), "guard": guard, "faults": faults}
     extra = {"env_id": args.env, "env_config": env_config, "model": actor_meta.get("model", str(args.model)),
@@ -196,6 +200,7 @@ def deploy(argv: list[str]) -> dict[str, Any]:
                 policy = RealTimeDecisions(deployment, inspector, args.time_scale)
                 policy.warm_up(env, args.seed)
                 deployment.plans.stale = 0
+                deployment.write_state("running")
                 for k in range(args.episodes):
                     start = len(policy.rows)
                     writer.add(run_episode(policy, env, k, args.seed + k))

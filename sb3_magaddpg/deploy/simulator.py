@@ -39,6 +39,11 @@ from sb3_magaddpg.safety.scene import gather_scene
 
 STARTUP_TIMEOUT = 300.0  # [s] for the CAV processes to start and answer a whole warm-up cycle (a loaded machine)
 GRACE = 3.0  # [s] given to a process to end after a stop packet, then after SIGTERM
+# a CAV process asks for SIGTERM on its parent's death before its (slow) imports, then runs its module
+BOOTSTRAP = ("import ctypes, runpy, signal, sys\n"
+             "if sys.platform.startswith('linux'):\n"
+             "    ctypes.CDLL(None).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG\n"
+             "runpy.run_module('sb3_magaddpg.deploy.vehicle', run_name='__main__', alter_sys=True)")
 DECISION_COLUMNS = ("episode", "cycle", "agent", "status", "rank", "corrected", "proposal", "executed",
                     "latency_ms", "compute_ms", "publish_delay_ms")
 
@@ -71,11 +76,10 @@ class Deployment:
         try:
             for agent in range(self.n_agents):
                 self.processes.append(subprocess.Popen(
-                    [sys.executable, "-m", "sb3_magaddpg.deploy.vehicle", "--session", self.session, "--agent",
-                     str(agent), "--actor", str(self.actor_dir), "--settings", str(settings_file), "--parent",
-                     str(os.getpid())], env=child_env))
-            (self.out / "processes.json").write_text(json.dumps(
-                {"simulator": os.getpid(), "cavs": [p.pid for p in self.processes]}))
+                    [sys.executable, "-c", BOOTSTRAP, "--session", self.session, "--agent", str(agent), "--actor",
+                     str(self.actor_dir), "--settings", str(settings_file), "--parent", str(os.getpid())],
+                    env=child_env))
+            self.write_state("starting")
             self.bus = Bus(self.session, writes=[f"perception_{k}" for k in range(self.n_agents)], reads=["plan"],
                            domain=int(self.settings.get("domain", 0)))
             self.plans = Inbox(self.bus, "plan")
@@ -87,6 +91,11 @@ class Deployment:
     def __exit__(self, kind: type[BaseException] | None, error: BaseException | None,
                  trace: TracebackType | None) -> None:
         self.close()
+
+    def write_state(self, state: str) -> None:
+        """``processes.json``: the pids of the simulator and the CAV processes, and ``state`` (starting, running)."""
+        (self.out / "processes.json").write_text(json.dumps(
+            {"simulator": os.getpid(), "cavs": [p.pid for p in self.processes], "state": state}))
 
     def check_alive(self) -> None:
         """:class:`DeploymentError` naming the first CAV process that has ended."""
@@ -239,4 +248,4 @@ class RealTimeDecisions:
         return plans
 
 
-__all__ = ["DECISION_COLUMNS", "DecisionInfo", "Deployment", "DeploymentError", "RealTimeDecisions"]
+__all__ = ["BOOTSTRAP", "DECISION_COLUMNS", "DecisionInfo", "Deployment", "DeploymentError", "RealTimeDecisions"]

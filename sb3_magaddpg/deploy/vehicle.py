@@ -1,4 +1,4 @@
-"""One CAV's process (``python -m sb3_magaddpg.deploy.vehicle``, started by ``train_cli.py deploy``).
+"""One CAV's process (this module run by ``train_cli.py deploy``, ``simulator.BOOTSTRAP``).
 
 It reads only its own ``perception_<k>`` topic (its observation and the scene it perceives) and the other CAVs'
 V2V topics, and each cycle:
@@ -9,10 +9,11 @@ V2V topics, and each cycle:
 3. waits for the final *plans* of the CAVs inspected before it, runs its part of Algorithm 2 against them
    (:func:`~sb3_magaddpg.deploy.decision.own_decision`) and publishes its plan (the simulator executes its action).
 
-**A missing message.** When an intent of a live CAV, or the plan of a CAV before it, is not in by the cycle's
-deadline minus ``guard`` seconds (lost or late), the CAV brakes fully and publishes that braking plan: every
-other CAV checked its own plan against this CAV's braking (or against the plan it published), so braking is the
-decision that needs nothing it did not get. The CAVs after it then receive that braking plan and go on.
+**A missing message.** When an intent of a live CAV is not in by the cycle's deadline minus two ``guard``
+intervals, or the plan of a CAV before it by the deadline minus one (lost or late), the CAV brakes fully and
+publishes that braking plan: every other CAV checked its own plan against this CAV's braking (or against the plan
+it published), so braking is the decision that needs nothing it did not get. The CAVs after it receive that
+braking plan before they stop waiting for it, and go on.
 
 The process ends on a ``stop`` packet (status 0), on SIGINT (130) or SIGTERM (143), and when the process that
 started it dies (Linux ``PR_SET_PDEATHSIG``, and a parent check at start): no orphan outlives a crashed simulator.
@@ -48,7 +49,8 @@ PR_SET_PDEATHSIG = 1
 
 
 def bind_to_parent(parent: int) -> None:
-    """Get SIGTERM when the parent dies (Linux); exit at once if it already has."""
+    """Get SIGTERM when the parent dies (Linux; the simulator's bootstrap asked for it already, before the
+    imports); exit at once if it already has."""
     if sys.platform.startswith("linux"):
         ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
     if os.getppid() != parent:
@@ -126,7 +128,9 @@ class Vehicle:
         start = time.monotonic()
         cycle, meta, arrays = perception.cycle, perception.meta, perception.arrays
         index = int(meta["index"])
-        until = float(meta["deadline"]) - self.guard
+        # intents are waited for until two guards before the deadline, plans until one: a CAV that misses an
+        # intent has sent its braking plan by the time the CAVs after it stop waiting for it
+        deadline = float(meta["deadline"])
         agents = [int(a) for a in meta["agents"]]  # the agent of each CAV of scene.cav_rows
         action, attention = self.actor(arrays["observation"][None])
         intent = {"proposal": float(action[0, 0])}
@@ -142,7 +146,7 @@ class Vehicle:
             self.bus.send("intent", cycle, self.agent, intent, rows)
         computing = time.monotonic() - start
         others = set(agents) - {self.agent}
-        intents = self.intents.gather(cycle, others, until)
+        intents = self.intents.gather(cycle, others, deadline - 2 * self.guard)
         self.counts["intents_expected"] += len(others)
         self.counts["intents_missing"] += len(others - set(intents))
         status = "ok"
@@ -160,7 +164,7 @@ class Vehicle:
             sequence = inspection_sequence(order, scene, self.config).tolist()
             before = {agents[j] for j in sequence[: sequence.index(me)]}
             computing += time.monotonic() - resumed
-            plans = self.plans.gather(cycle, before, until)
+            plans = self.plans.gather(cycle, before, deadline - self.guard)
             resumed = time.monotonic()
             self.counts["plans_expected"] += len(before)
             self.counts["plans_missing"] += len(before - set(plans))

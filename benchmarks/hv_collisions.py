@@ -74,7 +74,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from env_speed import commit
 
 from sb3_magaddpg.envs.conflicts import conflict_entries
-from sb3_magaddpg.envs.routes import route_path, shares_lane_ahead
+from sb3_magaddpg.envs.routes import route_paths, shares_lane_ahead
 from sb3_magaddpg.evaluation.references import fcfs_policy, idm_policy
 from sb3_magaddpg.make_env import make_parallel_env
 
@@ -137,10 +137,15 @@ def _kind(a: Any, b: Any) -> str:
 
 
 class FrameMonitor:
-    """Wraps ``road.step`` of one episode's road: conflict-area entries per pair, collisions with their fault."""
+    """Wraps ``road.step`` of one episode's road: conflict-area entries per pair, collisions with their fault.
 
-    def __init__(self, road: Any) -> None:
+    ``cav_pairs_only``: track the conflict-area entries of the pairs with a CAV only (the crossing faults of
+    HV-HV collisions are then unknown).
+    """
+
+    def __init__(self, road: Any, cav_pairs_only: bool = False) -> None:
         self.road = road
+        self.cav_pairs_only = cav_pairs_only
         self.frame = 0
         self.entries: dict[tuple[int, int], dict[int, tuple[int, bool]]] = defaultdict(dict)  # pair -> id -> entry
         self.collisions: list[dict[str, Any]] = []
@@ -191,28 +196,26 @@ class FrameMonitor:
     def _track_entries(self) -> None:
         road = self.road
         vehicles = list(road.vehicles)
-        paths: dict[int, Any] = {}
-
-        def path(v: Any) -> Any:
-            if id(v) not in paths:
-                paths[id(v)] = route_path(v, road.look_ahead(v))
-            return paths[id(v)]
-
+        pairs = []
         for i, a in enumerate(vehicles):
             for b in vehicles[i + 1:]:
-                if a.crashed and b.crashed:
+                if (a.crashed and b.crashed) or (self.cav_pairs_only and not (a.is_cav or b.is_cav)):
                     continue
                 if np.hypot(*(a.position - b.position)) > TRACK_DISTANCE:
                     continue
                 known = self.entries.get(self._key(a, b), {})
-                if a.vehicle_id in known and b.vehicle_id in known:
-                    continue
-                entry_a, entry_b = conflict_entries(path(a), path(b))
-                for v, other, entry, entry_other in ((a, b, entry_a, entry_b), (b, a, entry_b, entry_a)):
-                    if entry <= 0.0 and v.vehicle_id not in known:
-                        committed = (not math.isinf(entry_other)
-                                     and road.conflict_side(other, entry_other, v).committed)
-                        self.entries[self._key(a, b)][v.vehicle_id] = (self.frame, bool(committed))
+                if a.vehicle_id not in known or b.vehicle_id not in known:
+                    pairs.append((a, b, known))
+        tracked = list({id(v): v for pair in pairs for v in pair[:2]}.values())
+        paths = {id(v): path for v, path in zip(tracked, route_paths(tracked, [road.look_ahead(v) for v in tracked]),
+                                                 strict=True)}  # each vehicle's route stretch, sampled once
+        for a, b, known in pairs:
+            entry_a, entry_b = conflict_entries(paths[id(a)], paths[id(b)])
+            for v, other, entry, entry_other in ((a, b, entry_a, entry_b), (b, a, entry_b, entry_a)):
+                if entry <= 0.0 and v.vehicle_id not in known:
+                    committed = (not math.isinf(entry_other)
+                                 and road.conflict_side(other, entry_other, v).committed)
+                    self.entries[self._key(a, b)][v.vehicle_id] = (self.frame, bool(committed))
 
     def _classify(self, new: list[Any], crashed_before: set[int], before: dict) -> None:
         vehicles = self.road.vehicles

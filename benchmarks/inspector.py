@@ -100,7 +100,7 @@ def run_episode(env: Any, policy: Proposals, seed: int, clock: dict[str, float])
     obs, _ = env.reset(seed=seed)
     joint = env.unwrapped
     policy.reset(joint, seed)
-    monitor = FrameMonitor(joint.road)
+    monitor = FrameMonitor(joint.road, cav_pairs_only=True)  # the table's collisions all involve a CAV
     success, no_way_out, decisions, corrections = False, 0, 0, 0
     while env.agents:
         actions = policy(obs, env)

@@ -2,11 +2,11 @@
 
 From the simulator's rows of :data:`~sb3_magaddpg.deploy.simulator.DECISION_COLUMNS` (one per CAV and cycle):
 
-- ``latency_ms``: from the simulator publishing the cycle's perceptions to the CAV's plan in its hands
+- ``latency_ms``: from the simulator having sent the cycle's perceptions to the CAV's plan in its hands
   (the actor, Algorithm 1 after every intent, Algorithm 2 after the plans ranked before it, the messages);
 - ``compute_ms``: the CAV's own computation in it, the waits for other CAVs' messages left out;
-- ``publish_delay_ms``: how late the simulator published after the cycle's start on the clock (its step and
-  the scene);
+- ``publish_delay_ms``: from the cycle's start on the clock to the perceptions sent (the simulator's scene and
+  messages; its step came before the cycle's start);
 - deadline misses: cycles whose plan was not in by the deadline, per 1000 cycles;
 - messages: the plans the simulator missed (late: came after the deadline; lost: never came), and the
   intents and plans each CAV waited for in vain (lost or late, as each CAV reported them).

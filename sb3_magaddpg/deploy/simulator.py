@@ -180,7 +180,7 @@ class RealTimeDecisions:
                 raise DeploymentError(f"the CAV processes did not answer within {STARTUP_TIMEOUT:.0f} s")
             self.deployment.check_alive()
             agents = list(env.agents)
-            plans = self._exchange(env, agents, -1, time.monotonic() + 5.0)
+            plans, _ = self._exchange(env, agents, -1, time.monotonic() + 5.0)
             complete = set(plans) == {int(a.split("_")[1]) for a in agents}
             ok = all(p.meta["status"] in ("ok", "uninspected") for p in plans.values())
             answered = answered + 1 if complete and ok else 0
@@ -196,8 +196,7 @@ class RealTimeDecisions:
         self.deployment.check_alive()
         agents = list(obs)
         deadline = begin + self.cycle_s
-        published = time.monotonic()
-        plans = self._exchange(env, agents, self.index, deadline)
+        plans, published = self._exchange(env, agents, self.index, deadline)
         actions, safety = {}, {}
         for agent in agents:
             k = int(agent.split("_")[1])
@@ -227,8 +226,9 @@ class RealTimeDecisions:
         self._step += 1
         return actions
 
-    def _exchange(self, env: Any, agents: list[str], index: int, deadline: float) -> dict[int, Any]:
-        """Publish the live CAVs' perceptions for a new cycle; their plans in by ``deadline``, by agent index."""
+    def _exchange(self, env: Any, agents: list[str], index: int, deadline: float) -> tuple[dict[int, Any], float]:
+        """Publish the live CAVs' perceptions for a new cycle: the plans in by ``deadline`` (by agent index) and
+        the time the last perception was sent."""
         joint = env.unwrapped
         deployment = self.deployment
         deployment.cycle += 1
@@ -243,9 +243,10 @@ class RealTimeDecisions:
                 arrays.update(scene_arrays(sub_scene(scene, perceived_rows(scene, order.index(k), arrays["row_ids"]))))
             deployment.publish(k, {"index": index, "deadline": deadline, "agents": [a for a in order if a in live]},
                                arrays)
+        published = time.monotonic()
         plans = deployment.plans.gather(deployment.cycle, live, deadline)
         self.plans_late = deployment.plans.stale
-        return plans
+        return plans, published
 
 
 __all__ = ["BOOTSTRAP", "DECISION_COLUMNS", "DecisionInfo", "Deployment", "DeploymentError", "RealTimeDecisions"]

@@ -33,7 +33,8 @@ from sb3_magaddpg.safety.wrapper import inspector_config_from_env
 ROOT = Path(__file__).resolve().parents[1]
 ENV = "sb3_magaddpg/Intersection-Heterogeneous-v1"
 SEED = 10_000_003  # an evaluation seed
-SHORT = 4.0  # [s] episodes of the deployment tests: 8 cycles of 0.5 s
+SHORT = 4.0  # [s] episodes of the deployment tests
+CYCLES = 8  # their decisions at 2 Hz (no CAV arrives within 4 s)
 
 
 @pytest.fixture(scope="module")
@@ -111,51 +112,61 @@ def read_csv(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(handle))
 
 
-def test_a_deployed_episode_equals_the_in_process_one(model_zip: Path, actor_dir: Path, tmp_path: Path) -> None:
+@pytest.fixture(scope="module")
+def deployed(actor_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """One deployment of two short episodes: the first without faults, the second with the faults of
+    :func:`test_a_slow_cav_brakes_and_a_lost_message_makes_the_cavs_that_miss_it_brake` (paced cycles 8 + k)."""
+    out = tmp_path_factory.mktemp("deployed")
+    deploy(["--model", str(actor_dir), "--env", ENV, "--episodes", "2", "--seed", str(SEED), "--duration",
+            str(SHORT), "--out", str(out), "--no-progress", "--inject-delay", f"1:{CYCLES + 2}:600",
+            "--inject-drop", f"2:{CYCLES + 4}:intent", "--inject-drop", f"3:{CYCLES + 5}:plan"])
+    return out
+
+
+def decision_rows(out: Path, episode: int) -> dict[tuple[int, str], dict[str, str]]:
+    """The decisions of one episode by (cycle within the episode, agent)."""
+    rows = [r for r in read_csv(out / "decisions.csv") if int(r["episode"]) == episode]
+    first = min(int(r["cycle"]) for r in rows)
+    return {(int(r["cycle"]) - first, r["agent"]): r for r in rows}
+
+
+def test_a_deployed_episode_equals_the_in_process_one(model_zip: Path, deployed: Path, tmp_path: Path) -> None:
     """Without a missed deadline, the deployed CAVs drive the episode the in-process evaluation drives."""
-    deploy(["--model", str(actor_dir), "--env", ENV, "--episodes", "1", "--seed", str(SEED), "--duration",
-            str(SHORT), "--out", str(tmp_path / "deployed"), "--no-progress"])
-    decisions = read_csv(tmp_path / "deployed" / "decisions.csv")
-    if any(row["status"] != "ok" and row["status"] != "uninspected" for row in decisions):
+    decisions = decision_rows(deployed, 0)
+    assert {c for c, _ in decisions} == set(range(CYCLES))  # the whole first episode: the faults' cycles come after
+    if any(row["status"] not in ("ok", "uninspected") for row in decisions.values()):
         pytest.skip("a deadline was missed on this machine: the episodes may differ from there")
     model = load_model(model_zip)
-    with EvaluationWriter(tmp_path / "in_process") as writer:
+    with EvaluationWriter(tmp_path) as writer:
         run_evaluation(model_policy(model), ENV, episodes=1, seed=SEED, safety=True, progress=False,
                        attention_source=model.attention_weights, on_episode=writer.add, duration=SHORT)
-    ours, theirs = (read_csv(tmp_path / name / "trajectories.csv") for name in ("deployed", "in_process"))
+    ours = [r for r in read_csv(deployed / "trajectories.csv") if r["episode"] == "0"]
+    theirs = read_csv(tmp_path / "trajectories.csv")
     assert len(ours) == len(theirs) > 0
     for a, b in zip(ours, theirs, strict=True):
         assert (a["frame"], a["vehicle_id"], a["crashed"], a["arrived"]) == (b["frame"], b["vehicle_id"],
                                                                             b["crashed"], b["arrived"])
         assert abs(float(a["x"]) - float(b["x"])) <= 0.01 and abs(float(a["y"]) - float(b["y"])) <= 0.01
-    deployed, in_process = (read_csv(tmp_path / name / "episodes.csv")[0] for name in ("deployed", "in_process"))
-    assert (deployed["success"], deployed["corrections"]) == (in_process["success"], in_process["corrections"])
-    summary = json.loads((tmp_path / "deployed" / "summary.json").read_text())
-    assert summary["deployment"]["per_cav"]["all"]["deadline_misses"] == 0
+    mine, reference = read_csv(deployed / "episodes.csv")[0], read_csv(tmp_path / "episodes.csv")[0]
+    assert (mine["success"], mine["corrections"]) == (reference["success"], reference["corrections"])
 
 
-def test_a_slow_cav_brakes_and_a_lost_message_makes_the_cavs_that_miss_it_brake(actor_dir: Path,
-                                                                              tmp_path: Path) -> None:
+def test_a_slow_cav_brakes_and_a_lost_message_makes_the_cavs_that_miss_it_brake(deployed: Path) -> None:
     """cav_1's plan of cycle 2 comes 600 ms late: it misses its deadline and brakes, the CAVs waiting for that
     plan brake, its late plan is discarded. cav_2's intent of cycle 4 is lost: every other CAV brakes, cav_2 goes
-    on. cav_3's plan of cycle 5 is lost: the simulator brakes it."""
-    deploy(["--model", str(actor_dir), "--env", ENV, "--episodes", "1", "--seed", str(SEED), "--duration",
-            str(SHORT), "--out", str(tmp_path), "--no-progress", "--inject-delay", "1:2:600",
-            "--inject-drop", "2:4:intent", "--inject-drop", "3:5:plan"])
-    rows = {(int(r["cycle"]), r["agent"]): r for r in read_csv(tmp_path / "decisions.csv")}
+    on. cav_3's plan of cycle 5 is lost: the simulator brakes it, and the CAVs after it brake."""
+    rows = decision_rows(deployed, 1)
     assert {a for c, a in rows if c == 5} == {"cav_0", "cav_1", "cav_2", "cav_3"}  # all four still driving
     slow = rows[(2, "cav_1")]
     assert slow["status"] == "missed_deadline" and float(slow["executed"]) == -1.0
-    for cycle, agent in rows:
-        if cycle == 2 and agent != "cav_1" and int(rows[(2, agent)]["rank"]) > 0:
-            assert rows[(2, agent)]["status"] in ("missing_plan", "ok")
     for agent in ("cav_0", "cav_1", "cav_3"):
         assert rows[(4, agent)]["status"] == "missing_intent" and float(rows[(4, agent)]["executed"]) == -1.0
     assert rows[(4, "cav_2")]["status"] == "ok"
     assert rows[(5, "cav_3")]["status"] == "missed_deadline" and float(rows[(5, "cav_3")]["executed"]) == -1.0
-    after = [r for (c, a), r in rows.items() if c == 5 and a != "cav_3" and r["status"] == "missing_plan"]
-    assert all(float(r["executed"]) == -1.0 for r in after)
-    messages = json.loads((tmp_path / "summary.json").read_text())["deployment"]["messages"]
+    for (cycle, _agent), row in rows.items():
+        if cycle in (2, 5) and row["status"] == "missing_plan":  # waited for the late or lost plan
+            assert float(row["executed"]) == -1.0
+    messages = json.loads((deployed / "summary.json").read_text())["deployment"]["messages"]
     assert messages["plans_to_simulator"]["late"] >= 1 and messages["plans_to_simulator"]["lost"] >= 1
     assert messages["v2v_missing_at_deadline"]["intents_missing"] >= 3
 

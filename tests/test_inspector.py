@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from sb3_magaddpg.envs.config import DRIVER_STYLES
-from sb3_magaddpg.safety.conflict import conflict_points, footprint_circles, separations
+from sb3_magaddpg.safety.conflict import conflict_points, route_positions, separations
 from sb3_magaddpg.safety.inspector import InspectorConfig, default_horizon, inspect
 from sb3_magaddpg.safety.prediction import plan_travel, predict_traffic
 from sb3_magaddpg.safety.scene import CAV, HV, STATIC, Scene
@@ -47,7 +47,9 @@ def replay_conflicts(scene: Scene, executed: np.ndarray, config: InspectorConfig
     rows = scene.cav_rows
     travel = plan_travel(scene.speed[rows], config.to_acceleration(executed)[:, None], config.braking,
                          config.speed_max, config.frame, config.frames, config.frames_per_step)
-    circles = footprint_circles(scene, rows, travel[:, 0])  # (N_cav, K, 2, 2)
+    quarter = scene.length[rows, None] / 4.0
+    circles = np.stack([route_positions(scene, rows, travel[:, 0] + quarter),
+                        route_positions(scene, rows, travel[:, 0] - quarter)], axis=-2)  # (N_cav, K, 2, 2)
     total = 0
     for i in range(len(rows)):
         for j in range(i + 1, len(rows)):
@@ -230,12 +232,16 @@ def test_plans_equal_the_simulators_integration():
             assert travel[r, c] == pytest.approx(reference_plans(speed, accel, 3.0, 12.0, 0.1, 60, 5), abs=1e-9)
 
 
+def point_on(path: np.ndarray, d0: float, ds: float, s: np.ndarray) -> np.ndarray:
+    """Points ``s`` metres along a route sampled at ``d0 + i ds`` (linear, the end segments extended)."""
+    x = (np.asarray(s, dtype=float) - d0) / ds
+    i = np.clip(np.floor(x).astype(int), 0, path.shape[0] - 2)
+    return path[i] + (x - i)[..., None] * (path[i + 1] - path[i])
+
+
 def dense_stretch_distance(point: np.ndarray, path: np.ndarray, d0: float, ds: float, a: float, b: float) -> float:
     """Distance from ``point`` to the route stretch [a, b], the stretch sampled every millimetre."""
-    s = np.linspace(a, b, max(int((b - a) / 1e-3), 1) + 1)
-    x = (s - d0) / ds
-    i = np.clip(np.floor(x).astype(int), 0, path.shape[0] - 2)
-    points = path[i] + (x - i)[:, None] * (path[i + 1] - path[i])
+    points = point_on(path, d0, ds, np.linspace(a, b, max(int((b - a) / 1e-3), 1) + 1))
     return float(np.linalg.norm(points - point, axis=1).min())
 
 
@@ -245,13 +251,16 @@ def test_separations_equal_the_dense_reference(seed):
     d0, ds, frames = -3.0, 1.0, 12
     paths = np.cumsum(rng.uniform(-1, 1, (3, 40, 2)), axis=1)  # wiggly routes, one sample per metre
     paths[:, :, 0] += np.array([0.0, 6.0, 16.0])[:, None]  # near the CAV, and farther away
-    own = rng.uniform(-4, 4, (2, frames, 2, 2))
+    own_path = np.cumsum(rng.uniform(-1, 1, (40, 2)), axis=0)
+    own_travel, own_reach = rng.uniform(0, 30, (2, frames)), 1.25
+    own = np.stack([point_on(own_path, d0, ds, own_travel + own_reach),
+                    point_on(own_path, d0, ds, own_travel - own_reach)], axis=-2)  # (2, K, 2, 2) circle centres
     lower = np.cumsum(rng.uniform(0, 1.5, (3, frames)), axis=1)
     upper = lower + rng.uniform(0, 6, (3, frames)) * (np.arange(3) > 0)[:, None]  # vehicle 0: one trajectory
     reach = np.array([1.25, 1.25, 0.8])
-    exact = separations(own, paths, lower, upper, reach, np.full(3, np.inf), d0, ds, 5)
+    exact = separations(own_path, own_travel, own_reach, paths, lower, upper, reach, np.full(3, np.inf), d0, ds, 5)
     cutoff = np.array([3.7, 2.0, 5.0])  # the farther ones may be a lower bound, at least the cutoff
-    separation = separations(own, paths, lower, upper, reach, cutoff, d0, ds, 5)
+    separation = separations(own_path, own_travel, own_reach, paths, lower, upper, reach, cutoff, d0, ds, 5)
     assert separation.shape == (2, 3, 3)
     for c in range(2):
         for m in range(3):

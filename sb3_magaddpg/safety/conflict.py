@@ -49,14 +49,6 @@ def route_positions(scene: Scene, rows: np.ndarray, travel: np.ndarray) -> np.nd
     return start + frac * (end - start)
 
 
-def footprint_circles(scene: Scene, rows: np.ndarray, travel: np.ndarray) -> np.ndarray:
-    """Centres (R, ..., 2, 2) of the two footprint circles (front, rear) of ``rows`` at ``travel`` (R, ...) metres."""
-    travel = np.asarray(travel, dtype=float)
-    quarter = (scene.length[rows] / 4.0).reshape(-1, *([1] * (travel.ndim - 1)))
-    return np.stack([route_positions(scene, rows, travel + quarter), route_positions(scene, rows, travel - quarter)],
-                    axis=-2)
-
-
 @njit(cache=True)
 def _route_point(path: np.ndarray, d0: float, ds: float, s: float) -> tuple[float, float]:
     """The point ``s`` metres along a route sampled at ``d0 + i ds`` (linear; the end segments extended)."""
@@ -89,19 +81,23 @@ def _stretch(path: np.ndarray, d0: float, ds: float, a: float, b: float) -> tupl
 
 
 @njit(cache=True)
-def separations(own: np.ndarray, paths: np.ndarray, lower: np.ndarray, upper: np.ndarray, reach: np.ndarray,
-                cutoff: np.ndarray, d0: float, ds: float, frames_per_step: int) -> np.ndarray:
+def separations(own_path: np.ndarray, own_travel: np.ndarray, own_reach: float, paths: np.ndarray,
+                lower: np.ndarray, upper: np.ndarray, reach: np.ndarray, cutoff: np.ndarray, d0: float, ds: float,
+                frames_per_step: int) -> np.ndarray:
     """The closest a CAV's plans come to other vehicles in each decision step: (C, M, T) [m].
 
     Each other vehicle m is, at frame k, anywhere between ``lower[m, k]`` and ``upper[m, k]`` metres along its
     route ``paths[m]`` (one trajectory: ``lower == upper``), so the centres of its footprint circles sweep the
-    route from ``lower - reach`` to ``upper + reach``. The separation is the distance from the nearer of the
-    CAV's two circle centres to that stretch of route, minimised over the step's frames. Where the bounding
+    route from ``lower - reach`` to ``upper + reach``. The CAV's two circles are centred on its route at its
+    travel ``+- own_reach``. The separation is the distance from the nearer of the CAV's two circle centres to
+    that stretch of route, minimised over the step's frames. Where the bounding
     boxes of the CAV's circles and of the stretch over a step are ``cutoff[m]`` or more apart, their gap (a
     lower bound, at least ``cutoff[m]``) stands in for the exact value. Compiled (numba): the inspector's hot
     loop, and its only implementation.
 
-    :param own: (C, K, 2, 2) the CAV's footprint circles (front, rear) under each of its C plans, per frame
+    :param own_path: (P, 2) the CAV's route, sampled at ``d0 + i ds`` [m]
+    :param own_travel: (C, K) its travel under each of its C plans, per frame [m]
+    :param own_reach: from its footprint's centre to its circles' centres (a quarter length) [m]
     :param paths: (M, P, 2) the other vehicles' routes, sampled at ``d0 + i ds`` [m]
     :param lower: (M, K) the least each has travelled at each frame [m]
     :param upper: (M, K) the most
@@ -110,10 +106,15 @@ def separations(own: np.ndarray, paths: np.ndarray, lower: np.ndarray, upper: np
     :param frames_per_step: frames per decision step
     :return: (C, M, T), T = ceil(K / frames_per_step)
     """
-    plans, frames = own.shape[0], own.shape[1]
+    plans, frames = own_travel.shape[0], own_travel.shape[1]
     count = paths.shape[0]
     steps = (frames + frames_per_step - 1) // frames_per_step
     out = np.full((plans, count, steps), np.inf)
+    own = np.empty((plans, frames, 2, 2))  # the CAV's circle centres (front, rear)
+    for c in range(plans):
+        for k in range(frames):
+            own[c, k, 0, 0], own[c, k, 0, 1] = _route_point(own_path, d0, ds, own_travel[c, k] + own_reach)
+            own[c, k, 1, 0], own[c, k, 1, 1] = _route_point(own_path, d0, ds, own_travel[c, k] - own_reach)
     box = np.full((steps, 4), np.inf)  # the CAV's circles per step: -x_min, x_max, -y_min, y_max
     box[:, 0] = box[:, 1] = box[:, 2] = box[:, 3] = -np.inf
     for k in range(frames):
@@ -182,5 +183,5 @@ def best_candidate(candidates: np.ndarray, sed: np.ndarray, policy_action: float
     return int(np.lexsort((candidates, np.abs(candidates - policy_action), -np.asarray(sed)))[0])
 
 
-__all__ = ["DEFAULT_MARGIN", "best_candidate", "circle_radius", "conflict_points", "footprint_circles",
-           "route_positions", "safety_enhancement_degree", "separations"]
+__all__ = ["DEFAULT_MARGIN", "best_candidate", "circle_radius", "conflict_points", "route_positions",
+           "safety_enhancement_degree", "separations"]

@@ -37,7 +37,6 @@ from sb3_magaddpg.safety.conflict import (
     best_candidate,
     circle_radius,
     conflict_points,
-    footprint_circles,
     route_positions,
     safety_enhancement_degree,
     separations,
@@ -225,16 +224,15 @@ def inspect(actions: np.ndarray, order: np.ndarray, scene: Scene, config: Inspec
     if config.committed_first:
         order = inspection_order(order, committed)
 
-    def plans(i: int | slice, normalised: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Travel (R, C, K) and footprint circles (R, C, K, 2, 2) of CAVs ``i`` under plans of ``normalised``."""
+    def plans(i: int | slice, normalised: np.ndarray) -> np.ndarray:
+        """Travel (R, C, K) of CAVs ``i`` under plans of ``normalised`` (R, C)."""
         rows = cav_rows[i].reshape(-1)
-        travel = plan_travel(scene.speed[rows], config.to_acceleration(normalised).reshape(rows.size, -1),
-                             config.braking, config.speed_max, config.frame, k, fps, config.fallback)
-        return travel, footprint_circles(scene, rows, travel)
+        return plan_travel(scene.speed[rows], config.to_acceleration(normalised).reshape(rows.size, -1),
+                           config.braking, config.speed_max, config.frame, k, fps, config.fallback)
 
     # lines 3-4 for the policy's actions (clipped for the prediction only), and every CAV's full braking
     proposed = np.clip(actions, -1.0, 1.0)
-    travel, circles = plans(slice(None), np.stack([proposed, np.full(n_cav, -1.0)], axis=1))
+    travel = plans(slice(None), np.stack([proposed, np.full(n_cav, -1.0)], axis=1))
     # lines 8-9: the HVs (behind the CAVs' proposals) and crashed vehicles; an HV anywhere between that
     # prediction and its hardest braking from now on (hv_braking)
     rows = np.flatnonzero((scene.kind == HV) | (scene.kind == STATIC))
@@ -268,15 +266,17 @@ def inspect(actions: np.ndarray, order: np.ndarray, scene: Scene, config: Inspec
         radius_sum = radius[cav_rows[i]] + radius[other_rows]
         others = (np.ascontiguousarray(scene.path_xy[other_rows]), low, high, reach[other_rows],
                   radius_sum + config.margin, scene.distances[0], scene.ds, fps)
-        first = separations(np.ascontiguousarray(circles[i]), *others)  # (proposal, braking) x M x T
+        own = (np.ascontiguousarray(scene.path_xy[cav_rows[i]]), reach[cav_rows[i]])
+        first = separations(own[0], np.ascontiguousarray(travel[i]), own[1], *others)  # (proposal, braking) x M x T
         threshold = conflict_distance(first[1], radius_sum, config.margin)
         ci_before[i] = ci_after[i] = conflict_points(first[:1], threshold).sum()  # line 10
         final[i] = travel[i, 0]
         if ci_before[i] > 0:  # lines 11-13: a* = argmax SED among the candidates
             candidates = np.unique(np.append(np.asarray(config.candidates, dtype=float), -1.0))
             candidates = np.concatenate([[proposed[i]], candidates])
-            own_travel, own = plans(np.array([i]), candidates)
-            ci = conflict_points(separations(np.ascontiguousarray(own[0]), *others), threshold).sum(axis=(1, 2))
+            own_travel = plans(np.array([i]), candidates)
+            ci = conflict_points(separations(own[0], np.ascontiguousarray(own_travel[0]), own[1], *others),
+                                 threshold).sum(axis=(1, 2))
             ci[0] = ci_before[i]
             if ci.min() == 0:  # the safe candidate closest to a
                 best = best_candidate(candidates, safety_enhancement_degree(ci[0], ci), candidates[0])

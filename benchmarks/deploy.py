@@ -89,6 +89,7 @@ def aggregate(work: Path, rate_key: str) -> dict[str, Any] | None:
         summary = json.loads((base / "deployed" / name / "summary.json").read_text())
         summaries.append(summary)
         commits.add(summary["commit"])
+        commits.add(json.loads((base / "in_process" / name / "summary.json").read_text())["commit"])
         for group, values in summary["deployment"]["messages"].items():
             if isinstance(values, dict):
                 for key, value in values.items():

@@ -210,9 +210,16 @@ class FrameMonitor:
         paths = {id(v): path for v, path in zip(tracked, route_paths(tracked, [road.look_ahead(v) for v in tracked]),
                                                  strict=True)}  # each vehicle's route stretch, sampled once
         for a, b, known in pairs:
-            entry_a, entry_b = conflict_entries(paths[id(a)], paths[id(b)])
-            for v, other, entry, entry_other in ((a, b, entry_a, entry_b), (b, a, entry_b, entry_a)):
-                if entry <= 0.0 and v.vehicle_id not in known:
+            path_a, path_b = paths[id(a)], paths[id(b)]
+            # inside the pair's conflict area now: the footprint where it stands meets the other's route
+            # (conflict_entries' first distance is 0); the full entries only when one has just entered
+            inside = [v for v, own, other in ((a, path_a, path_b), (b, path_b, path_a))
+                      if v.vehicle_id not in known and conflict_entries(own.start(), other)[0] <= 0.0]
+            if not inside:
+                continue
+            entry_a, entry_b = conflict_entries(path_a, path_b)
+            for v, other, entry_other in ((a, b, entry_b), (b, a, entry_a)):
+                if v in inside:
                     committed = (not math.isinf(entry_other)
                                  and road.conflict_side(other, entry_other, v).committed)
                     self.entries[self._key(a, b)][v.vehicle_id] = (self.frame, bool(committed))

@@ -106,6 +106,7 @@ def aggregate(work: Path, rate_key: str) -> dict[str, Any] | None:
             "decisions": len(mine),
             "latency_ms": percentiles([float(r["latency_ms"]) for r in mine]),
             "compute_ms": percentiles([float(r["compute_ms"]) for r in mine]),
+            "publish_delay_ms": percentiles([float(r["publish_delay_ms"]) for r in mine]),
             "deadline_misses": missed, "deadline_misses_per_1000": 1000.0 * missed / max(len(mine), 1),
             "braked_on_missing_message": sum(r["status"] in ("missing_intent", "missing_plan") for r in mine)}
     v2v = messages.get("v2v_missing_at_deadline", {})

@@ -14,9 +14,18 @@ import pytest
 from highway_env import utils
 from highway_env.road.regulation import RegulatedRoad
 
-from sb3_magaddpg.envs.conflicts import ConflictSide, stopping_distance, yielding_side
+from sb3_magaddpg.envs.conflicts import (
+    FOOTPRINT_MARGIN,
+    VEHICLE_LENGTH,
+    VEHICLE_WIDTH,
+    ConflictSide,
+    conflict_entries,
+    stopping_distance,
+    yielding_side,
+)
 from sb3_magaddpg.envs.geometry import rotated_rectangles_overlap
 from sb3_magaddpg.envs.road import ACCESS_LENGTH, box_half_size, make_intersection_network, route_lanes
+from sb3_magaddpg.envs.routes import route_path
 from sb3_magaddpg.envs.traffic import IntersectionRoad
 from sb3_magaddpg.envs.vehicles import CAVehicle, HumanVehicle
 
@@ -255,3 +264,26 @@ def _stock_polygon(centre: np.ndarray, heading: float, length: float, width: flo
     rotation = np.array([[np.cos(heading), -np.sin(heading)], [np.sin(heading), np.cos(heading)]])
     points = corners @ rotation.T + centre
     return np.vstack([points, points[:1]])
+
+
+def test_conflict_entries_equal_every_pair_of_samples(road: IntersectionRoad) -> None:
+    """The compiled search against the footprint test on every pair of samples of the two paths."""
+    vehicles = [_add(road, arm, turn, distance, 8.0) for arm, turn, distance in
+                [(0, "left", 6.0), (1, "straight", 12.0), (2, "left", 20.0), (3, "right", 3.0), (1, "left", 40.0)]]
+    length, width = VEHICLE_LENGTH + 2 * FOOTPRINT_MARGIN, VEHICLE_WIDTH + 2 * FOOTPRINT_MARGIN
+    met = 0
+    for a in vehicles:
+        for b in vehicles:
+            if a is b:
+                continue
+            path_a, path_b = route_path(a, 45.0, 0.5), route_path(b, 45.0, 0.5)
+            for other in (path_b, path_b.start()):
+                ia, ib = np.meshgrid(np.arange(path_a.distances.size), np.arange(other.distances.size), indexing="ij")
+                hit = rotated_rectangles_overlap(path_a.points[ia.ravel()], path_a.headings[ia.ravel()],
+                                                 other.points[ib.ravel()], other.headings[ib.ravel()], length,
+                                                 width).reshape(ia.shape)
+                expected = ((path_a.distances[hit.any(axis=1).argmax()], other.distances[hit.any(axis=0).argmax()])
+                            if hit.any() else (math.inf, math.inf))
+                assert conflict_entries(path_a, other) == expected
+                met += hit.any()
+    assert met >= 8  # crossing pairs, and pairs already overlapping where they stand

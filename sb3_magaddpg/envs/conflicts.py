@@ -27,8 +27,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
-from sb3_magaddpg.envs.geometry import rotated_rectangles_overlap
+from sb3_magaddpg.envs.geometry import rectangles_overlap
 from sb3_magaddpg.envs.routes import RoutePath
 
 VEHICLE_LENGTH, VEHICLE_WIDTH = 5.0, 2.0  # [m] highway-env's Vehicle.LENGTH, Vehicle.WIDTH
@@ -39,22 +40,49 @@ def conflict_entries(a: RoutePath, b: RoutePath, margin: float = FOOTPRINT_MARGI
     """Distances [m] along ``a`` and along ``b`` to their conflict area (0: inside now, ``inf``: the paths do not meet).
 
     ``a``'s entry is its first sample at which a footprint (vehicle rectangle grown by ``margin``) overlaps the
-    footprint at any sample of ``b``; ``b``'s the same the other way round (one overlap test serves both).
+    footprint at any sample of ``b``; ``b``'s the same the other way round.
     """
-    length, width = VEHICLE_LENGTH + 2 * margin, VEHICLE_WIDTH + 2 * margin
-    reach = math.hypot(length, width)  # centres farther apart than the diagonal cannot overlap
-    low_a, high_a, low_b, high_b = a.points.min(0), a.points.max(0), b.points.min(0), b.points.max(0)
-    if np.any(low_a > high_b + reach) or np.any(low_b > high_a + reach):  # the paths' boxes are apart
+    c = np.ascontiguousarray  # (one compiled signature)
+    first_a, first_b = _first_overlaps(c(a.points, dtype=float), c(a.headings, dtype=float), c(b.points, dtype=float),
+                                       c(b.headings, dtype=float), VEHICLE_LENGTH + 2 * margin,
+                                       VEHICLE_WIDTH + 2 * margin)
+    if first_a < 0:
         return math.inf, math.inf
-    delta = a.points[:, None, :] - b.points[None, :, :]
-    close_a, close_b = np.nonzero(delta[..., 0] ** 2 + delta[..., 1] ** 2 <= reach ** 2)
-    if close_a.size == 0:
-        return math.inf, math.inf
-    hit = rotated_rectangles_overlap(a.points[close_a], a.headings[close_a], b.points[close_b],
-                                     b.headings[close_b], length, width)
-    if not hit.any():
-        return math.inf, math.inf
-    return float(a.distances[close_a[hit].min()]), float(b.distances[close_b[hit].min()])
+    return float(a.distances[first_a]), float(b.distances[first_b])
+
+
+@njit(cache=True)
+def _first_overlaps(a_xy: np.ndarray, a_heading: np.ndarray, b_xy: np.ndarray, b_heading: np.ndarray,
+                    length: float, width: float) -> tuple[int, int]:
+    """The first sample of ``a`` whose footprint overlaps one of ``b``'s, and the same of ``b`` (-1, -1: none)."""
+    reach2 = length * length + width * width  # centres farther apart than the diagonal cannot overlap
+    reach = math.sqrt(reach2)
+    if a_xy.shape[0] == 0 or b_xy.shape[0] == 0:
+        return -1, -1
+    for axis in range(2):  # the paths' bounding boxes are apart
+        if a_xy[:, axis].min() > b_xy[:, axis].max() + reach or b_xy[:, axis].min() > a_xy[:, axis].max() + reach:
+            return -1, -1
+
+    def overlaps(i: int, j: int) -> bool:
+        dx, dy = a_xy[i, 0] - b_xy[j, 0], a_xy[i, 1] - b_xy[j, 1]
+        return dx * dx + dy * dy <= reach2 and rectangles_overlap(a_xy[i, 0], a_xy[i, 1], a_heading[i], b_xy[j, 0],
+                                                                   b_xy[j, 1], b_heading[j], length, width)
+
+    first_a = -1
+    for i in range(a_xy.shape[0]):
+        for j in range(b_xy.shape[0]):
+            if overlaps(i, j):
+                first_a = i
+                break
+        if first_a >= 0:
+            break
+    if first_a < 0:
+        return -1, -1
+    for j in range(b_xy.shape[0]):  # no sample of a before first_a overlaps any of b
+        for i in range(first_a, a_xy.shape[0]):
+            if overlaps(i, j):
+                return first_a, j
+    return first_a, -1  # not reached: (first_a, some j) overlaps
 
 
 def stopping_distance(speed: float, braking: float, response_time: float = 0.0) -> float:

@@ -2,9 +2,10 @@
 
 highway-env's lanes convert numpy 2-vectors one point at a time; these functions compute the same numbers
 as the lanes' own methods (``local_coordinates``, ``heading_at``, ``position``, ``distance_with_heading``)
-on floats, with each lane's geometry cached on it; ``rotated_rectangles_overlap`` tests many pairs at once.
-``frame_xy`` (a lane's coordinates of a point) is compiled: Python calls it through ``local_xy``, and the
-compiled neighbour search (``leaders.py``) over the network's lanes (``lane_table``) calls it directly.
+on floats, with each lane's geometry cached on it. ``frame_xy`` (a lane's coordinates of a point) and
+``rectangles_overlap`` (the footprint test) are compiled: Python calls them through ``local_xy`` and
+``rotated_rectangles_overlap`` (many pairs at once), the compiled searches (``leaders.py``, the conflict areas
+of ``conflicts.py``) directly.
 """
 
 from __future__ import annotations
@@ -188,22 +189,32 @@ def polygons_intersecting(a: list[tuple[float, float]], b: list[tuple[float, flo
     return intersecting, will_intersect, translation
 
 
-def rotated_rectangles_overlap(centres_a: np.ndarray, headings_a: np.ndarray, centres_b: np.ndarray,
-                               headings_b: np.ndarray, length: float, width: float) -> np.ndarray:
-    """Separating-axis test between pairs of ``length`` x ``width`` rectangles, (P, 2) centres, (P,) headings.
+@njit(cache=True)
+def rectangles_overlap(ax: float, ay: float, a_heading: float, bx: float, by: float, b_heading: float,
+                       length: float, width: float) -> bool:
+    """Separating-axis test of two ``length`` x ``width`` rectangles (touching counts as overlapping).
 
-    The separating-axis test (highway-env's ``are_polygons_intersecting`` without displacement) written with
-    the four edge directions directly: separated when, on one of them, the centre distance exceeds the sum of the
-    two half-extents (touching counts as overlapping).
+    highway-env's ``are_polygons_intersecting`` without displacement, written with the four edge directions
+    directly: separated when, on one of them, the centre distance exceeds the sum of the two half-extents.
     """
-    dx, dy = centres_b[:, 0] - centres_a[:, 0], centres_b[:, 1] - centres_a[:, 1]
-    relative = headings_b - headings_a
-    c, s = np.abs(np.cos(relative)), np.abs(np.sin(relative))
+    dx, dy = bx - ax, by - ay
+    relative = b_heading - a_heading
+    c, s = abs(math.cos(relative)), abs(math.sin(relative))
     half_l, half_w = length / 2, width / 2
     along, across = half_l * c + half_w * s, half_l * s + half_w * c  # other rectangle's half-extents
-    overlap = np.ones(dx.shape, dtype=bool)
-    for heading in (headings_a, headings_b):
-        ux, uy = np.cos(heading), np.sin(heading)
-        overlap &= np.abs(dx * ux + dy * uy) <= half_l + along
-        overlap &= np.abs(-dx * uy + dy * ux) <= half_w + across
-    return overlap
+    for heading in (a_heading, b_heading):
+        ux, uy = math.cos(heading), math.sin(heading)
+        if abs(dx * ux + dy * uy) > half_l + along or abs(-dx * uy + dy * ux) > half_w + across:
+            return False
+    return True
+
+
+@njit(cache=True)
+def rotated_rectangles_overlap(centres_a: np.ndarray, headings_a: np.ndarray, centres_b: np.ndarray,
+                               headings_b: np.ndarray, length: float, width: float) -> np.ndarray:
+    """:func:`rectangles_overlap` of pairs of rectangles: (P, 2) centres and (P,) headings each, (P,) bool."""
+    out = np.empty(headings_a.shape[0], dtype=np.bool_)
+    for p in range(out.shape[0]):
+        out[p] = rectangles_overlap(centres_a[p, 0], centres_a[p, 1], headings_a[p], centres_b[p, 0],
+                                    centres_b[p, 1], headings_b[p], length, width)
+    return out

@@ -8,12 +8,14 @@ extended.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from highway_env.road.lane import AbstractLane
 from highway_env.road.road import LaneIndex
 from highway_env.vehicle.kinematics import Vehicle
+from numba import njit
 
 from sb3_magaddpg.envs.geometry import CIRCULAR, STRAIGHT, lane_frame, local_xy
 
@@ -114,19 +116,31 @@ def route_points(vehicles: list[Vehicle], distances: np.ndarray) -> tuple[np.nda
     table[:, :, 6] = np.inf  # padding lanes are never reached
     for k, frames in enumerate(routes):
         table[k, : len(frames)] = frames
-    s = np.asarray(starts, dtype=float)[:, None] + distances  # (N, K) along the route
-    ends = np.cumsum(table[:, :, 6], axis=1)  # (N, depth)
-    lane = (s[:, :, None] > ends[:, None, :]).sum(axis=2)  # the first lane whose end s does not pass
-    before = np.concatenate([np.zeros((n, 1)), ends[:, :-1]], axis=1)
-    rows = np.arange(n)[:, None]
-    local = s - before[rows, lane]
-    f = table[rows, lane]  # (N, K, 7): kind, then the lane_frame floats
-    circular = f[..., 0] == CIRCULAR
-    phi = f[..., 4] * local / np.where(circular, f[..., 3], 1.0) + f[..., 5]
-    positions = np.empty((n, distances.shape[1], 2))
-    positions[..., 0] = np.where(circular, f[..., 1] + f[..., 3] * np.cos(phi), f[..., 1] + local * f[..., 3])
-    positions[..., 1] = np.where(circular, f[..., 2] + f[..., 3] * np.sin(phi), f[..., 2] + local * f[..., 4])
-    headings = np.where(circular, phi + np.pi / 2 * f[..., 4], f[..., 5])
+    return _walk_routes(table, np.asarray(starts, dtype=float), np.ascontiguousarray(distances))
+
+
+@njit(cache=True)
+def _walk_routes(table: np.ndarray, starts: np.ndarray, distances: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`route_points` on the routes' lane frames (N, depth, 7; the last lane infinite) from ``starts`` (N,)."""
+    n, count = distances.shape
+    positions, headings = np.empty((n, count, 2)), np.empty((n, count))
+    for r in range(n):
+        for q in range(count):
+            s = starts[r] + distances[r, q]  # along the route
+            lane, before, end = 0, 0.0, table[r, 0, 6]
+            while s > end:  # the first lane whose end s does not pass
+                lane += 1
+                before, end = end, end + table[r, lane, 6]
+            local = s - before
+            kind, a, b, c, d, e = table[r, lane, 0], table[r, lane, 1], table[r, lane, 2], table[r, lane, 3], \
+                table[r, lane, 4], table[r, lane, 5]
+            if kind == CIRCULAR:  # a, b the centre, c the radius, d the direction, e the start phase
+                phi = d * local / c + e
+                positions[r, q, 0], positions[r, q, 1] = a + c * math.cos(phi), b + c * math.sin(phi)
+                headings[r, q] = phi + math.pi / 2 * d
+            else:  # a, b the start, c, d the direction, e the heading
+                positions[r, q, 0], positions[r, q, 1] = a + local * c, b + local * d
+                headings[r, q] = e
     return positions, headings
 
 

@@ -69,6 +69,13 @@ def _segment_distance(px: float, py: float, ax: float, ay: float, bx: float, by:
 
 
 @njit(cache=True)
+def _box_gap(x0: float, x1: float, y0: float, y1: float, u0: float, u1: float, v0: float, v1: float) -> float:
+    """The distance between the boxes [x0, x1] x [y0, y1] and [u0, u1] x [v0, v1] (0 where they overlap)."""
+    gap_x, gap_y = max(x0 - u1, u0 - x1, 0.0), max(y0 - v1, v0 - y1, 0.0)
+    return math.sqrt(gap_x * gap_x + gap_y * gap_y)
+
+
+@njit(cache=True)
 def _stretch(path: np.ndarray, d0: float, ds: float, a: float, b: float) -> tuple[int, int, float, float, float,
                                                                                     float]:
     """The route samples strictly inside ``(a, b)`` (first, last) and the stretch's ends A and B."""
@@ -91,8 +98,9 @@ def separations(own_path: np.ndarray, own_travel: np.ndarray, own_reach: float, 
     route from ``lower - reach`` to ``upper + reach``. The CAV's two circles are centred on its route at its
     travel ``+- own_reach``. The separation is the distance from the nearer of the CAV's two circle centres to
     that stretch of route, minimised over the step's frames. Where the bounding
-    boxes of the CAV's circles and of the stretch over a step are ``cutoff[m]`` or more apart, their gap (a
-    lower bound, at least ``cutoff[m]``) stands in for the exact value. Compiled (numba): the inspector's hot
+    boxes of the CAV's circles and of the stretch over a step, or a circle centre and the stretch's box at a
+    frame, are ``cutoff[m]`` or more apart, their gap (a lower bound, at least ``cutoff[m]``) stands in for the
+    exact value: a separation below ``cutoff[m]`` is always exact. Compiled (numba): the inspector's hot
     loop, and its only implementation.
 
     :param own_path: (P, 2) the CAV's route, sampled at ``d0 + i ds`` [m]
@@ -124,20 +132,21 @@ def separations(own_path: np.ndarray, own_travel: np.ndarray, own_reach: float, 
                 x, y = own[c, k, p, 0], own[c, k, p, 1]
                 box[step, 0], box[step, 1] = max(box[step, 0], -x), max(box[step, 1], x)
                 box[step, 2], box[step, 3] = max(box[step, 2], -y), max(box[step, 3], y)
+    frame_box = np.empty((frames, 4))  # the stretch's box at each frame: x_min, x_max, y_min, y_max
     for m in range(count):
         for step in range(steps):
             start, end = step * frames_per_step, min((step + 1) * frames_per_step, frames)
-            x0, x1, y0, y1 = np.inf, -np.inf, np.inf, -np.inf  # the stretch's box over the step
             for k in range(start, end):
                 first, last, ax, ay, bx, by = _stretch(paths[m], d0, ds, lower[m, k] - reach[m],
                                                        upper[m, k] + reach[m])
-                x0, x1, y0, y1 = min(x0, ax, bx), max(x1, ax, bx), min(y0, ay, by), max(y1, ay, by)
+                x0, x1, y0, y1 = min(ax, bx), max(ax, bx), min(ay, by), max(ay, by)
                 for i in range(first, last + 1):
                     x0, x1 = min(x0, paths[m, i, 0]), max(x1, paths[m, i, 0])
                     y0, y1 = min(y0, paths[m, i, 1]), max(y1, paths[m, i, 1])
-            gap_x = max(x0 - box[step, 1], -box[step, 0] - x1, 0.0)
-            gap_y = max(y0 - box[step, 3], -box[step, 2] - y1, 0.0)
-            gap = math.sqrt(gap_x * gap_x + gap_y * gap_y)
+                frame_box[k, 0], frame_box[k, 1], frame_box[k, 2], frame_box[k, 3] = x0, x1, y0, y1
+            x0, x1 = frame_box[start:end, 0].min(), frame_box[start:end, 1].max()  # the stretch's box over the step
+            y0, y1 = frame_box[start:end, 2].min(), frame_box[start:end, 3].max()
+            gap = _box_gap(x0, x1, y0, y1, -box[step, 0], box[step, 1], -box[step, 2], box[step, 3])
             if gap >= cutoff[m]:
                 out[:, m, step] = gap
                 continue
@@ -147,12 +156,15 @@ def separations(own_path: np.ndarray, own_travel: np.ndarray, own_reach: float, 
                 for c in range(plans):
                     for p in range(2):
                         px, py = own[c, k, p, 0], own[c, k, p, 1]
-                        qx, qy = ax, ay
-                        d = math.inf
-                        for i in range(first, last + 1):
-                            d = min(d, _segment_distance(px, py, qx, qy, paths[m, i, 0], paths[m, i, 1]))
-                            qx, qy = paths[m, i, 0], paths[m, i, 1]
-                        d = min(d, _segment_distance(px, py, qx, qy, bx, by))
+                        d = _box_gap(frame_box[k, 0], frame_box[k, 1], frame_box[k, 2], frame_box[k, 3], px, px,
+                                     py, py)
+                        if d < cutoff[m]:  # else the gap to the stretch's box stands in (a lower bound)
+                            qx, qy = ax, ay
+                            d = math.inf
+                            for i in range(first, last + 1):
+                                d = min(d, _segment_distance(px, py, qx, qy, paths[m, i, 0], paths[m, i, 1]))
+                                qx, qy = paths[m, i, 0], paths[m, i, 1]
+                            d = min(d, _segment_distance(px, py, qx, qy, bx, by))
                         if d < out[c, m, step]:
                             out[c, m, step] = d
     return out

@@ -245,6 +245,7 @@ def inspect(actions: np.ndarray, order: np.ndarray, scene: Scene, config: Inspec
     seen = np.ones((n_cav, rows.size), dtype=bool) if visible is None else np.asarray(visible, bool)[:, rows]
     seen |= scene.kind[rows] == STATIC
 
+    action_set = np.unique(np.append(np.asarray(config.candidates, dtype=float), -1.0))  # A_i, full braking in it
     executed = actions.copy()
     final = travel[:, 1].copy()  # each CAV's plan as the others see it: full braking until it is inspected
     if config.lower_ranked == "proposed":
@@ -272,8 +273,7 @@ def inspect(actions: np.ndarray, order: np.ndarray, scene: Scene, config: Inspec
         ci_before[i] = ci_after[i] = conflict_points(first[:1], threshold).sum()  # line 10
         final[i] = travel[i, 0]
         if ci_before[i] > 0:  # lines 11-13: a* = argmax SED among the candidates
-            candidates = np.unique(np.append(np.asarray(config.candidates, dtype=float), -1.0))
-            candidates = np.concatenate([[proposed[i]], candidates])
+            candidates = np.concatenate([[proposed[i]], action_set])
             own_travel = plans(np.array([i]), candidates)
             ci = conflict_points(separations(own[0], np.ascontiguousarray(own_travel[0]), own[1], *others),
                                  threshold).sum(axis=(1, 2))

@@ -85,7 +85,7 @@ class Scene:
             raise ValueError(f"Scene: path_xy must be (N={n}, P={p}, 2) and path_heading (N, P), got "
                              f"{self.path_xy.shape} and {self.path_heading.shape}")
         steps = np.diff(self.distances)
-        if p < 2 or np.any(steps <= 0) or not np.allclose(steps, steps[0]):
+        if p < 2 or steps[0] <= 0 or np.abs(steps - steps[0]).max() > 1e-9 * steps[0]:
             raise ValueError("Scene.distances must be at least two uniformly spaced, increasing samples")
         self.ds = float(steps[0])
         self.origin = int(np.argmin(np.abs(self.distances)))  # the sample where each vehicle stands (distance 0)

@@ -177,7 +177,7 @@ class SafetyWrapper(BaseParallelWrapper):
         actions = np.array([proposed[live.index(agent)] for agent in agents])
         observations = env.observe()
         obs_rows = [self._agent_row[agent] for agent in agents]
-        visible = np.stack([np.isin(scene.ids, observations.row_ids[row]) for row in obs_rows])
+        visible = (scene.ids[None, :, None] == observations.row_ids[obs_rows][:, None, :]).any(axis=2)
         stand_in = fcfs_score(scene.cav_entries, scene.speed[scene.cav_rows])
         if self.prior == "attention" and self._attention_fn is not None:
             attention = np.asarray(self._attention_fn(observations.matrices), dtype=float)[obs_rows]

@@ -1,4 +1,5 @@
-"""train_cli.py aggregate: bootstrap intervals over seeds, run-name parsing, tables, the command end to end."""
+"""train_cli.py aggregate: run-name parsing, IQM cells with per-seed values, probabilities of improvement, tables,
+the command end to end (the statistics themselves: tests/test_statistics.py)."""
 
 from __future__ import annotations
 
@@ -8,21 +9,23 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pytest
 
 import train_cli
 from sb3_magaddpg.evaluation.aggregate import (
     BEGIN,
     END,
+    HIGHER_IS_BETTER,
     METRICS,
     PAPER,
     Cell,
-    bootstrap_ci,
     build_table,
     collect_runs,
     format_cell,
     format_paper,
+    format_seeds,
+    improvement,
+    improvement_table,
     markdown_table,
     parse_reference_name,
     parse_run_name,
@@ -41,57 +44,6 @@ def write_run(results: Path, name: str, commit: str = "abc123", **values: Any) -
     folder.mkdir(parents=True)
     (folder / "summary.json").write_text(json.dumps(summary))
     return folder
-
-
-# --- bootstrap ---------------------------------------------------------------------------------------------
-
-def test_constant_values_give_a_zero_width_interval_at_the_value() -> None:
-    assert bootstrap_ci([0.7, 0.7, 0.7, 0.7], rng=0) == (pytest.approx(0.7), pytest.approx(0.7), pytest.approx(0.7))
-    mean, low, high = bootstrap_ci([0.1] * 5, rng=1)
-    assert low <= mean <= high and high - low == pytest.approx(0.0, abs=1e-12)
-
-
-def test_interval_contains_the_mean_and_lies_within_the_values() -> None:
-    values = [0.44, 0.80, 0.62, 0.91, 0.55]
-    mean, low, high = bootstrap_ci(values, resamples=5000, rng=3)
-    assert mean == pytest.approx(np.mean(values))
-    assert min(values) <= low < mean < high <= max(values)
-    # a wider level gives a wider interval
-    _, low99, high99 = bootstrap_ci(values, confidence=0.99, resamples=5000, rng=3)
-    assert low99 <= low and high99 >= high and (high99 - low99) > (high - low)
-
-
-def test_bootstrap_is_deterministic_given_a_seed_or_generator() -> None:
-    values = [1.0, 2.0, 4.0, 8.0]
-    assert bootstrap_ci(values, rng=42) == bootstrap_ci(values, rng=42)
-    assert bootstrap_ci(values, rng=np.random.default_rng(7)) == bootstrap_ci(values, rng=np.random.default_rng(7))
-    assert bootstrap_ci(values, resamples=200, rng=1) != bootstrap_ci(values, resamples=200, rng=2)
-
-
-def test_one_seed_is_the_value_without_an_interval() -> None:
-    assert bootstrap_ci([0.86], rng=0) == (0.86, None, None)
-
-
-def test_bad_inputs_are_refused() -> None:
-    with pytest.raises(ValueError, match="non-empty"):
-        bootstrap_ci([])
-    with pytest.raises(ValueError, match="finite"):
-        bootstrap_ci([1.0, float("nan")])
-    with pytest.raises(ValueError, match="confidence"):
-        bootstrap_ci([1.0, 2.0], confidence=1.5)
-    with pytest.raises(ValueError, match="resamples"):
-        bootstrap_ci([1.0, 2.0], resamples=0)
-
-
-def test_coverage_on_normal_samples_is_close_to_the_level() -> None:
-    # the percentile bootstrap of the mean under-covers a little on small samples (about 0.92 at n = 20)
-    rng = np.random.default_rng(2024)
-    trials, hits = 300, 0
-    for _ in range(trials):
-        sample = rng.normal(loc=3.0, scale=2.0, size=20)
-        _, low, high = bootstrap_ci(sample, resamples=1000, rng=rng)
-        hits += low <= 3.0 <= high
-    assert 0.88 <= hits / trials <= 0.98
 
 
 # --- names -----------------------------------------------------------------------------------------------
@@ -144,12 +96,13 @@ def test_collect_groups_grid_and_reference_runs_and_ignores_the_rest(tmp_path: P
 
     cells = build_table(runs, "success_rate", resamples=2000, seed=0)
     grid = cells[("magaddpg", "heterogeneous")]
-    assert (grid.n, grid.runs) == (3, 3) and grid.mean == pytest.approx(0.9)
+    assert (grid.n, grid.runs) == (3, 3) and grid.iqm == pytest.approx(0.9)  # 3 seeds: the IQM is the mean
     assert 0.8 <= grid.low < 0.9 < grid.high <= 1.0
-    assert cells[("maddpg", "cavonly")] == Cell(0.3, None, None, 1, 1)
-    assert cells[("fcfs", "heterogeneous")].mean == pytest.approx(0.37)
+    assert grid.values == (0.8, 0.9, 1.0)
+    assert cells[("maddpg", "cavonly")] == Cell(0.3, None, None, (0.3,))
+    assert cells[("fcfs", "heterogeneous")].iqm == pytest.approx(0.37)
     # PET per kind comes out of the summary's pet block
-    assert build_table(runs, "pet_cav_hv_mean_s")[("maddpg", "cavonly")].mean == pytest.approx(3.5)
+    assert build_table(runs, "pet_cav_hv_mean_s")[("maddpg", "cavonly")].iqm == pytest.approx(3.5)
 
 
 def test_missing_values_are_counted_and_cells_formatted(tmp_path: Path) -> None:
@@ -157,11 +110,13 @@ def test_missing_values_are_counted_and_cells_formatted(tmp_path: Path) -> None:
     write_run(tmp_path, "maddpg_twolane_seed1", pet_mean_s=1.25)
     write_run(tmp_path, "maddpg_twolane_seed2", pet_mean_s=None)
     cell = build_table(collect_runs(tmp_path), "pet_mean_s")[("maddpg", "twolane")]
-    assert (cell.n, cell.runs, cell.mean, cell.low) == (1, 3, 1.25, None)
+    assert (cell.n, cell.runs, cell.iqm, cell.low) == (1, 3, 1.25, None)
     assert format_cell(cell) == "1.25 (n=1/3, no interval)"
-    assert format_cell(Cell(0.86, 0.8, 0.912, 3, 3)) == "0.86 [0.80, 0.91] (n=3)"
-    assert format_cell(Cell(None, None, None, 0, 2)) == "no value (n=0/2)"
-    assert format_cell(None) == "-"
+    assert format_seeds(cell) == "none, 1.25, none"  # in seed order
+    assert format_cell(Cell(0.86, 0.8, 0.912, (0.8, 0.86, 0.92))) == "0.86 [0.80, 0.91] (n=3)"
+    assert format_seeds(Cell(0.86, 0.8, 0.912, (0.8, 0.86, 0.92))) == "0.80, 0.86, 0.92"
+    assert format_cell(Cell(None, None, None, (None, None))) == "no value (n=0/2)"
+    assert format_cell(None) == "-" and format_seeds(None) == "-"
     assert format_paper(0.86) == "0.86" and format_paper(0.845) == "0.845" and format_paper(None) == "-"
 
 
@@ -175,16 +130,19 @@ def test_markdown_table_puts_the_paper_beside_ours(tmp_path: Path) -> None:
     lines = pet.splitlines()
     header = next(line for line in lines if line.startswith("| scenario"))
     columns = [c.strip() for c in header.strip("|").split("|")]
-    assert columns == ["scenario", "MADDPG", "MADDPG (paper)", "Attention-MADDPG", "Attention-MADDPG (paper)",
-                       "MA-GA-DDPG", "MA-GA-DDPG (paper)", "FCFS (rule-based), n=1"]
+    assert columns == ["scenario", "MADDPG", "MADDPG per seed", "MADDPG (paper)", "Attention-MADDPG",
+                       "Attention-MADDPG per seed", "Attention-MADDPG (paper)", "MA-GA-DDPG", "MA-GA-DDPG per seed",
+                       "MA-GA-DDPG (paper)", "FCFS (rule-based), n=1"]
     homogeneous = [c.strip() for c in next(line for line in lines if "Homogeneous" in line).strip("|").split("|")]
-    assert homogeneous[1:3] == ["-", "1.30"]
-    assert homogeneous[5].startswith("4.00 [") and homogeneous[5].endswith("(n=3)") and homogeneous[6] == "3.61"
+    assert homogeneous[1:4] == ["-", "-", "1.30"]
+    assert homogeneous[7].startswith("4.00 [") and homogeneous[7].endswith("(n=3)")
+    assert homogeneous[8:10] == ["3.00, 4.00, 5.00", "3.61"]  # the seeds beside, the paper next
     success = markdown_table(runs, "success_rate", resamples=1000).splitlines()
     twolane = [c.strip() for c in next(line for line in success if "Two-lane" in line).strip("|").split("|")]
-    assert twolane[5:7] == ["0.80 (n=1, no interval)", "0.845"] and twolane[2] == "-"
+    assert twolane[7:10] == ["0.80 (n=1, no interval)", "0.80", "0.845"] and twolane[3] == "-"
     cavonly = [c.strip() for c in next(line for line in success if "CAV only" in line).strip("|").split("|")]
-    assert cavonly[2] == "0.44" and cavonly[4] == "0.72" and cavonly[7] == "1.00 (n=1, no interval)"
+    assert cavonly[3] == "0.44" and cavonly[6] == "0.72" and cavonly[10] == "1.00 (n=1, no interval)"
+    assert "Probability of improvement" not in "\n".join(success)  # one algorithm: no pair
     # a metric the paper does not report has no paper columns; no reference run, no reference column
     speed = markdown_table({k: v for k, v in runs.items() if k[0] != "fcfs"}, "mean_speed")
     assert "(paper)" not in speed and "FCFS" not in speed
@@ -230,12 +188,16 @@ def test_command_writes_and_prints_the_tables_with_sources(tmp_path: Path) -> No
     cells = build_table(collect_runs(results), "success_rate", resamples=2000, seed=5)
     assert format_cell(cells[("magaddpg", "heterogeneous")]) in text
     assert "0.86 [" in text and "(n=3)" in text and "0.40 (n=1, no interval)" in text and "0.37 (n=1" in text
+    assert "| 0.80, 0.86, 0.92 | 0.86 |" in text  # MA-GA-DDPG's seeds, then the paper
+    assert "interquartile mean" in text and "95% stratified bootstrap interval (2000 resamples, seed 5" in text
+    assert "| MA-GA-DDPG over MADDPG | 1.00 (3 vs 1) |" not in text  # one MADDPG seed, three of ours: resampled
+    assert "| MA-GA-DDPG over MADDPG | 1.00 [1.00, 1.00] (3 vs 1) | 1.00 [1.00, 1.00] (3 vs 1) |" in text
     assert "issue5" not in text
     assert "- MA-GA-DDPG / Heterogeneous HVs: `c0` (seed 0, seed 1); `c1` (seed 2); safety true" in text
     assert "- FCFS (rule-based) / Heterogeneous HVs: `c3` (fcfs_Heterogeneous)" in text
     command = " ".join(["python", "train_cli.py", *argv])
     assert f"```\n{command}\n```" in text and f"Generated by `{command}` on commit `" in text
-    # rerunning the command gives the same file (deterministic bootstrap)
+    # rerunning the command gives the same file (deterministic bootstraps)
     train_cli.main(argv)
     assert out.read_text() == text
 
@@ -289,6 +251,43 @@ def test_ablation_folders_are_their_own_columns(tmp_path: Path) -> None:
     assert [run.seed for run in runs[("magaddpg+no_inspector", "heterogeneous")]] == [0, 1, 2]
     table = markdown_table(runs, "success_rate", resamples=500)
     header = table.splitlines()[2]
-    assert "| MA-GA-DDPG | MA-GA-DDPG (paper) |" in header
-    assert "MA-GA-DDPG without the inspector |" in header and "without the inspector (paper)" not in header
+    assert "| MA-GA-DDPG | MA-GA-DDPG per seed | MA-GA-DDPG (paper) |" in header
+    assert "| MA-GA-DDPG without the inspector | MA-GA-DDPG without the inspector per seed |" in header
+    assert "without the inspector (paper)" not in header
     assert "0.74 (n=1, no interval)" in table and "0.10 [" in table
+
+
+def test_probability_of_improvement_between_the_algorithms(tmp_path: Path) -> None:
+    for seed, (low, high) in enumerate(((0.40, 0.80), (0.45, 0.85), (0.50, 0.90))):
+        write_run(tmp_path, f"maddpg_cavonly_seed{seed}", success_rate=low, collision_rate=1 - low)
+        write_run(tmp_path, f"magaddpg_cavonly_seed{seed}", success_rate=high, collision_rate=1 - high)
+        write_run(tmp_path, f"maddpg_heterogeneous_seed{seed}", success_rate=0.3 + 0.1 * seed)
+        write_run(tmp_path, f"magaddpg_heterogeneous_seed{seed}", success_rate=0.35 + 0.1 * seed)
+    write_run(tmp_path, "magaddpg_cavonly_seed0_no_inspector", success_rate=0.0)  # an ablation: no pair of its own
+    runs = collect_runs(tmp_path)
+    cavonly = improvement(runs, "success_rate", "magaddpg", "maddpg", ["cavonly"], resamples=1000)
+    assert cavonly is not None and (cavonly.probability, cavonly.low, cavonly.high) == (1.0, 1.0, 1.0)
+    assert cavonly.runs == (3, 3)
+    heterogeneous = improvement(runs, "success_rate", "magaddpg", "maddpg", ["heterogeneous"], resamples=1000)
+    assert heterogeneous is not None and heterogeneous.probability == pytest.approx(6 / 9)  # 0.35>0.3, ...
+    assert heterogeneous.low < 0.5 < heterogeneous.high  # overlapping seeds: not separated
+    both = improvement(runs, "success_rate", "magaddpg", "maddpg", ["cavonly", "heterogeneous", "twolane"],
+                       resamples=1000)
+    assert both is not None and both.scenarios == ("cavonly", "heterogeneous")  # two-lane: neither ran
+    assert both.probability == pytest.approx((1 + 6 / 9) / 2) and both.runs == (6, 6)
+    # lower is better for collisions: MA-GA-DDPG's fewer collisions are an improvement
+    collisions = improvement(runs, "collision_rate", "magaddpg", "maddpg", ["cavonly"], resamples=1000)
+    assert collisions is not None and collisions.probability == 1.0
+    assert improvement(runs, "success_rate", "attention_maddpg", "maddpg", ["cavonly"]) is None
+    with pytest.raises(ValueError, match="mean_speed has no direction"):
+        improvement(runs, "mean_speed", "magaddpg", "maddpg", ["cavonly"])
+
+    table = improvement_table(runs, "success_rate", resamples=1000)
+    assert table is not None
+    lines = table.splitlines()
+    assert lines[2] == "| pair | CAV only | Heterogeneous HVs | all scenarios both ran |"
+    assert lines[4].startswith("| MA-GA-DDPG over MADDPG | 1.00 [1.00, 1.00] (3 vs 3) | 0.67 [")
+    assert lines[4].endswith("(6 vs 6) |") and len(lines) == 5  # no Attention-MADDPG run: one pair only
+    assert improvement_table(runs, "mean_speed") is None and "mean_speed" not in HIGHER_IS_BETTER
+    assert improvement_table(runs, "success_rate", resamples=1000) == table  # deterministic
+    assert table in markdown_table(runs, "success_rate", resamples=1000)

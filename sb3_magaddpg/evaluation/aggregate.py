@@ -6,10 +6,12 @@ references ``results/fcfs_<scenario>/`` and ``results/idm_<scenario>/`` (any cas
 extra columns with one run each (deterministic policies: no seed interval). Other folders are not part of the
 grid and are ignored.
 
-A cell is the mean over seeds of one metric with a 95 % percentile bootstrap interval of that mean
-(:func:`bootstrap_ci`), e.g. ``0.86 [0.80, 0.91] (n=3)``; with one seed, the value alone, ``0.86 (n=1, no
-interval)``; ``-``: not run. The paper's value stands in a column beside ours where the paper gives one
-(:data:`PAPER`).
+A cell is the interquartile mean (IQM) over seeds of one metric with its 95 % stratified bootstrap interval
+(:func:`~sb3_magaddpg.evaluation.statistics.stratified_bootstrap`, rliable's definitions), e.g. ``0.86 [0.80, 0.91]
+(n=3)``, and beside it the value of every seed; with one seed, the value alone, ``0.86 (n=1, no interval)``;
+``-``: not run. The paper's value stands in the next column where the paper gives one (:data:`PAPER`). Under
+each table of a metric with a better side (:data:`HIGHER_IS_BETTER`), the probability of improvement of each
+algorithm over each other, per scenario and over all the scenarios both ran, with its interval.
 """
 
 from __future__ import annotations
@@ -25,6 +27,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from sb3_magaddpg.evaluation.statistics import stratified_bootstrap
 
 ALGOS: dict[str, str] = {"maddpg": "MADDPG", "attention_maddpg": "Attention-MADDPG", "magaddpg": "MA-GA-DDPG"}
 REFERENCES: dict[str, str] = {"fcfs": "FCFS (rule-based)", "idm": "IDM (rule-based)"}
@@ -72,6 +76,13 @@ METRICS: dict[str, tuple[str, Callable[[dict[str, Any]], Any]]] = {
 }
 DEFAULT_METRICS = ("success_rate", "collision_rate", "cav_cav_collision_rate", "cav_hv_collision_rate",
                    "pet_mean_s", "mean_speed", "travel_time_mean_s")
+# the metrics where one algorithm can improve on another, and which way (True: higher is better); the speed,
+# the acceleration and the inspector's corrections have no better side, so no probability of improvement
+HIGHER_IS_BETTER: dict[str, bool] = {
+    "success_rate": True, "collision_rate": False, "cav_cav_collision_rate": False, "cav_hv_collision_rate": False,
+    "cav_crash_rate": False, "arrival_rate": True, "pet_mean_s": True, "pet_cav_cav_mean_s": True,
+    "pet_cav_hv_mean_s": True, "travel_time_mean_s": False,
+}
 
 # the paper's values, keyed (metric, algo, scenario); success over "100 random scenarios" names no traffic
 # mode: it stands against every one-lane scenario (the two- and three-lane numbers are given apart)
@@ -105,43 +116,26 @@ class Run:
 
 @dataclass(frozen=True)
 class Cell:
-    """One table cell: the mean over the runs with a value, its interval (``None`` with one value), counts."""
+    """One table cell: the interquartile mean over the runs with a value, its interval, the per-seed values.
 
-    mean: float | None
+    ``low`` and ``high`` are ``None`` with one value; ``values`` holds every run's value in seed order (``None``
+    for a run without one, e.g. no PET pair).
+    """
+
+    iqm: float | None
     low: float | None
     high: float | None
-    n: int
-    runs: int
+    values: tuple[float | None, ...]
 
+    @property
+    def n(self) -> int:
+        """The runs with a value."""
+        return sum(value is not None for value in self.values)
 
-def bootstrap_ci(values: Sequence[float], confidence: float = 0.95, resamples: int = 10000,
-                 rng: np.random.Generator | int | None = None) -> tuple[float, float | None, float | None]:
-    """Percentile bootstrap interval of the mean of ``values`` (one value per training seed).
-
-    :param values: the per-seed values (at least one, all finite)
-    :param confidence: the interval's level, in (0, 1)
-    :param resamples: bootstrap resamples (at least 1)
-    :param rng: a generator or a seed (the interval is deterministic given it)
-    :return: ``(mean, low, high)``; with a single value ``(value, None, None)``: one seed has no interval
-    """
-    data = np.asarray(values, dtype=float)
-    if data.ndim != 1 or data.size == 0:
-        raise ValueError("bootstrap_ci needs a non-empty list of values")
-    if not np.all(np.isfinite(data)):
-        raise ValueError(f"bootstrap_ci needs finite values, got {data.tolist()}")
-    if not 0.0 < confidence < 1.0:
-        raise ValueError(f"confidence must be in (0, 1), got {confidence}")
-    if resamples < 1:
-        raise ValueError(f"resamples must be at least 1, got {resamples}")
-    mean = float(data.mean())
-    if data.size == 1:
-        return mean, None, None
-    generator = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
-    means = data[generator.integers(0, data.size, size=(resamples, data.size))].mean(axis=1)
-    alpha = (1.0 - confidence) / 2.0
-    low, high = np.quantile(means, [alpha, 1.0 - alpha])
-    # float rounding of a constant sample's means must not put the mean outside its own interval
-    return mean, min(float(low), mean), max(float(high), mean)
+    @property
+    def runs(self) -> int:
+        """All the runs of the cell."""
+        return len(self.values)
 
 
 def parse_run_name(name: str) -> tuple[str, str, int] | None:
@@ -231,12 +225,15 @@ def metric_value(run: Run, metric: str) -> float | None:
 
 def build_cell(runs: Sequence[Run], metric: str, confidence: float = 0.95, resamples: int = 10000,
                seed: int = 0) -> Cell:
-    """The cell of ``runs`` for ``metric``: bootstrap over the runs that have a value (a fresh ``seed`` per cell)."""
-    values = [v for v in (metric_value(run, metric) for run in runs) if v is not None]
-    if not values:
-        return Cell(None, None, None, 0, len(runs))
-    mean, low, high = bootstrap_ci(values, confidence, resamples, np.random.default_rng(seed))
-    return Cell(mean, low, high, len(values), len(runs))
+    """The cell of ``runs`` for ``metric``: interquartile mean of the runs that have a value, with its stratified
+    bootstrap interval (one scenario: the seeds resampled; a fresh generator from ``seed`` per cell)."""
+    values = tuple(metric_value(run, metric) for run in runs)
+    present = [v for v in values if v is not None]
+    if not present:
+        return Cell(None, None, None, values)
+    iqm, low, high = stratified_bootstrap("iqm", [present], confidence=confidence, resamples=resamples,
+                                           rng=np.random.default_rng(seed))
+    return Cell(iqm, low, high, values)
 
 
 def build_table(runs: dict[tuple[str, str], list[Run]], metric: str, confidence: float = 0.95,
@@ -250,11 +247,101 @@ def format_cell(cell: Cell | None) -> str:
     if cell is None or cell.runs == 0:
         return "-"
     count = f"n={cell.n}" if cell.n == cell.runs else f"n={cell.n}/{cell.runs}"
-    if cell.mean is None:
+    if cell.iqm is None:
         return f"no value ({count})"
     if cell.low is None or cell.high is None:
-        return f"{cell.mean:.2f} ({count}, no interval)"
-    return f"{cell.mean:.2f} [{cell.low:.2f}, {cell.high:.2f}] ({count})"
+        return f"{cell.iqm:.2f} ({count}, no interval)"
+    return f"{cell.iqm:.2f} [{cell.low:.2f}, {cell.high:.2f}] ({count})"
+
+
+def format_seeds(cell: Cell | None) -> str:
+    """The per-seed values of a cell in seed order, ``0.80, 0.86, 0.92`` (``none``: a run without a value)."""
+    if cell is None or cell.runs == 0:
+        return "-"
+    return ", ".join("none" if value is None else f"{value:.2f}" for value in cell.values)
+
+
+@dataclass(frozen=True)
+class Improvement:
+    """Probability of improvement of algorithm ``better`` over ``other`` in one metric, with its interval.
+
+    ``scenarios`` are the scenarios it was computed over (each with a value for both); ``runs`` the seeds with
+    a value of each algorithm, summed over those scenarios.
+    """
+
+    better: str
+    other: str
+    scenarios: tuple[str, ...]
+    probability: float
+    low: float | None
+    high: float | None
+    runs: tuple[int, int]
+
+
+def improvement(runs: dict[tuple[str, str], list[Run]], metric: str, better: str, other: str,
+                scenarios: Sequence[str], confidence: float = 0.95, resamples: int = 10000,
+                seed: int = 0) -> Improvement | None:
+    """P(``better`` improves on ``other``) in ``metric`` over the given scenarios that both have values for.
+
+    "Improves" follows :data:`HIGHER_IS_BETTER`: a higher value, or a lower one (collision rates, travel
+    time). The scenarios are the strata of the bootstrap: seeds are resampled within each scenario, each
+    algorithm's on its own (rliable's ``StratifiedIndependentBootstrap``). ``None`` if no scenario has both.
+    """
+    if metric not in HIGHER_IS_BETTER:
+        raise ValueError(f"{metric} has no direction of improvement; those with one: {', '.join(HIGHER_IS_BETTER)}")
+    sign = 1.0 if HIGHER_IS_BETTER[metric] else -1.0
+    kept, xs, ys = [], [], []
+    for scenario in scenarios:
+        x, y = ([v for v in (metric_value(run, metric) for run in runs.get((column, scenario), [])) if v is not None]
+                for column in (better, other))
+        if x and y:
+            kept.append(scenario)
+            xs.append([sign * v for v in x])
+            ys.append([sign * v for v in y])
+    if not kept:
+        return None
+    probability, low, high = stratified_bootstrap("improvement", xs, ys, confidence=confidence, resamples=resamples,
+                                                  rng=np.random.default_rng(seed))
+    return Improvement(better, other, tuple(kept), probability, low, high,
+                       (sum(map(len, xs)), sum(map(len, ys))))
+
+
+def format_improvement(value: Improvement | None) -> str:
+    """``0.89 [0.56, 1.00] (3 vs 3)``; ``1.00 (1 vs 1, no interval)``; ``-``: not both run."""
+    if value is None:
+        return "-"
+    count = f"{value.runs[0]} vs {value.runs[1]}"
+    if value.low is None or value.high is None:
+        return f"{value.probability:.2f} ({count}, no interval)"
+    return f"{value.probability:.2f} [{value.low:.2f}, {value.high:.2f}] ({count})"
+
+
+def improvement_table(runs: dict[tuple[str, str], list[Run]], metric: str, confidence: float = 0.95,
+                      resamples: int = 10000, seed: int = 0) -> str | None:
+    """Probability of improvement of each algorithm over each earlier one in :data:`ALGOS`, per scenario and
+    over all the scenarios both ran (a markdown table); ``None`` if the metric has no direction or no pair ran."""
+    if metric not in HIGHER_IS_BETTER:
+        return None
+    scenarios = [s for s in SCENARIOS if sum((algo, s) in runs for algo in ALGOS) >= 2]
+    pairs = [(better, other) for i, better in enumerate(ALGOS) for other in list(ALGOS)[:i]]
+    rows = []
+    for better, other in pairs:
+        cells = [improvement(runs, metric, better, other, [s], confidence, resamples, seed) for s in scenarios]
+        if not any(cells):
+            continue
+        overall = improvement(runs, metric, better, other, scenarios, confidence, resamples, seed)
+        rows.append([f"{ALGOS[better]} over {ALGOS[other]}", *map(format_improvement, cells),
+                     format_improvement(overall)])
+    if not rows:
+        return None
+    direction, sign = ("higher", ">") if HIGHER_IS_BETTER[metric] else ("lower", "<")
+    header = ["pair", *(SCENARIOS[s] for s in scenarios), "all scenarios both ran"]
+    lines = [f"Probability of improvement in {metric} ({direction} is better): P(X {sign} Y) + P(X = Y) / 2 "
+             f"over the pairs of seeds, with its {confidence:.0%} stratified bootstrap interval; "
+             "the last column averages it over the scenarios both algorithms ran. Y over X is 1 minus X over Y.",
+             "", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(row) + " |" for row in rows]
+    return "\n".join(lines)
 
 
 def format_paper(value: float | None) -> str:
@@ -273,25 +360,35 @@ def _columns(runs: dict[tuple[str, str], list[Run]]) -> list[str]:
 
 def markdown_table(runs: dict[tuple[str, str], list[Run]], metric: str, confidence: float = 0.95,
                    resamples: int = 10000, seed: int = 0) -> str:
-    """One metric as a markdown table: rows = scenarios, columns = algorithms (+ paper) and references."""
+    """One metric as markdown: rows = scenarios; per algorithm its IQM with interval, its per-seed values and the
+    paper's value; the references; then the probability of improvement between the algorithms."""
     cells = build_table(runs, metric, confidence, resamples, seed)
     header, keys = ["scenario"], []
     for column in _columns(runs):
-        header.append(f"{REFERENCES[column]}, n=1" if column in REFERENCES else column_name(column))
-        keys.append((column, False))
+        if column in REFERENCES:
+            header.append(f"{REFERENCES[column]}, n=1")
+            keys.append((column, "cell"))
+            continue
+        header += [column_name(column), f"{column_name(column)} per seed"]
+        keys += [(column, "cell"), (column, "seeds")]
         if any(key[0] == metric and key[1] == column for key in PAPER):
             header.append(f"{ALGOS[column]} (paper)")
-            keys.append((column, True))
+            keys.append((column, "paper"))
     lines = [f"### {metric}: {METRICS[metric][0]}", "", "| " + " | ".join(header) + " |",
              "|" + "---|" * len(header)]
     for scenario, label in SCENARIOS.items():
         row = [label]
-        for column, paper in keys:
-            row.append(format_paper(PAPER.get((metric, column, scenario))) if paper
-                       else format_cell(cells.get((column, scenario))))
+        for column, kind in keys:
+            if kind == "paper":
+                row.append(format_paper(PAPER.get((metric, column, scenario))))
+            else:
+                row.append((format_cell if kind == "cell" else format_seeds)(cells.get((column, scenario))))
         lines.append("| " + " | ".join(row) + " |")
     if metric in PAPER_NOTES:
         lines += ["", PAPER_NOTES[metric]]
+    improvements = improvement_table(runs, metric, confidence, resamples, seed)
+    if improvements is not None:
+        lines += ["", improvements]
     return "\n".join(lines)
 
 
@@ -319,10 +416,14 @@ def render(runs: dict[tuple[str, str], list[Run]], metrics: Sequence[str], comma
         if metric not in METRICS:
             raise ValueError(f"unknown metric {metric!r}; known: {', '.join(METRICS)}")
     intro = (f"# Results over training seeds\n\nGenerated by `{command}` on commit `{commit}`; do not edit by hand.\n\n"
-             f"A cell is the mean over training seeds (one evaluation of 100 unseen scenarios per seed) with the "
-             f"{confidence:.0%} percentile bootstrap interval of that mean ({resamples} resamples, seed {seed}); "
+             "A cell is the interquartile mean (IQM: the mean of the middle half; with 3 seeds the mean) over "
+             "training seeds, one evaluation of 100 unseen scenarios per seed, with its "
+             f"{confidence:.0%} stratified bootstrap interval ({resamples} resamples, seed {seed}; rliable's "
+             "definitions, `docs/evaluation.md`), then each seed's value in seed order, then the paper's value. "
              "`(n=1, no interval)`: one seed; `n=k/m`: k of m runs have a value (e.g. no PET pair); `-`: not run. "
-             "The rule-based references are deterministic: one run, no seed interval.")
+             "The rule-based references are deterministic: one run, no seed interval. With 3 seeds an interval "
+             "spans about the range of the seeds: read the per-seed values and the probabilities of improvement "
+             "under the tables, not the intervals alone.")
     tables = [markdown_table(runs, metric, confidence, resamples, seed) for metric in metrics]
     regenerate = f"Regenerate with:\n\n```\n{command}\n```"
     return "\n\n".join([intro, *tables, sources_footer(runs), regenerate]) + "\n"

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch as th
@@ -109,3 +111,72 @@ def test_the_prior_reads_the_attention_of_the_decision_pass() -> None:
     extractor.forward = forward
     extractor.inputs = None  # forget the decision: a fresh pass gives the same weights
     np.testing.assert_array_equal(model.attention_weights(obs), decided)
+
+
+def reference_forward(extractor: EgoAttentionExtractor, obs: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+    """The paper's ego-attention written out: every row encoded and projected to a key and a value.
+
+    :return: the features and the per-head attention weights ``(batch, heads, n_vehicles)``
+    """
+    batch, heads, head_dim = obs.shape[0], extractor.n_heads, extractor.head_dim
+    encoded = extractor.encoder(obs)
+
+    def split(x: th.Tensor) -> th.Tensor:  # (batch, rows, feature_size) -> (batch, heads, rows, head_dim)
+        return x.view(batch, -1, heads, head_dim).transpose(1, 2)
+
+    query = split(extractor.query(encoded[:, :1]))
+    keys, values = split(extractor.key(encoded)), split(extractor.value(encoded))
+    scores = query @ keys.transpose(-2, -1) / head_dim**0.5
+    absent = ~extractor.presence_mask(obs)[:, None, None, :]
+    weights = th.softmax(scores.masked_fill(absent, float("-inf")), dim=-1)
+    attended = (weights @ values).reshape(batch, heads * head_dim)
+    return extractor.decoder(th.cat([extractor.combine(attended), encoded[:, 0]], dim=1)), weights[:, :, 0]
+
+
+def mixed_presence(batch: int = 64, seed: int = 3) -> th.Tensor:
+    """Observations with 1 to 15 vehicles, absent rows anywhere after the ego's (as the CAV rows 1-3 can be)."""
+    rng = np.random.default_rng(seed)
+    obs = rng.uniform(-1, 1, size=(batch, N_VEHICLES, N_FEATURES)).astype(np.float32)
+    present = rng.uniform(size=(batch, N_VEHICLES)) < rng.uniform(0.0, 1.0, size=(batch, 1))
+    present[:, 0] = True
+    present[0] = False  # an inactive agent's all-zero observation
+    obs[:, :, 0] = present
+    obs[~present] = 0.0
+    return th.as_tensor(obs)
+
+
+@pytest.mark.parametrize("presence_index", [0, None])
+def test_forward_and_gradients_equal_the_written_out_attention(presence_index: int | None) -> None:
+    th.manual_seed(1)
+    extractor = EgoAttentionExtractor(SPACE, presence_index=presence_index)
+    obs = mixed_presence()
+    features = extractor(obs)
+    head_attention = extractor.head_attention
+    grads = th.autograd.grad(features.square().sum(), list(extractor.parameters()))
+    expected, expected_heads = reference_forward(extractor, obs)
+    expected_grads = th.autograd.grad(expected.square().sum(), list(extractor.parameters()))
+    assert th.allclose(features, expected, atol=1e-5)
+    assert th.allclose(head_attention, expected_heads, atol=1e-5)
+    assert th.allclose(extractor.attention, expected_heads.mean(dim=1), atol=1e-5)
+    for (name, _), grad, expected_grad in zip(extractor.named_parameters(), grads, expected_grads, strict=True):
+        assert th.allclose(grad, expected_grad, atol=1e-5), name
+
+
+def test_masking_is_unchanged(extractor: EgoAttentionExtractor) -> None:
+    obs = mixed_presence()
+    with th.no_grad():
+        extractor(obs)
+    present = extractor.presence_mask(obs)
+    assert th.all(extractor.head_attention[~present[:, None, :].expand_as(extractor.head_attention)] == 0.0)
+    assert th.all(extractor.head_attention[:, :, 0][~present[:, 1:].any(dim=1)] == 1.0)  # the ego alone
+    assert th.allclose(extractor.head_attention.sum(dim=-1), th.ones(1), atol=1e-6)
+    assert th.equal(extractor.inputs, obs)
+
+
+def test_the_saved_model_acts_as_with_the_written_out_attention() -> None:
+    path = Path(__file__).resolve().parents[1] / "models" / "magaddpg_heterogeneous_seed0_100k.zip"
+    model = MAGADDPG.load(path, device="cpu")
+    obs = mixed_presence(batch=256)
+    with th.no_grad():
+        expected = model.actor.mu(reference_forward(model.attention_extractor, obs)[0])
+        assert th.allclose(model.actor(obs), expected, atol=1e-5)

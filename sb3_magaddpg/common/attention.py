@@ -9,6 +9,10 @@ Input: one agent's observation matrix ``(n_vehicles, n_features)``, the ego's ro
   masked out; the heads' outputs are concatenated and combined by a linear layer;
 - decoder: an MLP (64x64) over the combined attention output and the ego's encoding.
 
+The computation gives these numbers with less arithmetic: only the observed rows are encoded, and since the
+projections have no bias, the ego's query is taken into the encoding's space (``(W^K)^T q``) and ``W^V``
+applied after the weighted sum, instead of projecting every row to a key and a value (``forward``).
+
 The attention weights of the last forward pass are kept on the module: ``attention`` (heads averaged, so
 each row sums to 1 as the paper's ``At_i``; ``(batch, n_vehicles)``) and ``head_attention``
 ``(batch, n_heads, n_vehicles)``; after a pass without gradients (a decision), ``inputs`` holds its
@@ -67,6 +71,7 @@ class EgoAttentionExtractor(BaseFeaturesExtractor):
         self.n_heads = n_heads
         self.head_dim = feature_size // n_heads
         self.presence_index = presence_index
+        self.encoder_dim = embed
         self.encoder = mlp(n_features, encoder_arch)
         self.query = nn.Linear(embed, feature_size, bias=False)
         self.key = nn.Linear(embed, feature_size, bias=False)
@@ -86,21 +91,27 @@ class EgoAttentionExtractor(BaseFeaturesExtractor):
         return mask
 
     def forward(self, observations: th.Tensor) -> th.Tensor:
-        batch = observations.shape[0]
-        encoded = self.encoder(observations)  # (batch, vehicles, embed)
+        batch, n_vehicles = observations.shape[:2]
+        present = self.presence_mask(observations)
+        # X_j = MLP(F_j, O_j), for the observed rows only: an absent row gets weight 0, so its encoding never
+        # reaches the output; zeros stand for it
+        encoded = observations.new_zeros(batch, n_vehicles, self.encoder_dim)
+        encoded[present] = self.encoder(observations[present])
         ego = encoded[:, 0]
+        # One query per head, q_h = W^Q_h X_ego. The keys and values are linear in X (no bias), so
+        # q_h . (W^K_h X_j) = ((W^K_h)^T q_h) . X_j and sum_j w_hj W^V_h X_j = W^V_h (sum_j w_hj X_j): the
+        # query is taken into the encoding's space and the value projection applied after the weighted
+        # sum, so no row is projected (the same products, summed in another order).
+        query = self.query(ego).view(batch, self.n_heads, self.head_dim)
+        key_weight = self.key.weight.view(self.n_heads, self.head_dim, -1)
+        value_weight = self.value.weight.view(self.n_heads, self.head_dim, -1)
+        query_in_encoding = th.einsum("bhd,hde->bhe", query, key_weight)
+        scores = query_in_encoding @ encoded.transpose(1, 2) / math.sqrt(self.head_dim)  # (batch, heads, vehicles)
+        weights = th.softmax(scores.masked_fill(~present[:, None, :], float("-inf")), dim=-1)
+        mixed = weights @ encoded  # sum_j w_hj X_j: (batch, heads, embed)
+        attended = th.einsum("bhe,hde->bhd", mixed, value_weight).reshape(batch, self.n_heads * self.head_dim)
 
-        def heads(x: th.Tensor) -> th.Tensor:  # (batch, rows, feature_size) -> (batch, heads, rows, head_dim)
-            return x.view(batch, -1, self.n_heads, self.head_dim).transpose(1, 2)
-
-        query = heads(self.query(ego).unsqueeze(1))
-        keys, values = heads(self.key(encoded)), heads(self.value(encoded))
-        scores = query @ keys.transpose(-2, -1) / math.sqrt(self.head_dim)  # (batch, heads, 1, vehicles)
-        absent = ~self.presence_mask(observations)[:, None, None, :]
-        weights = th.softmax(scores.masked_fill(absent, float("-inf")), dim=-1)
-        attended = (weights @ values).reshape(batch, self.n_heads * self.head_dim)
-
-        self.head_attention = weights[:, :, 0].detach()
+        self.head_attention = weights.detach()
         self.attention = self.head_attention.mean(dim=1)
         self.inputs = None if th.is_grad_enabled() else observations.clone()
         return self.decoder(th.cat([self.combine(attended), ego], dim=1))

@@ -9,6 +9,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -115,6 +116,25 @@ def test_bad_values_are_one_line_errors(tmp_path: Path, command: str, args: list
     result = _cli(command, "--policy", "random", *args, "--out", str(out))
     _one_line_error(result, named, args[0])
     assert not (tmp_path / "out" / "summary.json").exists()
+
+
+def test_a_signal_during_an_episode_write_is_raised_after_it_also_with_other_threads() -> None:
+    """``signals_deferred`` holds Ctrl-C for the whole block even where another thread could take the signal."""
+    from sb3_magaddpg.evaluation.writer import signals_deferred
+
+    stop = threading.Event()
+    other = threading.Thread(target=stop.wait, daemon=True)  # a thread that does not block the signal
+    other.start()
+    done = []
+    try:
+        with pytest.raises(KeyboardInterrupt), signals_deferred():
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.05)  # time for the handler to run, were the signal not held
+            done.append("block finished")
+    finally:
+        stop.set()
+    assert done == ["block finished"]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 
 
 @pytest.mark.parametrize(("signum", "status"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])

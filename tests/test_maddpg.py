@@ -7,10 +7,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch as th
+from stable_baselines3.common.utils import polyak_update
 
 from sb3_magaddpg import MADDPG, MAGADDPG, AttentionMADDPG
 from sb3_magaddpg.envs.vec_env import parallel_env_to_vec_env
 from sb3_magaddpg.maddpg import CentralizedCritic
+from sb3_magaddpg.maddpg.maddpg import soft_update
 from tests.toy_envs import N_FEATURES, StampEnv, VehicleMatrixEnv
 
 ALGOS = [MADDPG, AttentionMADDPG, MAGADDPG]
@@ -196,3 +198,29 @@ def test_attention_policy_with_a_flattening_critic(tmp_path: Path) -> None:
     assert AttentionMADDPG.load(tmp_path / "m.zip").policy.critic_features == "flatten"
     with pytest.raises(ValueError, match="critic_features"):
         small(AttentionMADDPG, policy_kwargs={"critic_features": "mlp"})
+
+
+def test_soft_update_is_sb3s_polyak_update() -> None:
+    th.manual_seed(0)
+    params = [th.randn(7, 3), th.randn(5)]
+    targets = [th.randn(7, 3), th.randn(5)]
+    expected = [t.clone() for t in targets]
+    polyak_update(params, expected, 0.01)
+    soft_update(params, targets, 0.01)
+    assert all(th.equal(t, e) for t, e in zip(targets, expected, strict=True))
+    with pytest.raises(ValueError, match="1 parameters for 2"):
+        soft_update(params[:1], targets, 0.01)
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_fused_adam_learns_as_the_per_tensor_adam(algo: type[MADDPG]) -> None:
+    models = [small(algo, learning_starts=64), small(algo, learning_starts=64, policy_kwargs={"optimizer_kwargs": {
+        "fused": False}})]
+    assert [m.actor.optimizer.defaults["fused"] for m in models] == [True, False]
+    for model in models:
+        model.learn(64)  # the same transitions: same seed, no update yet
+    for model in models:
+        np.random.seed(1)  # the same minibatches
+        model.train(gradient_steps=30, batch_size=16)
+    for fused, plain in zip(models[0].policy.parameters(), models[1].policy.parameters(), strict=True):
+        assert th.allclose(fused, plain, atol=1e-5)

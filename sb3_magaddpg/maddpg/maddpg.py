@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import io
 import pathlib
+from collections.abc import Iterable
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
@@ -27,6 +28,21 @@ from sb3_magaddpg.maddpg.buffers import MultiAgentReplayBuffer
 from sb3_magaddpg.maddpg.policies import MADDPGPolicy
 
 SelfMADDPG = TypeVar("SelfMADDPG", bound="MADDPG")
+
+
+def soft_update(params: Iterable[th.Tensor], targets: Iterable[th.Tensor], tau: float) -> None:
+    """``theta' <- tau * theta + (1 - tau) * theta'``: SB3's ``polyak_update`` on all the tensors in one call per op.
+
+    :param params: the trained parameters ``theta``
+    :param targets: the target parameters ``theta'`` (updated in place, same order)
+    :param tau: the soft update coefficient
+    """
+    params, targets = list(params), list(targets)
+    if len(params) != len(targets):
+        raise ValueError(f"{len(params)} parameters for {len(targets)} target parameters")
+    with th.no_grad():
+        th._foreach_mul_(targets, 1.0 - tau)
+        th._foreach_add_(targets, params, alpha=tau)
 
 
 def find_n_agents(env: VecEnv | None) -> int | None:
@@ -251,8 +267,8 @@ class MADDPG(DDPG):
             self.actor.optimizer.step()
 
             # theta' <- tau * theta + (1 - tau) * theta'
-            polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
-            polyak_update(self.actor.parameters(), self.actor_target.parameters(), self.tau)
+            soft_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
+            soft_update(self.actor.parameters(), self.actor_target.parameters(), self.tau)
             polyak_update(self.critic_batch_norm_stats, self.critic_batch_norm_stats_target, 1.0)
             polyak_update(self.actor_batch_norm_stats, self.actor_batch_norm_stats_target, 1.0)
 

@@ -82,7 +82,8 @@ class MADDPGPolicy(TD3Policy):
     """TD3/DDPG policy with a shared actor and a :class:`CentralizedCritic` over ``n_agents`` agents.
 
     Takes TD3Policy's arguments plus ``n_agents``; ``net_arch`` defaults to ``[64, 64]`` (MADDPG's
-    reference networks).
+    reference networks). The default optimizer, Adam, is torch's fused implementation (``fused=True``, the
+    same update in one kernel per step; ``optimizer_kwargs=dict(fused=False)`` gives the per-tensor one).
 
     :param n_agents: agents per env copy (set by the algorithm from the env)
     """
@@ -91,6 +92,8 @@ class MADDPGPolicy(TD3Policy):
         self.n_agents = n_agents
         if kwargs.get("net_arch") is None and len(args) < 4:
             kwargs["net_arch"] = [64, 64]
+        if kwargs.get("optimizer_class", th.optim.Adam) is th.optim.Adam and len(args) < 9:
+            kwargs["optimizer_kwargs"] = {"fused": True, **(kwargs.get("optimizer_kwargs") or {})}
         super().__init__(*args, **kwargs)
 
     def make_critic(self, features_extractor: BaseFeaturesExtractor | None = None) -> CentralizedCritic:

@@ -6,6 +6,7 @@ from pettingzoo.test import parallel_api_test
 
 from sb3_magaddpg.envs.road import ACCESS_LENGTH
 from sb3_magaddpg.make_env import make_parallel_env, make_vec_env
+from sb3_magaddpg.safety.schedule import InspectorSchedule
 from sb3_magaddpg.safety.wrapper import SafetyWrapper, attach_attention_source, safety_wrappers
 
 
@@ -19,9 +20,11 @@ def place(env, k: int, before: float, speed: float) -> None:
     u._observations = None  # the state changed by hand
 
 
-def collision_course(safety: bool, **kwargs):
+def collision_course(safety: bool, guard_probability: float = 1.0, **kwargs):
     """cav_0 (20 m out) and cav_1 (25 m out) at 8 m/s, both accelerating into the left-turn conflict."""
     env = make_parallel_env(traffic="cav_only", safety=safety, **kwargs)
+    if safety:
+        env.guard_probability = guard_probability
     env.reset(seed=0)
     for k, (before, speed) in enumerate([(20.0, 8.0), (25.0, 8.0), (90.0, 0.0), (90.0, 0.0)]):
         place(env, k, before, speed)
@@ -154,3 +157,92 @@ def test_bad_actions_get_the_envs_one_line_errors_through_the_wrapper(bad):
     env = make_parallel_env(traffic="cav_only", safety=True, seed=0)
     with pytest.raises(ValueError, match=r"must be a dict|NaN"):
         env.step(bad)
+
+
+def test_an_unguarded_episode_is_monitored_only():
+    env = collision_course(safety=True, guard_probability=0.0)
+    _, _, _, _, infos = env.step(full_throttle(env))
+    _, _, _, _, infos = env.step(full_throttle(env))
+    assert any(info["safety"]["ci_before"] > 0 for info in infos.values())
+    assert not any(info["safety"]["corrected"] or info["safety"]["guarded"] for info in infos.values())
+    assert infos["cav_1"]["executed_action"][0] == 1.0
+
+
+def test_each_episode_draws_whether_it_is_guarded_from_its_seed():
+    env = make_parallel_env(traffic="cav_only", safety=True)
+    env.guard_probability = 0.5
+    draws = []
+    for seed in range(40):
+        env.reset(seed=seed)
+        draws.append(env.guarded)
+    assert 8 <= sum(draws) <= 32
+    env.reset(seed=3)
+    assert env.guarded == draws[3]
+    env.guard_probability = 1.0
+    env.reset()
+    assert env.guarded
+
+
+def test_the_correction_penalty_is_taken_off_the_corrected_cavs_reward():
+    plain, penalised = collision_course(safety=True), collision_course(safety=True, safety_correction_penalty=2.0)
+    seen = 0
+    for _ in range(12):
+        if not plain.agents:
+            break
+        _, reward_plain, _, _, infos_plain = plain.step(full_throttle(plain))
+        _, reward_penalised, _, _, infos = penalised.step(full_throttle(penalised))
+        for agent, info in infos.items():
+            assert info["executed_action"] == infos_plain[agent]["executed_action"]  # the same episode
+            expected = 2.0 * abs(1.0 - float(info["executed_action"][0])) if info["safety"]["corrected"] else 0.0
+            if agent in ("cav_2", "cav_3"):  # braking proposals are never corrected here
+                expected = 0.0
+            assert info["safety"]["penalty"] == pytest.approx(expected)
+            assert reward_penalised[agent] == pytest.approx(reward_plain[agent] - expected)
+            seen += expected > 0
+    assert seen >= 1
+    with pytest.raises(ValueError, match="correction_penalty must be a finite number >= 0"):
+        make_parallel_env(traffic="cav_only", safety=True, safety_correction_penalty=-1.0)
+
+
+def test_the_inspector_schedule():
+    assert InspectorSchedule.parse("always").value(0.7) == 1.0
+    assert InspectorSchedule.parse("off").value(0.0) == 0.0
+    fade = InspectorSchedule.parse("fade:0.2:0.6")
+    assert [fade.value(p) for p in (0.0, 0.2, 0.4, 0.6, 0.9)] == pytest.approx([1.0, 1.0, 0.5, 0.0, 0.0])
+    assert str(fade) == "fade:0.2:0.6" and InspectorSchedule.parse(str(fade)) == fade
+    for bad, message in [("sometimes", "unknown kind 'sometimes'"), ("fade:0.6:0.2", "need 0 <= start <= end"),
+                         ("fade:0.5", "two fractions of training"), ("off:1", "only 'fade' takes arguments")]:
+        with pytest.raises(ValueError, match=message):
+            InspectorSchedule.parse(bad)
+
+
+def test_magaddpg_fades_the_inspector_out_over_training_and_logs_the_schedule(tmp_path):
+    from stable_baselines3.common.logger import configure
+
+    from sb3_magaddpg import MAGADDPG
+
+    venv = make_vec_env("sb3_magaddpg/Intersection-CAVOnly-v1", n_envs=1, seed=0, safety=True)
+    model = MAGADDPG("MlpPolicy", venv, learning_starts=50, buffer_size=2_000, train_freq=8, seed=0,
+                     inspector_schedule="fade:0.0:0.5")
+    model.set_logger(configure(str(tmp_path), ["csv"]))
+    guarded = []
+    original = SafetyWrapper.reset
+
+    def reset(self, seed=None, options=None):
+        out = original(self, seed=seed, options=options)
+        guarded.append((self.guard_probability, self.guarded))
+        return out
+
+    SafetyWrapper.reset = reset
+    try:
+        model.learn(600)
+    finally:
+        SafetyWrapper.reset = original
+    (wrapper,) = safety_wrappers(venv)
+    assert wrapper.guard_probability == 0.0  # past half of the budget
+    assert guarded[0] == (1.0, True) and any(p == 0.0 and not g for p, g in guarded)
+    logged = (tmp_path / "progress.csv").read_text().splitlines()[0].split(",")
+    assert "safety/inspector_schedule" in logged
+    with pytest.raises(ValueError, match="unknown kind"):
+        MAGADDPG("MlpPolicy", venv, inspector_schedule="never")
+    venv.close()

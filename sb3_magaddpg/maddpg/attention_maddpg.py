@@ -13,6 +13,7 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 from sb3_magaddpg.common.attention import EgoAttentionExtractor
 from sb3_magaddpg.maddpg.maddpg import MADDPG
 from sb3_magaddpg.maddpg.policies import AttentionMADDPGPolicy
+from sb3_magaddpg.safety.schedule import InspectorSchedule
 
 SelfAttentionMADDPG = TypeVar("SelfAttentionMADDPG", bound="AttentionMADDPG")
 AttentionFn = Callable[[np.ndarray], np.ndarray]
@@ -106,13 +107,22 @@ class MAGADDPG(AttentionMADDPG):
     (anything with ``set_attention_source(fn)``, see :class:`AttentionConsumer`). With no safety wrapper,
     MAGADDPG trains exactly as :class:`AttentionMADDPG`.
 
+    The inspector guards the training episodes by ``inspector_schedule``
+    (:class:`~sb3_magaddpg.safety.schedule.InspectorSchedule`): ``"always"`` (Algorithm 3 read literally),
+    ``"off"`` or ``"fade:<start>:<end>"`` (guarded until the fraction ``start`` of the ``learn`` call's budget,
+    then fewer and fewer episodes, none from ``end``); its value is logged as ``safety/inspector_schedule``.
+
     :param safety_wrapper: an extra attention consumer to attach, or ``None``
+    :param inspector_schedule: when the training episodes are guarded
     The other parameters are :class:`MADDPG`'s.
     """
 
-    def __init__(self, *args: Any, safety_wrapper: AttentionConsumer | None = None, **kwargs: Any) -> None:
+    def __init__(self, *args: Any, safety_wrapper: AttentionConsumer | None = None,
+                 inspector_schedule: str | InspectorSchedule = "always", **kwargs: Any) -> None:
         self.safety_wrapper = safety_wrapper
+        self.inspector_schedule = InspectorSchedule.parse(inspector_schedule)
         self.n_attached = 0
+        self._guards: list[Any] = []
         super().__init__(*args, **kwargs)
         self.attach_safety_wrapper(safety_wrapper)
 
@@ -125,10 +135,11 @@ class MAGADDPG(AttentionMADDPG):
         self._attach_to_env()
 
     def _attach_to_env(self) -> None:
-        from sb3_magaddpg.safety.wrapper import attach_attention_source
+        from sb3_magaddpg.safety.wrapper import attach_attention_source, safety_wrappers
 
         if self.env is not None:
             self.n_attached = attach_attention_source(self.env, self.attention_weights)
+            self._guards = safety_wrappers(self.env)
 
     def attach_safety_wrapper(self, safety_wrapper: AttentionConsumer | None) -> None:
         """Attach (or replace) the attention consumer; ``None`` detaches nothing and attaches nothing."""
@@ -137,7 +148,20 @@ class MAGADDPG(AttentionMADDPG):
             safety_wrapper.set_attention_source(self.attention_weights)
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "safety_wrapper"]
+        return [*super()._excluded_save_params(), "safety_wrapper", "_guards"]
+
+    def _guard(self, progress: float) -> float:
+        """Set the training env's guard probability to the schedule's value at ``progress``; return it."""
+        value = self.inspector_schedule.value(progress)
+        for wrapper in self._guards:
+            wrapper.guard_probability = value
+        return value
+
+    def _on_step(self) -> None:
+        super()._on_step()
+        value = self._guard(1.0 - self._current_progress_remaining)
+        if self._guards:
+            self.logger.record("safety/inspector_schedule", value)
 
     def learn(
         self: SelfAttentionMADDPG,
@@ -148,6 +172,7 @@ class MAGADDPG(AttentionMADDPG):
         reset_num_timesteps: bool = True,
         progress_bar: bool = False,
     ) -> SelfAttentionMADDPG:
+        self._guard(0.0)  # the first episode's reset comes before the first step
         return super().learn(
             total_timesteps, callback, log_interval, tb_log_name, reset_num_timesteps, progress_bar
         )

@@ -14,7 +14,10 @@
 4. steps the env with the executed actions and reports per CAV ``info["executed_action"]`` and
    ``info["safety"]`` (see :meth:`SafetyWrapper.step`).
 
-With ``inspector=False`` the wrapper only monitors: the same diagnostics, the policy's actions executed.
+With ``inspector=False`` the wrapper only monitors: the same diagnostics, the policy's actions executed. During
+training, ``guard_probability`` (set by the model's inspector schedule, :mod:`sb3_magaddpg.safety.schedule`) is
+the probability that an episode is guarded; an unguarded episode is monitored only. ``correction_penalty``
+(beyond the paper) takes ``penalty * |a - a*|`` off the reward of a CAV whose action was corrected.
 """
 
 from __future__ import annotations
@@ -66,15 +69,23 @@ class SafetyWrapper(BaseParallelWrapper):
     :param dis_0: Algorithm 1's attention radius [m]
     :param delta_0: Algorithm 1's attention threshold
     :param q_max: Algorithm 1's Q
+    :param correction_penalty: reward taken off a corrected CAV per unit of ``|a - a*|`` (normalised actions)
     """
 
     def __init__(self, env: ParallelEnv, inspector: bool = True, prior: str = "attention", preset: str = "default",
                  inspector_config: dict[str, Any] | None = None, dis_0: float = 40.0, delta_0: float = 0.05,
-                 q_max: int = 5) -> None:
+                 q_max: int = 5, correction_penalty: float = 0.0) -> None:
         super().__init__(env)
         if prior not in PRIORS:
             raise ValueError(f"SafetyWrapper: prior must be one of {PRIORS}, got {prior!r}")
+        if not (math.isfinite(correction_penalty) and correction_penalty >= 0.0):
+            raise ValueError(f"SafetyWrapper: correction_penalty must be a finite number >= 0, "
+                             f"got {correction_penalty}")
         self.inspector = bool(inspector)
+        self.correction_penalty = float(correction_penalty)
+        self.guard_probability = 1.0  # the schedule's value (sb3_magaddpg.safety.schedule), drawn per episode
+        self.guarded = True  # this episode's draw
+        self._guard_rng = np.random.default_rng()
         self.prior = prior
         self.config = inspector_config_from_env(env.unwrapped.config, preset, **(inspector_config or {}))
         self.dis_0, self.delta_0, self.q_max = dis_0, delta_0, q_max
@@ -113,6 +124,10 @@ class SafetyWrapper(BaseParallelWrapper):
     def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
         self._reset_counters()
         self.last_result = None
+        if seed is not None:
+            self._guard_rng = np.random.default_rng(seed)
+        p = self.guard_probability
+        self.guarded = True if p >= 1.0 else False if p <= 0.0 else bool(self._guard_rng.random() < p)
         return self.env.reset(seed=seed, options=options)
 
     def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
@@ -123,7 +138,9 @@ class SafetyWrapper(BaseParallelWrapper):
         with another CAV), ``corrected`` (bool), ``ci_before`` / ``ci_after`` (CI_i under the policy's / the
         executed action), ``proposed`` (the policy's action), ``prior`` (``"attention"`` or ``"stand_in"``, the
         one used) and the episode's running totals over all CAVs: ``episode_decisions`` (CAV-steps inspected),
-        ``episode_conflicts`` (of them with ``ci_before > 0``), ``episode_corrections`` (corrected).
+        ``episode_conflicts`` (of them with ``ci_before > 0``), ``episode_corrections`` (corrected), ``guarded``
+        (the episode's actions are corrected: the inspector is on and the schedule's draw guarded it) and
+        ``penalty`` (the correction penalty taken off the CAV's reward).
         """
         joint = self.env.joint_action(actions)  # the env's one-line errors for bad input, before any inspection
         live = list(self.env.agents)
@@ -134,9 +151,9 @@ class SafetyWrapper(BaseParallelWrapper):
             result, used, agents = self._inspect(live, proposed)
             self.last_result = result
             for k, agent in enumerate(agents):
-                if self.inspector and result.corrected[k]:
+                if self.inspector and self.guarded and result.corrected[k]:
                     executed[agent] = np.array([result.actions[k]], dtype=np.float32)
-            corrected = result.corrected & self.inspector
+            corrected = result.corrected & (self.inspector and self.guarded)
             self.episode_decisions += len(agents)
             self.episode_conflicts += int((result.ci_before > 0).sum())
             self.episode_corrections += int(corrected.sum())
@@ -150,10 +167,16 @@ class SafetyWrapper(BaseParallelWrapper):
             for k, agent in enumerate(agents):
                 info = infos.setdefault(agent, {})
                 ci_after = result.ci_after[k] if corrected[k] else result.ci_before[k]
+                penalty = 0.0
+                if corrected[k] and self.correction_penalty > 0.0 and agent in rewards:
+                    proposal = min(max(proposed[live.index(agent)], -1.0), 1.0)  # as the env executes it
+                    penalty = self.correction_penalty * abs(float(result.actions[k]) - proposal)
+                    rewards[agent] = rewards[agent] - penalty
                 info["safety"] = {"rank": int(result.rank[k]), "committed": bool(result.committed[k]),
                                   "corrected": bool(corrected[k]), "ci_before": int(result.ci_before[k]),
                                   "ci_after": int(ci_after), "proposed": np.asarray(actions[agent], np.float32)
-                                  .reshape(1), "prior": used, **totals}
+                                  .reshape(1), "prior": used, "guarded": bool(self.inspector and self.guarded),
+                                  "penalty": penalty, **totals}
                 value = info["executed_action"] if "executed_action" in info else np.clip(executed[agent], -1, 1)
                 info["executed_action"] = np.asarray(value, dtype=np.float32).reshape(1)
         return obs, rewards, terms, truncs, infos

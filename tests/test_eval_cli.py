@@ -126,15 +126,17 @@ def test_a_signal_during_an_episode_write_is_raised_after_it_also_with_other_thr
     other = threading.Thread(target=stop.wait, daemon=True)  # a thread that does not block the signal
     other.start()
     done = []
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)  # (other tests' imports may change it)
     try:
         with pytest.raises(KeyboardInterrupt), signals_deferred():
             os.kill(os.getpid(), signal.SIGINT)
             time.sleep(0.05)  # time for the handler to run, were the signal not held
             done.append("block finished")
+        assert done == ["block finished"]
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored after the block
     finally:
         stop.set()
-    assert done == ["block finished"]
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+        signal.signal(signal.SIGINT, before)
 
 
 @pytest.mark.parametrize(("signum", "status"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])

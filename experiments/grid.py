@@ -1,4 +1,4 @@
-"""The experiment grid of docs/results.md: train, evaluate and file every (algorithm, scenario, seed) cell.
+"""The experiment grid of docs/results.md on Ray: train, evaluate and file every (algorithm, scenario, seed) cell.
 
 One cell is ``<algo>_<scenario>_seed<k>``. For each cell, in order:
 
@@ -11,14 +11,30 @@ One cell is ``<algo>_<scenario>_seed<k>``. For each cell, in order:
    exported from TensorBoard (``training_curves.csv``: tag, step, value), ``trajectories.csv.gz`` for seed 0
    only (the others stay in ``runs/``), and ``run.json`` (the commands, the commit, wall time).
 
-Cells whose ``results/<cell>/summary.json`` exists are skipped (``--force`` redoes them), so an interrupted
-grid resumes; a cell whose training finished (a model of ``num_timesteps >= budget``) resumes at its evaluation.
-``--jobs 2`` runs two cells at once (one per core; each trains with one torch thread). A cell in progress holds
-``runs/grid/<cell>/RUNNING`` (the pid of its owner): grid processes started side by side share the cells, each
-skipping the cells another live process holds (and those another process filed meanwhile).
+Every cell is a Ray task of one CPU (``--cpus-per-cell``); Ray's scheduler hands each cell to one worker, so
+there is no lock file. By default the grid starts a local Ray with ``--jobs`` CPUs (2: one cell per core, each
+training with one torch thread) and stops it at the end; ``--address HOST:PORT`` joins a running cluster
+instead (``ray start --head`` on one host prints that address, ``ray start --address HOST:PORT`` adds the
+others), whose CPUs decide how many cells run at once.
+
+The driver skips the cells whose ``results/<cell>/summary.json`` exists (``--force`` evaluates them again), so a
+rerun of the same command resumes the grid. Inside a cell, a training that ran its whole budget (a model of
+``num_timesteps >= budget``) goes straight to its evaluation, and one that was interrupted continues from the
+model and replay buffer it saved (``-i``, the rest of the budget). Ctrl-C (or SIGTERM) cancels the cells: the
+queued ones never start, a running training gets SIGTERM and saves its model and replay buffer (as
+``train_cli.py`` does on Ctrl-C), the driver waits for them, then shuts Ray down; a second Ctrl-C stops at once
+(a training still saving its buffer may then lose it). A cell that fails is reported and the others go on.
+
+Where the files go: a task writes ``runs/grid/<cell>/``, ``models/<cell>.zip`` and ``results/<cell>/`` under
+``--root`` (default: this checkout) on the host that runs it, with that host's ``train_cli.py``. On a cluster
+of several hosts every host needs the checkout at that path with the same Python environment, and ``--root``
+on a file system they all share (NFS or the like), or ``results/`` and ``runs/grid/`` copied back to the
+driver's host before a rerun: the driver skips only the cells whose results it can see, and a cell resumes
+only where its saved model is.
 
     python experiments/grid.py --algos maddpg attention_maddpg magaddpg --scenarios heterogeneous --seeds 0 1 2
-    python experiments/grid.py --dry-run ...     # print the commands only
+    python experiments/grid.py --address 10.0.0.1:6379 ...   # on a running Ray cluster
+    python experiments/grid.py --dry-run ...                 # print the commands only
 """
 
 from __future__ import annotations
@@ -29,14 +45,18 @@ import gzip
 import json
 import os
 import shutil
+import signal
+import socket
 import subprocess
 import sys
-import threading
 import time
 import zipfile
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
+
+import ray
+from tqdm import tqdm
 
 from sb3_magaddpg.evaluation.aggregate import parse_run_name
 from sb3_magaddpg.evaluation.cli import current_commit
@@ -84,14 +104,18 @@ class Cell:
     def model_path(self) -> Path:
         return Path("models") / f"{self.name}.zip"
 
-    def train_command(self) -> list[str]:
+    def train_command(self, resume: tuple[Path, int] | None = None) -> list[str]:
+        """The training command; ``resume = (model, steps)`` continues that model for the rest of the budget."""
+        steps = self.budget if resume is None else self.budget - resume[1]
         command = [sys.executable, "train_cli.py", "--algo", self.algo, "--env", self.env_id, "--seed",
-                   str(self.seed), "-n", str(self.budget), "--conf-file", self.config, "-f", str(self.run_dir),
+                   str(self.seed), "-n", str(steps), "--conf-file", self.config, "-f", str(self.run_dir),
                    "--eval-freq", "-1", "--tensorboard-log", str(self.run_dir / "tb"), "--num-threads", "1",
                    "--no-progress"]
+        command += [] if resume is None else ["-i", str(resume[0])]
         return command + (["--hyperparams", *self.hyperparams] if self.hyperparams else [])
 
     def evaluate_command(self, episodes: int) -> list[str]:
+        """The evaluation command of the cell's model (``models/<cell>.zip``) on ``episodes`` unseen scenarios."""
         command = [sys.executable, "train_cli.py", "evaluate", "--model", str(self.model_path), "--env",
                    self.env_id, "--episodes", str(episodes), "--out", str(self.run_dir / "eval"), "--no-progress"]
         return command + (["--safety"] if self.algo == "magaddpg" else [])
@@ -106,45 +130,26 @@ def trained_model(cell: Cell) -> Path:
     return found[-1]
 
 
-def finished_model(cell: Cell) -> Path | None:
-    """The trained model of ``cell`` if its training ran the whole budget, else ``None``."""
+def saved_steps(cell: Cell) -> tuple[Path, int] | None:
+    """The newest model of ``cell`` and its ``num_timesteps``; ``None`` if there is none (or it is unreadable)."""
     try:
         path = trained_model(cell)
         with zipfile.ZipFile(path) as archive:
-            steps = json.loads(archive.read("data")).get("num_timesteps", 0)
-    except (FileNotFoundError, zipfile.BadZipFile, KeyError, json.JSONDecodeError):
+            return path, int(json.loads(archive.read("data")).get("num_timesteps", 0))
+    except (FileNotFoundError, zipfile.BadZipFile, KeyError, ValueError, TypeError):
         return None
-    return path if steps >= cell.budget else None
 
 
-def lock_owner(cell: Cell) -> int | None:
-    """The live process holding ``cell`` (its ``RUNNING`` file), or ``None``; a dead owner's lock is removed."""
-    lock = cell.run_dir / "RUNNING"
-    try:
-        pid = int(lock.read_text().strip() or 0)
-        os.kill(pid, 0)
-    except (FileNotFoundError, ValueError):
-        return None
-    except ProcessLookupError:
-        lock.unlink(missing_ok=True)
-        return None
-    except PermissionError:  # alive, another user's
-        pass
-    return pid
+def finished_model(cell: Cell) -> Path | None:
+    """The trained model of ``cell`` if its training ran the whole budget, else ``None``."""
+    saved = saved_steps(cell)
+    return saved[0] if saved is not None and saved[1] >= cell.budget else None
 
 
-def acquire(cell: Cell) -> bool:
-    """Take ``cell`` for this process (create its ``RUNNING`` file); ``False`` if another live process has it."""
-    cell.run_dir.mkdir(parents=True, exist_ok=True)
-    if lock_owner(cell) is not None:
-        return False
-    try:
-        fd = os.open(cell.run_dir / "RUNNING", os.O_CREAT | os.O_EXCL | os.O_WRONLY)
-    except FileExistsError:
-        return False
-    os.write(fd, str(os.getpid()).encode())
-    os.close(fd)
-    return True
+def interrupted_model(cell: Cell) -> tuple[Path, int] | None:
+    """``(model, steps)`` of a training of ``cell`` that stopped before its budget (saved on Ctrl-C / SIGTERM)."""
+    saved = saved_steps(cell)
+    return saved if saved is not None and 0 < saved[1] < cell.budget else None
 
 
 def export_curves(tb_dir: Path, out: Path) -> int:
@@ -166,13 +171,25 @@ def export_curves(tb_dir: Path, out: Path) -> int:
 
 
 def run(command: list[str], log: Path) -> None:
-    """Run ``command`` from the repository root, output appended to ``log``; raise if it fails."""
+    """Run ``command`` from the current folder, output appended to ``log``; raise if it fails.
+
+    The command runs in a session of its own, so a Ctrl-C at a terminal reaches only the grid's driver. If this
+    process is interrupted (``KeyboardInterrupt``: the driver cancelled the cell), the command gets SIGTERM, on
+    which ``train_cli.py`` saves the model and the replay buffer, and is waited for before the interrupt goes on.
+    """
     with log.open("a") as handle:
         handle.write("$ " + " ".join(command) + "\n")
         handle.flush()
-        code = subprocess.run(command, cwd=ROOT, stdout=handle, stderr=subprocess.STDOUT).returncode
-    if code != 0:
-        raise RuntimeError(f"{' '.join(command[1:3])} failed with exit code {code}; see {log}")
+        process = subprocess.Popen(command, stdout=handle, stderr=subprocess.STDOUT, start_new_session=True)
+        try:
+            while process.poll() is None:  # not a blocking wait: the interrupt comes in between
+                time.sleep(0.2)
+        except BaseException:
+            process.send_signal(signal.SIGTERM)
+            process.wait()
+            raise
+    if process.returncode != 0:
+        raise RuntimeError(f"{' '.join(command[1:3])} failed with exit code {process.returncode}; see {log}")
 
 
 def run_cell(cell: Cell, episodes: int) -> dict:
@@ -182,7 +199,9 @@ def run_cell(cell: Cell, episodes: int) -> dict:
     record: dict = {"cell": cell.name, "commit": current_commit(), "budget": cell.budget, "config": cell.config,
                     "hyperparams": cell.hyperparams, "started": time.strftime("%Y-%m-%d %H:%M:%S")}
     start = time.perf_counter()
-    train, evaluate = cell.train_command(), cell.evaluate_command(episodes)
+    resume = interrupted_model(cell)
+    train, evaluate = cell.train_command(resume), cell.evaluate_command(episodes)
+    record["resumed_at_steps"] = None if resume is None else resume[1]
     if finished_model(cell) is None:
         run(train, log)
         record["train_seconds"] = round(time.perf_counter() - start)
@@ -218,8 +237,106 @@ def parse_cell(name: str, budget: int, config: str, hyperparams: list[str],
     return Cell(algo, scenario, seed, budget, config, hyperparams)
 
 
-def main(argv: list[str] | None = None) -> None:
-    """Run the cells of the grid given on the command line (see the module docstring)."""
+def cell_task(cell: Cell, episodes: int, root: str) -> dict[str, Any]:
+    """One cell in a Ray worker: run it from ``root``; its ``run.json`` record and summary, or the error.
+
+    A failed command or a missing file is a result (``error``), not an exception, so the grid goes on; an
+    interrupt (the cell cancelled) propagates once the running command has stopped.
+    """
+    os.chdir(root)  # a worker runs one task at a time: the cell's relative paths are the docs' ones
+    if signal.getsignal(signal.SIGINT) in (signal.SIG_IGN, signal.SIG_DFL):
+        # a worker of a Ray started in the background ignores SIGINT, and Ray's cancel (a simulated SIGINT) then
+        # does nothing: the cell could not be stopped
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        record = run_cell(cell, episodes)
+    except (RuntimeError, OSError) as error:
+        return {"cell": cell.name, "error": str(error)}
+    return {"cell": cell.name, "record": record,
+            "summary": json.loads((cell.results_dir / "summary.json").read_text())}
+
+
+def check_address(address: str) -> str | None:
+    """``None`` if ``address`` names a reachable Ray head (``HOST:PORT``, or ``auto``), else the one-line error.
+
+    Ray itself retries an address where nothing answers for minutes; a TCP connection tells at once.
+    """
+    if address == "auto":
+        return None
+    host, _, port = address.rpartition(":")
+    if "://" in address or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        return (f"bad --address {address!r}: expected HOST:PORT of a running Ray head (the address `ray start "
+                "--head` prints, e.g. 10.0.0.1:6379) or auto")
+    try:
+        socket.create_connection((host, int(port)), timeout=5).close()
+    except OSError as error:
+        return f"--address {address}: no Ray head answers there ({error.strerror or error})"
+    return None
+
+
+def start_ray(address: str | None, jobs: int) -> bool:
+    """Connect to the cluster at ``address``, or start a local Ray of ``jobs`` CPUs; ``False`` if this process
+    was connected already (then the caller leaves it running)."""
+    if ray.is_initialized():
+        return False
+    if address is None:
+        ray.init(num_cpus=jobs, include_dashboard=False)
+    else:
+        ray.init(address=address)
+    return True
+
+
+def run_cells(cells: list[Cell], episodes: int, root: Path, cpus_per_cell: float) -> int:
+    """Run ``cells`` as Ray tasks on the connected cluster, a progress bar of the cells done; the failed count.
+
+    :raises KeyboardInterrupt: on Ctrl-C, after the cells were cancelled and the running ones have stopped
+        (their training saved); a second Ctrl-C while waiting for them force-stops the tasks
+    """
+    task = ray.remote(cell_task).options(num_cpus=cpus_per_cell, max_retries=0)
+    names = {task.remote(cell, episodes, str(root)): cell.name for cell in cells}
+    pending = list(names)
+    failed, start = 0, time.perf_counter()
+    with tqdm(total=len(cells), unit="cell", desc="grid", dynamic_ncols=True) as bar:
+        try:
+            while pending:
+                done, pending = ray.wait(pending, num_returns=1, timeout=1.0)  # a timeout lets Ctrl-C in
+                for ref in done:
+                    try:
+                        result = ray.get(ref)
+                    except ray.exceptions.RayError as error:  # a bug in the task, or its worker or host lost
+                        result = {"cell": names[ref], "error": str(error).strip().splitlines()[-1]}
+                    stamp = time.strftime("%H:%M:%S")
+                    if "error" in result:
+                        failed += 1
+                        bar.write(f"[{stamp}] FAILED {result['cell']}: {result['error']}")
+                    else:
+                        summary = result["summary"]
+                        bar.write(f"[{stamp}] done {result['cell']} in {result['record']['seconds']} s: success "
+                                  f"{summary['success_rate']:.2f}, collision {summary['collision_rate']:.2f} "
+                                  f"(grid {time.perf_counter() - start:.0f} s so far)")
+                    bar.update()
+        except KeyboardInterrupt:
+            bar.write(f"interrupted: cancelling {len(pending)} cells; the running ones save their training "
+                      "(Ctrl-C again to stop at once)")
+            for ref in pending:
+                ray.cancel(ref)
+            try:
+                while pending:
+                    _, pending = ray.wait(pending, num_returns=len(pending), timeout=1.0)
+            except KeyboardInterrupt:
+                for ref in pending:
+                    ray.cancel(ref, force=True)
+            raise
+    return failed
+
+
+def _interrupt(signum: int, frame: object) -> None:
+    """A signal handler that stops the driver the way Ctrl-C does."""
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the cells of the grid given on the command line (see the module docstring); the failed count."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--algos", nargs="+", default=list(ALGOS), choices=ALGOS)
     parser.add_argument("--scenarios", nargs="+", default=["cavonly", "homogeneous", "heterogeneous"],
@@ -232,56 +349,60 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--config", default="zoo_configs/stable.py", help="rl-zoo3 --conf-file")
     parser.add_argument("--hyperparams", nargs="*", default=[], help="rl-zoo3 --hyperparams overrides")
     parser.add_argument("--episodes", type=int, default=100)
-    parser.add_argument("--jobs", type=int, default=2, help="cells run at once")
-    parser.add_argument("--force", action="store_true", help="redo cells that have results")
+    parser.add_argument("--jobs", type=int, help="CPUs of the local Ray, so cells at once (default 2); not with "
+                        "--address, where the cluster's CPUs decide")
+    parser.add_argument("--address", help="HOST:PORT of a running Ray cluster's head to run the cells on (default: "
+                                          "a local Ray, stopped at the end)")
+    parser.add_argument("--cpus-per-cell", type=float, default=1.0, help="CPUs Ray reserves for each cell")
+    parser.add_argument("--root", default=str(ROOT), help="the checkout whose train_cli.py runs the cells and where "
+                                                          "runs/, models/, results/ are written (default: this one)")
+    parser.add_argument("--force", action="store_true",
+                        help="redo cells that have results (a training that ran its budget is kept: evaluated again)")
     parser.add_argument("--dry-run", action="store_true", help="print the commands, run nothing")
     args = parser.parse_args(argv)
-    os.chdir(ROOT)  # the cells' paths are relative to the repository root, as in the docs
-    if args.jobs < 1 or args.budget < 1 or args.episodes < 1:
-        parser.error("--jobs, --budget and --episodes must be positive")
+    if (args.jobs is not None and args.jobs < 1) or args.budget < 1 or args.episodes < 1 or args.cpus_per_cell <= 0:
+        parser.error("--jobs, --budget, --episodes and --cpus-per-cell must be positive")
+    if args.address is not None and args.jobs is not None:
+        parser.error("--jobs sets the CPUs of a local Ray; with --address the cluster's CPUs decide")
+    root = Path(args.root).resolve()
+    if not (root / "train_cli.py").is_file():
+        parser.error(f"--root {args.root}: no train_cli.py there (expected a checkout of the project)")
 
     if args.cells:
         cells = [parse_cell(name, args.budget, args.config, args.hyperparams, parser) for name in args.cells]
     else:
         cells = [Cell(algo, scenario, seed, args.budget, args.config, args.hyperparams)
                  for seed in args.seeds for scenario in args.scenarios for algo in args.algos]
-    todo = [c for c in cells if args.force or not (c.results_dir / "summary.json").exists()]
-    print(f"{len(cells)} cells, {len(cells) - len(todo)} done already, {len(todo)} to run, {args.jobs} at a time")
+    todo = [c for c in cells if args.force or not (root / c.results_dir / "summary.json").exists()]
+    where = f"on the Ray cluster at {args.address}" if args.address else f"on a local Ray of {args.jobs or 2} CPUs"
+    print(f"{len(cells)} cells, {len(cells) - len(todo)} done already, {len(todo)} to run {where}", flush=True)
     if args.dry_run:
         for cell in todo:
             print(" ".join(cell.train_command()[1:]), "&&", " ".join(cell.evaluate_command(args.episodes)[1:]))
-        return
-    start = time.perf_counter()
-    pending, guard = list(todo), threading.Lock()
-
-    def next_cell() -> Cell | None:
-        """The first pending cell this process can take; ``None`` when the rest are done or held by others."""
-        with guard:
-            for cell in list(pending):
-                pending.remove(cell)
-                if (args.force or not (cell.results_dir / "summary.json").exists()) and acquire(cell):
-                    return cell
-            return None
-
-    def worker() -> None:
-        while (cell := next_cell()) is not None:
-            print(f"[{time.strftime('%H:%M:%S')}] start {cell.name}", flush=True)
-            try:
-                record = run_cell(cell, args.episodes)
-            except (RuntimeError, FileNotFoundError) as error:
-                print(f"[{time.strftime('%H:%M:%S')}] FAILED {cell.name}: {error}", flush=True)
-                continue
-            finally:
-                (cell.run_dir / "RUNNING").unlink(missing_ok=True)
-            summary = json.loads((cell.results_dir / "summary.json").read_text())
-            print(f"[{time.strftime('%H:%M:%S')}] done {cell.name} in {record['seconds']} s: success "
-                  f"{summary['success_rate']:.2f}, collision {summary['collision_rate']:.2f} "
-                  f"(grid {time.perf_counter() - start:.0f} s so far)", flush=True)
-
-    with ThreadPoolExecutor(max_workers=args.jobs) as pool:
-        for future in [pool.submit(worker) for _ in range(args.jobs)]:
-            future.result()
+        return 0
+    if not todo:
+        return 0
+    if args.address is not None and (error := check_address(args.address)) is not None:
+        parser.error(error)
+    # Ctrl-C and SIGTERM both stop the grid cleanly (also when started in the background, where SIGINT is ignored):
+    # killed outright, the driver would take the local Ray down and the trainings with it, before they saved
+    previous = {signum: signal.signal(signum, _interrupt) for signum in (signal.SIGINT, signal.SIGTERM)}
+    started = False
+    try:
+        started = start_ray(args.address, args.jobs or 2)
+        failed = run_cells(todo, args.episodes, root, args.cpus_per_cell)
+    except KeyboardInterrupt:
+        print("stopped: rerun the same command to resume", file=sys.stderr)
+        raise SystemExit(130) from None
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+        if started:
+            ray.shutdown()
+    if failed:
+        print(f"{failed} of {len(todo)} cells failed: see their runs/grid/<cell>/grid.log", file=sys.stderr)
+    return failed
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(1 if main() else 0)

@@ -58,8 +58,8 @@ from typing import Any
 import ray
 from tqdm import tqdm
 
-from sb3_magaddpg.evaluation.aggregate import parse_run_name
 from sb3_magaddpg.evaluation.cli import current_commit
+from sb3_magaddpg.evaluation.runs import parse_run_name
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIO_IDS = {

@@ -16,20 +16,17 @@ from sb3_magaddpg.evaluation.aggregate import (
     BEGIN,
     END,
     HIGHER_IS_BETTER,
-    METRICS,
     PAPER,
     Cell,
     build_table,
-    collect_runs,
     format_cell,
     format_paper,
     format_seeds,
     improvement,
     improvement_table,
     markdown_table,
-    parse_reference_name,
-    parse_run_name,
 )
+from sb3_magaddpg.evaluation.runs import METRICS, collect_runs, parse_reference_name, parse_run_name
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -1,10 +1,9 @@
 """``python train_cli.py aggregate ...``: the experiment grid's summaries over training seeds, as markdown tables.
 
-The grid names its evaluation folders ``results/<algo>_<scenario>_seed<k>/`` (``algo`` in :data:`ALGOS`,
-``scenario`` in :data:`SCENARIOS`); each holds the ``summary.json`` of ``train_cli.py evaluate``. The rule-based
-references ``results/fcfs_<scenario>/`` and ``results/idm_<scenario>/`` (any case, e.g. ``fcfs_CAVOnly``) are
-extra columns with one run each (deterministic policies: no seed interval). Other folders are not part of the
-grid and are ignored.
+It reads the grid's folders ``results/<algo>_<scenario>_seed<k>/`` and their ablations, one column per
+algorithm (or ablation), and the rule-based references ``results/fcfs_<scenario>/``, ``results/idm_<scenario>/``
+as extra columns with one run each (deterministic policies: no seed interval); other folders are ignored
+(:mod:`~sb3_magaddpg.evaluation.runs`).
 
 A cell is the interquartile mean (IQM) over seeds of one metric with its 95 % stratified bootstrap interval
 (:func:`~sb3_magaddpg.evaluation.statistics.stratified_bootstrap`, rliable's definitions), e.g. ``0.86 [0.80, 0.91]
@@ -17,63 +16,27 @@ algorithm over each other, per scenario and over all the scenarios both ran, wit
 from __future__ import annotations
 
 import argparse
-import json
-import math
-import re
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
+from sb3_magaddpg.evaluation.runs import (
+    ALGOS,
+    METRICS,
+    ONE_LANE,
+    REFERENCES,
+    SCENARIOS,
+    VARIANTS,
+    Run,
+    collect_runs,
+    column_name,
+    metric_value,
+)
 from sb3_magaddpg.evaluation.statistics import stratified_bootstrap
 
-ALGOS: dict[str, str] = {"maddpg": "MADDPG", "attention_maddpg": "Attention-MADDPG", "magaddpg": "MA-GA-DDPG"}
-REFERENCES: dict[str, str] = {"fcfs": "FCFS (rule-based)", "idm": "IDM (rule-based)"}
-SCENARIOS: dict[str, str] = {
-    "cavonly": "CAV only",
-    "homogeneous": "Homogeneous HVs",
-    "heterogeneous": "Heterogeneous HVs",
-    "twolane": "Two-lane (heterogeneous HVs)",
-    "threelane": "Three-lane (heterogeneous HVs)",
-}
-ONE_LANE = ("cavonly", "homogeneous", "heterogeneous")
-VARIANTS: dict[str, str] = {  # ablations: ``<algo>_<scenario>_seed<k>_<variant>``, their own columns
-    "no_inspector": "without the inspector",
-    "with_inspector": "with the inspector at evaluation",
-}
-
-_SCENARIO_PATTERN = "|".join(SCENARIOS)
-GRID_NAME = re.compile(rf"^({'|'.join(ALGOS)})_({_SCENARIO_PATTERN})_seed(\d+)(?:_({'|'.join(VARIANTS)}))?$",
-                       re.IGNORECASE)
-REFERENCE_NAME = re.compile(rf"^({'|'.join(REFERENCES)})_({_SCENARIO_PATTERN})$", re.IGNORECASE)
-
-
-def _pet_kind(kind: str) -> Callable[[dict[str, Any]], Any]:
-    return lambda summary: (summary.get("pet") or {}).get(kind, {}).get("mean_s")
-
-
-def _key(name: str) -> Callable[[dict[str, Any]], Any]:
-    return lambda summary: summary.get(name)
-
-
-METRICS: dict[str, tuple[str, Callable[[dict[str, Any]], Any]]] = {
-    "success_rate": ("success rate (all 4 CAVs arrive, no collision)", _key("success_rate")),
-    "collision_rate": ("collision rate (episodes with a crashed CAV)", _key("collision_rate")),
-    "cav_cav_collision_rate": ("CAV-CAV collision rate", _key("cav_cav_collision_rate")),
-    "cav_hv_collision_rate": ("CAV-HV collision rate", _key("cav_hv_collision_rate")),
-    "cav_crash_rate": ("crashed CAVs / all CAVs", _key("cav_crash_rate")),
-    "arrival_rate": ("arrived CAVs / all CAVs", _key("arrival_rate")),
-    "pet_mean_s": ("mean PET [s], all pairs", _key("pet_mean_s")),
-    "pet_cav_cav_mean_s": ("mean PET [s], CAV-CAV pairs", _pet_kind("cav_cav")),
-    "pet_cav_hv_mean_s": ("mean PET [s], CAV-HV pairs", _pet_kind("cav_hv")),
-    "mean_speed": ("mean CAV speed [m/s]", _key("mean_speed")),
-    "mean_abs_acceleration": ("mean |acceleration| of the CAVs [m/s²]", _key("mean_abs_acceleration")),
-    "travel_time_mean_s": ("mean travel time of the arrived CAVs [s]", _key("travel_time_mean_s")),
-    "corrections_per_episode": ("safety-inspector corrections per episode", _key("corrections_per_episode")),
-}
 DEFAULT_METRICS = ("success_rate", "collision_rate", "cav_cav_collision_rate", "cav_hv_collision_rate",
                    "pet_mean_s", "mean_speed", "travel_time_mean_s")
 # the metrics where one algorithm can improve on another, and which way (True: higher is better); the speed,
@@ -104,17 +67,6 @@ PAPER_NOTES: dict[str, str] = {
 
 
 @dataclass(frozen=True)
-class Run:
-    """One evaluated run: its folder, column (algorithm or reference), scenario, seed and ``summary.json``."""
-
-    path: Path
-    column: str
-    scenario: str
-    seed: int | None
-    summary: dict[str, Any]
-
-
-@dataclass(frozen=True)
 class Cell:
     """One table cell: the interquartile mean over the runs with a value, its interval, the per-seed values.
 
@@ -136,91 +88,6 @@ class Cell:
     def runs(self) -> int:
         """All the runs of the cell."""
         return len(self.values)
-
-
-def parse_run_name(name: str) -> tuple[str, str, int] | None:
-    """``(column, scenario, seed)`` of a grid folder name ``<algo>_<scenario>_seed<k>``; ``None`` for other names.
-
-    The column is the algorithm, or ``<algo>+<variant>`` for an ablation folder ``..._seed<k>_<variant>``
-    (``variant`` in :data:`VARIANTS`).
-    """
-    match = GRID_NAME.match(name)
-    if match is None:
-        return None
-    column = match.group(1).lower() + (f"+{match.group(4).lower()}" if match.group(4) else "")
-    return column, match.group(2).lower(), int(match.group(3))
-
-
-def column_name(column: str) -> str:
-    """The display name of a column: an algorithm, an ablation of one (``algo+variant``) or a reference."""
-    algo, _, variant = column.partition("+")
-    if variant:
-        return f"{ALGOS[algo]} {VARIANTS[variant]}"
-    return ALGOS.get(column) or REFERENCES[column]
-
-
-def parse_reference_name(name: str) -> tuple[str, str] | None:
-    """``(policy, scenario)`` of a reference folder ``fcfs_<scenario>`` / ``idm_<scenario>`` (any case), or ``None``."""
-    match = REFERENCE_NAME.match(name)
-    return None if match is None else (match.group(1).lower(), match.group(2).lower())
-
-
-def read_summary(path: Path) -> dict[str, Any]:
-    """The ``summary.json`` at ``path``; a ``ValueError`` naming the file if it is not a JSON object."""
-    try:
-        summary = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
-        raise ValueError(f"corrupt summary file {path}: {error}") from error
-    if not isinstance(summary, dict):
-        raise ValueError(f"corrupt summary file {path}: not a JSON object")
-    return summary
-
-
-def collect_runs(results: str | Path, pattern: str = "*",
-                 notes: list[str] | None = None) -> dict[tuple[str, str], list[Run]]:
-    """The grid's and the references' runs below ``results``, keyed ``(algo or reference, scenario)``.
-
-    :param results: the results folder (its direct sub-folders are the runs)
-    :param pattern: a glob on the folder names (``*``: all)
-    :param notes: if given, receives a line per skipped folder (a grid name without ``summary.json``)
-    :return: the runs of each key, sorted by seed; folders of other names are left out
-    """
-    root = Path(results)
-    if not root.is_dir():
-        raise ValueError(f"results directory not found: {root}")
-    table: dict[tuple[str, str], list[Run]] = {}
-    for folder in sorted(p for p in root.glob(pattern) if p.is_dir()):
-        grid, reference = parse_run_name(folder.name), parse_reference_name(folder.name)
-        if grid is None and reference is None:
-            continue
-        if grid is not None:
-            column, scenario, seed = grid
-        else:
-            (column, scenario), seed = reference, None  # type: ignore[misc]
-        if not (folder / "summary.json").is_file():
-            if notes is not None:
-                notes.append(f"skipped {folder}: no summary.json (not evaluated yet?)")
-            continue
-        runs = table.setdefault((column, scenario), [])
-        if grid is not None and any(run.seed == seed for run in runs):
-            raise ValueError(f"two run folders for {column} / {scenario} / seed {seed}: "
-                             f"{next(run.path for run in runs if run.seed == seed)} and {folder}")
-        runs.append(Run(folder, column, scenario, seed, read_summary(folder / "summary.json")))
-    for runs in table.values():
-        runs.sort(key=lambda run: (run.seed if run.seed is not None else -1, run.path.name))
-    return table
-
-
-def metric_value(run: Run, metric: str) -> float | None:
-    """The run's value of ``metric`` (``None`` if its summary has none, e.g. no PET pair); checks the name."""
-    if metric not in METRICS:
-        raise ValueError(f"unknown metric {metric!r}; known: {', '.join(METRICS)}")
-    value = METRICS[metric][1](run.summary)
-    if value is None:
-        return None
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ValueError(f"corrupt summary file {run.path / 'summary.json'}: {metric} is {value!r}, not a number")
-    return float(value)
 
 
 def build_cell(runs: Sequence[Run], metric: str, confidence: float = 0.95, resamples: int = 10000,

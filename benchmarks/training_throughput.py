@@ -22,6 +22,14 @@ the speed-up (total, and the quartiles of the per-turn ratios), and where each v
 - inspector: the game prior and Algorithm 2 (``SafetyWrapper._inspect``, MA-GA-DDPG only);
 - VecEnv: the rest of the VecEnv's ``step`` (SuperSuit layers, padding, monitor, the safety wrapper's own code);
 - other: the rest of ``learn`` (SB3's rollout loop, the replay buffer's ``add``, callbacks).
+
+``--learning-seeds N`` checks instead that the learning is unchanged: each algorithm trains ``--transitions`` with
+each version for seeds 0..N-1 (one run at a time, no turns), and the success of every episode is kept
+(``EpisodeStatsCallback``); reported: each run's success rate over its last quarter of episodes, and the curve
+(success rate per fifth of the episodes) averaged over the seeds::
+
+    python benchmarks/training_throughput.py c5deb3e --learning-seeds 3 --transitions 30000 \
+        --env sb3_magaddpg/Intersection-CAVOnly-v1 --learning-starts 5000
 """
 
 from __future__ import annotations
@@ -120,6 +128,37 @@ def shares(clock: dict[str, float]) -> dict[str, float]:
     return {part: value / clock["wall"] for part, value in parts.items()}
 
 
+def check_learning(versions: dict[str, ModuleType], args: argparse.Namespace) -> None:
+    """Train every algorithm with every version and seed; print the final success rates and the curves."""
+    from sb3_magaddpg.callbacks import EpisodeStatsCallback
+
+    success: dict[tuple[str, str], list[list[float]]] = {}
+    for seed in range(args.learning_seeds):
+        for algo in args.algos:
+            for version, package in versions.items():
+                model, _ = build(package, algo, args.env, args.learning_starts, seed)
+                stats = EpisodeStatsCallback(n_agents=model.n_agents, window=10**9)
+                start = time.perf_counter()
+                model.learn(args.transitions, callback=stats)
+                model.env.close()
+                episodes = list(stats.stats["rollout/success_rate"])
+                success.setdefault((algo, version), []).append(episodes)
+                print(f"  seed {seed} {algo} {version}: {len(episodes)} episodes, final success "
+                      f"{final_rate(episodes):.2f} ({time.perf_counter() - start:.0f} s)", flush=True)
+    print("\n| algorithm | version | final success per seed | mean | curve (success per fifth of the episodes) |")
+    print("|---|---|---|---:|---|")
+    for (algo, version), runs in success.items():
+        finals = [final_rate(episodes) for episodes in runs]
+        curve = np.mean([[np.mean(part) for part in np.array_split(episodes, 5)] for episodes in runs], axis=0)
+        print(f"| {algo} | {version} | {', '.join(f'{f:.2f}' for f in finals)} | {np.mean(finals):.2f} | "
+              f"{' / '.join(f'{c:.2f}' for c in curve)} |")
+
+
+def final_rate(episodes: list[float]) -> float:
+    """Success rate over the last quarter of a run's episodes."""
+    return float(np.mean(episodes[-max(len(episodes) // 4, 1):]))
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("baseline", help="the earlier commit to compare with")
@@ -130,6 +169,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--warmup", type=int, default=1_000, help="agent transitions per run before the timed turns")
     parser.add_argument("--algos", nargs="+", choices=list(ALGOS), default=list(ALGOS))
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--learning-seeds", type=int, default=0, help="check the learning on this many seeds")
     args = parser.parse_args(argv)
     if args.transitions <= 0 or args.chunk <= 0:
         parser.error("--transitions and --chunk must be positive")
@@ -141,6 +181,11 @@ def main(argv: list[str] | None = None) -> None:
             for module in ("maddpg", "make_env"):
                 importlib.import_module(f"{package.__name__}.{module}")
         versions = {args.baseline: old, "current": sb3_magaddpg}
+        if args.learning_seeds > 0:
+            print(f"checkout {describe_checkout()} against {args.baseline}  env {args.env}  {args.transitions} "
+                  f"transitions per run, learning_starts {args.learning_starts}", flush=True)
+            check_learning(versions, args)
+            return
         runs = {(algo, version): build(package, algo, args.env, args.learning_starts, args.seed)
                 for algo in args.algos for version, package in versions.items()}
         for model, clock in runs.values():  # compiled kernels, caches: not timed

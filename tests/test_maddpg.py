@@ -224,3 +224,12 @@ def test_fused_adam_learns_as_the_per_tensor_adam(algo: type[MADDPG]) -> None:
         model.train(gradient_steps=30, batch_size=16)
     for fused, plain in zip(models[0].policy.parameters(), models[1].policy.parameters(), strict=True):
         assert th.allclose(fused, plain, atol=1e-5)
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_training_mode_switches_every_module(algo: type[MADDPG]) -> None:
+    policy = small(algo).policy
+    for mode in (True, True, False, False, True):
+        policy.set_training_mode(mode)
+        assert all(m.training == mode for m in [*policy.actor.modules(), *policy.critic.modules()])
+        assert policy.training == mode

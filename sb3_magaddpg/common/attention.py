@@ -95,8 +95,9 @@ class EgoAttentionExtractor(BaseFeaturesExtractor):
         present = self.presence_mask(observations)
         # X_j = MLP(F_j, O_j), for the observed rows only: an absent row gets weight 0, so its encoding never
         # reaches the output; zeros stand for it
+        rows = present.nonzero(as_tuple=True)
         encoded = observations.new_zeros(batch, n_vehicles, self.encoder_dim)
-        encoded[present] = self.encoder(observations[present])
+        encoded[rows] = self.encoder(observations[rows])
         ego = encoded[:, 0]
         # One query per head, q_h = W^Q_h X_ego. The keys and values are linear in X (no bias), so
         # q_h . (W^K_h X_j) = ((W^K_h)^T q_h) . X_j and sum_j w_hj W^V_h X_j = W^V_h (sum_j w_hj X_j): the

@@ -225,8 +225,10 @@ class MADDPG(DDPG):
         """The actor's output before its final tanh: ``actor(obs) == tanh(pre_activation(obs))``."""
         if not isinstance(self.actor.mu[-1], th.nn.Tanh):
             raise TypeError(f"the actor's last layer is {type(self.actor.mu[-1]).__name__}, expected Tanh")
-        features = self.actor.extract_features(obs, self.actor.features_extractor)
-        return self.actor.mu[:-1](features)
+        output = self.actor.extract_features(obs, self.actor.features_extractor)
+        for layer in list(self.actor.mu)[:-1]:
+            output = layer(output)
+        return output
 
     def train(self, gradient_steps: int, batch_size: int = 128) -> None:
         self.policy.set_training_mode(True)

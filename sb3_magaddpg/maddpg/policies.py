@@ -96,6 +96,12 @@ class MADDPGPolicy(TD3Policy):
             kwargs["optimizer_kwargs"] = {"fused": True, **(kwargs.get("optimizer_kwargs") or {})}
         super().__init__(*args, **kwargs)
 
+    def set_training_mode(self, mode: bool) -> None:
+        """TD3Policy's, skipped when the actor and the critic are in that mode already (``predict`` calls it at
+        every step, and it visits every module)."""
+        if self.actor.training != mode or self.critic.training != mode:
+            super().set_training_mode(mode)
+
     def make_critic(self, features_extractor: BaseFeaturesExtractor | None = None) -> CentralizedCritic:
         critic_kwargs = self._update_features_extractor(self.critic_kwargs, features_extractor)
         return CentralizedCritic(n_agents=self.n_agents, **critic_kwargs).to(self.device)

@@ -23,6 +23,9 @@ the speed-up (total, and the quartiles of the per-turn ratios), and where each v
 - VecEnv: the rest of the VecEnv's ``step`` (SuperSuit layers, padding, monitor, the safety wrapper's own code);
 - other: the rest of ``learn`` (SB3's rollout loop, the replay buffer's ``add``, callbacks).
 
+``--n-envs K`` runs this checkout's side with K env copies in its VecEnv (one ``predict`` for all their CAVs,
+``train_freq`` divided by K: one gradient step per 32 agent transitions still); the baseline keeps one.
+
 ``--learning-seeds N`` checks instead that the learning is unchanged: each algorithm trains ``--transitions`` with
 each version for seeds 0..N-1 (one run at a time, no turns), and the success of every episode is kept
 (``EpisodeStatsCallback``); reported: each run's success rate over its last quarter of episodes, and the curve
@@ -97,14 +100,20 @@ def time_calls(obj: Any, method: str, clock: dict[str, float], part: str) -> Non
     setattr(obj, method, timed)
 
 
-def build(package: ModuleType, algo: str, env_id: str, learning_starts: int, seed: int) -> tuple[Any, dict]:
-    """One algorithm of ``package`` (``sb3_magaddpg`` or an earlier commit's copy) on its own env, and its clock."""
+def build(package: ModuleType, algo: str, env_id: str, learning_starts: int, seed: int,
+          n_envs: int = 1) -> tuple[Any, dict]:
+    """One algorithm of ``package`` (``sb3_magaddpg`` or an earlier commit's copy) on its own env, and its clock.
+
+    ``n_envs`` env copies share one VecEnv (one batched ``predict``); ``train_freq`` is divided by it, so that a
+    gradient step still comes every 32 agent transitions.
+    """
     class_name, safety = ALGOS[algo]
     env_id = env_id.replace("sb3_magaddpg/", f"{package.__name__}/", 1)  # the copy's scenario ids are renamed too
-    env = package.make_env.make_vec_env(env_id, n_envs=1, seed=seed, safety=safety)
+    env = package.make_env.make_vec_env(env_id, n_envs=n_envs, seed=seed, safety=safety)
     kwargs = {k: v for k, v in STABLE.items() if k not in ("policy", "n_timesteps", "n_envs", "noise_type",
                                                             "noise_std")}
     kwargs["learning_starts"] = learning_starts
+    kwargs["train_freq"] = STABLE["train_freq"] // n_envs
     noise = NormalActionNoise(np.zeros(1), STABLE["noise_std"] * np.ones(1))
     model = getattr(package.maddpg, class_name)("MlpPolicy", env, action_noise=noise, seed=seed, device="cpu",
                                                **kwargs)
@@ -170,6 +179,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--algos", nargs="+", choices=list(ALGOS), default=list(ALGOS))
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--learning-seeds", type=int, default=0, help="check the learning on this many seeds")
+    parser.add_argument("--n-envs", type=int, default=1, choices=(1, 2, 4, 8),
+                        help="env copies of this checkout's runs (the baseline's keep one)")
     args = parser.parse_args(argv)
     if args.transitions <= 0 or args.chunk <= 0:
         parser.error("--transitions and --chunk must be positive")
@@ -186,7 +197,8 @@ def main(argv: list[str] | None = None) -> None:
                   f"transitions per run, learning_starts {args.learning_starts}", flush=True)
             check_learning(versions, args)
             return
-        runs = {(algo, version): build(package, algo, args.env, args.learning_starts, args.seed)
+        runs = {(algo, version): build(package, algo, args.env, args.learning_starts, args.seed,
+                                       args.n_envs if version == "current" else 1)
                 for algo in args.algos for version, package in versions.items()}
         for model, clock in runs.values():  # compiled kernels, caches: not timed
             model.learn(args.warmup, reset_num_timesteps=False)
@@ -194,7 +206,7 @@ def main(argv: list[str] | None = None) -> None:
         turns: dict[tuple[str, str], list[float]] = {key: [] for key in runs}
         print(f"checkout {describe_checkout()} against {args.baseline}  env {args.env}  {args.transitions} "
               f"transitions per run after {args.warmup} of warm-up, turns of {args.chunk}, learning_starts "
-              f"{args.learning_starts}", flush=True)
+              f"{args.learning_starts}, current with {args.n_envs} env copies", flush=True)
         done, turn = 0, 0
         while done < args.transitions:
             chunk = min(args.chunk, args.transitions - done)

@@ -40,7 +40,7 @@ def route_positions(scene: Scene, rows: np.ndarray, travel: np.ndarray) -> np.nd
     rows = np.asarray(rows, dtype=int)
     travel = np.asarray(travel, dtype=float)
     index = (travel - scene.distances[0]) / scene.ds
-    lower = np.clip(np.floor(index).astype(int), 0, scene.distances.size - 2)
+    lower = np.minimum(np.maximum(np.floor(index).astype(int), 0), scene.distances.size - 2)
     frac = (index - lower)[..., None]
     path = scene.path_xy[rows]  # (R, P, 2)
     flat = lower.reshape(rows.size, math.prod(lower.shape[1:]))

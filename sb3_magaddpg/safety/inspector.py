@@ -27,6 +27,7 @@ over the horizon, the prior's order as it is, the HVs at their predictions.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 from typing import Any, Literal
 
 import numpy as np
@@ -121,6 +122,11 @@ class InspectorConfig:
         else:
             base = replace(base, horizon=default_horizon(base.speed_max, base.braking, base.dt))
         return replace(base, **values) if "horizon" in values else base
+
+    @cached_property
+    def action_set(self) -> np.ndarray:
+        """A_i: the candidates and full braking, sorted, each once."""
+        return np.unique(np.append(np.asarray(self.candidates, dtype=float), -1.0))
 
     @property
     def braking(self) -> float:
@@ -245,7 +251,6 @@ def inspect(actions: np.ndarray, order: np.ndarray, scene: Scene, config: Inspec
     seen = np.ones((n_cav, rows.size), dtype=bool) if visible is None else np.asarray(visible, bool)[:, rows]
     seen |= scene.kind[rows] == STATIC
 
-    action_set = np.unique(np.append(np.asarray(config.candidates, dtype=float), -1.0))  # A_i, full braking in it
     executed = actions.copy()
     final = travel[:, 1].copy()  # each CAV's plan as the others see it: full braking until it is inspected
     if config.lower_ranked == "proposed":
@@ -267,23 +272,23 @@ def inspect(actions: np.ndarray, order: np.ndarray, scene: Scene, config: Inspec
         radius_sum = radius[cav_rows[i]] + radius[other_rows]
         others = (np.ascontiguousarray(scene.path_xy[other_rows]), low, high, reach[other_rows],
                   radius_sum + config.margin, scene.distances[0], scene.ds, fps)
-        own = (np.ascontiguousarray(scene.path_xy[cav_rows[i]]), reach[cav_rows[i]])
-        first = separations(own[0], np.ascontiguousarray(travel[i]), own[1], *others)  # (proposal, braking) x M x T
-        threshold = conflict_distance(first[1], radius_sum, config.margin)
-        ci_before[i] = ci_after[i] = conflict_points(first[:1], threshold).sum()  # line 10
-        final[i] = travel[i, 0]
-        if ci_before[i] > 0:  # lines 11-13: a* = argmax SED among the candidates
-            candidates = np.concatenate([[proposed[i]], action_set])
-            own_travel = plans(np.array([i]), candidates)
-            ci = conflict_points(separations(own[0], np.ascontiguousarray(own_travel[0]), own[1], *others),
-                                 threshold).sum(axis=(1, 2))
-            ci[0] = ci_before[i]
+        # line 10 for a and, in the same pass, for every candidate a' (row 0: a; row 1: full braking, the
+        # smallest of A_i)
+        candidates = np.concatenate([[proposed[i]], config.action_set])
+        own_travel = plans(np.array([i]), candidates)[0]
+        separation = separations(np.ascontiguousarray(scene.path_xy[cav_rows[i]]), own_travel, reach[cav_rows[i]],
+                                 *others)  # (C, M, T)
+        threshold = conflict_distance(separation[1], radius_sum, config.margin)
+        ci = conflict_points(separation, threshold).sum(axis=(1, 2))
+        ci_before[i] = ci_after[i] = ci[0]
+        final[i] = own_travel[0]
+        if ci[0] > 0:  # lines 11-13: a* = argmax SED among the candidates
             if ci.min() == 0:  # the safe candidate closest to a
                 best = best_candidate(candidates, safety_enhancement_degree(ci[0], ci), candidates[0])
             else:  # none is safe (a prediction error broke the way out): the proper response, full braking
                 best = 1 + int(np.argmin(candidates[1:]))
             if best != 0:
-                executed[i], ci_after[i], final[i] = candidates[best], ci[best], own_travel[0, best]
+                executed[i], ci_after[i], final[i] = candidates[best], ci[best], own_travel[best]
         decided[i] = True
         if i == until:
             break

@@ -57,8 +57,7 @@ def plan_travel(speed: np.ndarray, acceleration: np.ndarray, braking: float, spe
     :return: (R, C, frames)
     """
     speed = np.ascontiguousarray(speed, dtype=float).reshape(-1)
-    acceleration = np.ascontiguousarray(np.broadcast_to(np.asarray(acceleration, dtype=float),
-                                                        (speed.size, np.shape(acceleration)[-1])))
+    acceleration = np.ascontiguousarray(acceleration, dtype=float).reshape(speed.size, np.shape(acceleration)[-1])
     return _plans(speed, acceleration, float(braking), float(speed_max), float(frame), int(frames),
                   int(first_frames), bool(fallback))
 

@@ -189,6 +189,27 @@ def test_actor_reg_is_checked_and_saved(tmp_path: Path) -> None:
     assert MADDPG.load(tmp_path / "m.zip").actor_reg == 1e-3
 
 
+@pytest.mark.parametrize("algo", [MADDPG, AttentionMADDPG])
+def test_correction_cloning_pulls_the_actor_towards_the_inspectors_action(algo: type[MADDPG], tmp_path: Path) -> None:
+    """Every action is corrected to 0.7: with the cloning term the actor proposes 0.7 itself, without it not."""
+    distance = {}
+    for weight in (0.0, 50.0):
+        venv = parallel_env_to_vec_env(lambda: VehicleMatrixEnv(n_agents=2, n_vehicles=6, correct_to=0.7), n_envs=1,
+                                       seed=0)
+        model = algo("MlpPolicy", venv, learning_starts=32, train_freq=4, batch_size=32, buffer_size=2_000,
+                     learning_rate=1e-3, actor_reg=1e-3, seed=0, correction_cloning=weight)
+        model.learn(800)
+        data = model.replay_buffer.sample(256)
+        assert data.corrected.all()
+        with th.no_grad():
+            distance[weight] = (model.actor(data.observations[:, 0]) - 0.7).abs().mean().item()
+    assert distance[50.0] < 0.05 and distance[0.0] > 0.5
+    with pytest.raises(ValueError, match="correction_cloning"):
+        small(algo, correction_cloning=-1.0)
+    model.save(tmp_path / "m.zip")
+    assert algo.load(tmp_path / "m.zip").correction_cloning == 50.0
+
+
 def test_attention_policy_with_a_flattening_critic(tmp_path: Path) -> None:
     model = small(AttentionMADDPG)
     assert model.critic.qf0[0].in_features == 2 * (6 * N_FEATURES) + 2  # joint observation flattened + actions

@@ -93,6 +93,23 @@ def test_executed_action_is_stored_not_the_policy_action() -> None:
     assert np.allclose(stored[live], executed[live])
 
 
+def test_the_inspectors_corrections_are_kept_per_ego() -> None:
+    model = collect(steps=20, n_envs=1, correct_actions=True)  # agent 1's actions are reported corrected
+    data = model.replay_buffer.sample(256)
+    ego = data.observations.numpy()[:, 0, 0].astype(int)
+    assert data.corrected.shape == (256, 1)
+    assert np.array_equal(data.corrected.numpy()[:, 0], (ego == 1).astype(np.float32))
+    assert not collect(steps=5, n_envs=1).replay_buffer.sample(32).corrected.any()  # no safety info: none
+
+
+def test_a_buffer_saved_before_corrections_were_kept_loads(tmp_path) -> None:
+    model = collect(steps=5, n_envs=1)
+    del model.replay_buffer.__dict__["corrected"]  # as pickled by the earlier code
+    model.save_replay_buffer(tmp_path / "buffer.pkl")
+    model.load_replay_buffer(tmp_path / "buffer.pkl")
+    assert not model.replay_buffer.sample(16).corrected.any()
+
+
 def test_buffer_rejects_inconsistent_agent_count() -> None:
     venv = parallel_env_to_vec_env(lambda: StampEnv(n_agents=N_AGENTS), n_envs=1, seed=0)
     with pytest.raises(ValueError, match="multiple"):

@@ -27,12 +27,15 @@ class StampEnv(ParallelEnv):
 
     Agent ``k`` terminates after ``finish_steps[k]`` steps (a crash or an arrival), or is truncated at
     ``max_steps``. Reward ``k + t / 10`` identifies the transition. With ``correct_actions`` the env
-    executes ``-0.5 * action`` and reports it in ``info["executed_action"]``.
+    executes ``-0.5 * action`` and reports it in ``info["executed_action"]``, with ``info["safety"]
+    ["corrected"]`` true for agent 1 only (as a safety inspector would report a correction); with
+    ``correct_to`` it executes that action instead, every agent's reported as corrected.
 
     :param n_agents: number of agents
     :param finish_steps: step at which each agent terminates (``None``: none terminates)
     :param max_steps: time limit (truncation)
     :param correct_actions: replace each action by ``-0.5 * action`` and report it
+    :param correct_to: replace each action by this one and report it as a correction
     """
 
     metadata = {"name": "stamp_v0"}
@@ -44,12 +47,14 @@ class StampEnv(ParallelEnv):
         finish_steps: list[int] | None = None,
         max_steps: int = 6,
         correct_actions: bool = False,
+        correct_to: float | None = None,
     ) -> None:
         self.possible_agents = [f"agent_{k}" for k in range(n_agents)]
         self.agents: list[str] = []
         self.finish_steps = finish_steps
         self.max_steps = max_steps
         self.correct_actions = correct_actions
+        self.correct_to = correct_to
         self.executed: dict[str, np.ndarray] = {}
         self._rng = np.random.default_rng()
         self._t = 0
@@ -79,12 +84,17 @@ class StampEnv(ParallelEnv):
             k = self.possible_agents.index(agent)
             action = np.asarray(actions[agent], dtype=np.float32).reshape(1)
             executed = -0.5 * action if self.correct_actions else action
+            if self.correct_to is not None:
+                executed = np.full(1, self.correct_to, dtype=np.float32)
             self.executed[agent] = executed
             obs[agent] = self._obs(agent)
             rewards[agent] = k + self._t / 10
             terms[agent] = self.finish_steps is not None and self._t >= self.finish_steps[k]
             truncs[agent] = self._t >= self.max_steps and not terms[agent]
-            infos[agent] = {"executed_action": executed} if self.correct_actions else {}
+            infos[agent] = {}
+            if self.correct_actions or self.correct_to is not None:
+                corrected = k == 1 if self.correct_to is None else True
+                infos[agent] = {"executed_action": executed, "safety": {"corrected": corrected}}
         self.agents = [a for a in self.agents if not (terms[a] or truncs[a])]
         return obs, rewards, terms, truncs, infos
 
@@ -173,17 +183,22 @@ class VehicleMatrixEnv(ParallelEnv):
 
     Ego row first, a random number of present vehicles, empty rows zero. Reward ``-action^2``; the episode
     is truncated after ``max_steps``. For attention-policy plumbing tests (save/load, hooks), not learning.
+    With ``correct_to`` every action is replaced by that one, reported in ``info["executed_action"]`` and as a
+    correction (``info["safety"]["corrected"]``), as a safety inspector would.
 
     :param n_agents: number of agents
     :param n_vehicles: observation rows
     :param max_steps: time limit
+    :param correct_to: the action executed instead of every agent's
     """
 
     metadata = {"name": "vehicle_matrix_v0"}
     render_mode = None
 
-    def __init__(self, n_agents: int = 2, n_vehicles: int = 6, max_steps: int = 4) -> None:
+    def __init__(self, n_agents: int = 2, n_vehicles: int = 6, max_steps: int = 4,
+                 correct_to: float | None = None) -> None:
         self.possible_agents = [f"cav_{k}" for k in range(n_agents)]
+        self.correct_to = correct_to
         self.agents: list[str] = []
         self.n_vehicles = n_vehicles
         self.max_steps = max_steps
@@ -214,8 +229,12 @@ class VehicleMatrixEnv(ParallelEnv):
         self._t += 1
         over = self._t >= self.max_steps
         agents = list(self.agents)
+        if self.correct_to is not None:
+            actions = {a: np.full(1, self.correct_to, dtype=np.float32) for a in agents}
         rewards = {a: -float(np.square(actions[a]).sum()) for a in agents}
         infos: dict[str, dict] = {a: {} for a in agents}
+        if self.correct_to is not None:
+            infos = {a: {"executed_action": actions[a], "safety": {"corrected": True}} for a in agents}
         if over:
             self.agents = []
         return ({a: self._matrix() for a in agents}, rewards, dict.fromkeys(agents, False),

@@ -29,7 +29,9 @@ class MultiAgentReplayBufferSamples(NamedTuple):
     ``(batch, n_agents, action_dim)`` (executed actions, scaled to [-1, 1], zero for inactive agents);
     ``dones`` / ``rewards``: ``(batch, 1)``, the ego's (``dones`` is 0 on time-outs, which bootstrap);
     ``next_alive``: ``(batch, n_agents)``, 1 where the agent still acts at the next step (its target
-    action ``a'_j`` enters ``Q(x', a')``), 0 where it had already finished or just terminated.
+    action ``a'_j`` enters ``Q(x', a')``), 0 where it had already finished or just terminated;
+    ``corrected``: ``(batch, 1)``, 1 where the safety inspector replaced the ego's proposed action (its
+    ``info["safety"]["corrected"]``), so ``actions[:, 0]`` is the inspector's a*.
     """
 
     observations: th.Tensor
@@ -38,6 +40,7 @@ class MultiAgentReplayBufferSamples(NamedTuple):
     dones: th.Tensor
     rewards: th.Tensor
     next_alive: th.Tensor
+    corrected: th.Tensor
 
 
 def ego_first_order(n_agents: int) -> np.ndarray:
@@ -67,6 +70,7 @@ class MultiAgentReplayBuffer(ReplayBuffer):
     """
 
     active: np.ndarray
+    corrected: np.ndarray
 
     def __init__(
         self,
@@ -95,6 +99,12 @@ class MultiAgentReplayBuffer(ReplayBuffer):
         self.n_agents = n_agents
         self.n_copies = n_envs // n_agents
         self.active = np.zeros((self.buffer_size, self.n_envs), dtype=bool)
+        self.corrected = np.zeros((self.buffer_size, self.n_envs), dtype=bool)
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        if "corrected" not in state:  # a buffer saved before the inspector's corrections were kept
+            self.corrected = np.zeros_like(self.active)
 
     def add(
         self,
@@ -112,6 +122,7 @@ class MultiAgentReplayBuffer(ReplayBuffer):
         action[~active] = 0.0
         next_obs[~active] = 0.0
         self.active[self.pos] = active
+        self.corrected[self.pos] = [bool((info.get("safety") or {}).get("corrected", False)) for info in infos]
         super().add(obs, next_obs, action, reward, np.where(active, done, False), infos)
 
     def sample(self, batch_size: int, env: VecNormalize | None = None) -> MultiAgentReplayBufferSamples:
@@ -151,5 +162,6 @@ class MultiAgentReplayBuffer(ReplayBuffer):
             terminated[:, :1],
             self._normalize_reward(self.rewards[time_inds, ego_slots].reshape(-1, 1), env),
             next_alive.astype(np.float32),
+            self.corrected[time_inds, ego_slots].reshape(-1, 1).astype(np.float32),
         )
         return MultiAgentReplayBufferSamples(*tuple(map(self.to_torch, data)))

@@ -90,6 +90,9 @@ class MADDPG(DDPG):
     :param actor_reg: weight of the actor's pre-activation penalty ``mean(u^2)``, ``a = tanh(u)`` (the MADDPG
         reference code adds it with weight 1e-3); it keeps ``u`` where tanh still has a gradient, so the actor
         cannot lock at full throttle or at a standstill. 0 turns it off (the paper does not mention it).
+    :param correction_cloning: weight of a behaviour-cloning term pulling the actor towards the safety
+        inspector's action a* on the transitions it corrected, ``mean(c * (pi(o) - a*)^2)`` with ``c`` 1 on
+        the corrected ones (beyond the paper: the proposal learns from the corrections); 0 turns it off
     The other parameters are :class:`~stable_baselines3.DDPG`'s.
     """
 
@@ -114,6 +117,7 @@ class MADDPG(DDPG):
         replay_buffer_kwargs: dict[str, Any] | None = None,
         n_agents: int | None = None,
         actor_reg: float = 0.0,
+        correction_cloning: float = 0.0,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
         verbose: int = 0,
@@ -145,6 +149,9 @@ class MADDPG(DDPG):
         if not np.isfinite(actor_reg) or actor_reg < 0:
             raise ValueError(f"actor_reg must be a finite number >= 0, got {actor_reg}")
         self.actor_reg = float(actor_reg)
+        if not np.isfinite(correction_cloning) or correction_cloning < 0:
+            raise ValueError(f"correction_cloning must be a finite number >= 0, got {correction_cloning}")
+        self.correction_cloning = float(correction_cloning)
         self.n_agents = n_agents if n_agents is not None else find_n_agents(self.env)
         if self.env is not None:
             if self.n_agents is None:
@@ -234,7 +241,7 @@ class MADDPG(DDPG):
         self.policy.set_training_mode(True)
         self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
 
-        actor_losses, critic_losses, saturation = [], [], []
+        actor_losses, critic_losses, saturation, cloning_losses = [], [], [], []
         for _ in range(gradient_steps):
             self._n_updates += 1
             data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
@@ -262,6 +269,10 @@ class MADDPG(DDPG):
             actor_loss = -self.critic.q1_forward(data.observations, joint_actions).mean()
             if self.actor_reg > 0:
                 actor_loss = actor_loss + self.actor_reg * pre_activation.pow(2).mean()
+            if self.correction_cloning > 0:  # towards a* where the inspector corrected the ego
+                cloning = (data.corrected * (ego_action[:, 0] - data.actions[:, 0]).pow(2)).mean()
+                actor_loss = actor_loss + self.correction_cloning * cloning
+                cloning_losses.append(cloning.item())
             actor_losses.append(actor_loss.item())
             saturation.append(pre_activation.detach().abs().mean().item())
             self.actor.optimizer.zero_grad()
@@ -279,6 +290,8 @@ class MADDPG(DDPG):
         self.logger.record("train/critic_loss", np.mean(critic_losses))
         # mean |u| of a = tanh(u): above ~3 the actor sits at a bound and its gradient vanishes
         self.logger.record("train/actor_pre_activation", np.mean(saturation))
+        if cloning_losses:
+            self.logger.record("train/correction_cloning_loss", np.mean(cloning_losses))
 
     def learn(
         self: SelfMADDPG,

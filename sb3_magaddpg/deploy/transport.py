@@ -9,7 +9,8 @@ deployment's session id, so two deployments on one machine never read each other
 - ``plan``: CAV -> CAVs and simulator (V2V): the inspected action and its plan (Algorithm 2's output).
 
 A message is a :class:`Packet`: the cycle, the sender and a payload of named arrays and a JSON header
-(:func:`pack`, :func:`unpack`). The QoS is reliable, history 32, volatile: a late subscriber gets nothing old.
+(:func:`pack`, :func:`unpack`), sent as chunks of :data:`CHUNK` bytes. The QoS is reliable, history 32,
+volatile: a late subscriber gets nothing old.
 """
 
 import json
@@ -28,12 +29,14 @@ LOOPBACK_CONFIG = (
     "<MaxAutoParticipantIndex>60</MaxAutoParticipantIndex><Peers><Peer address='127.0.0.1'/></Peers>"
     "</Discovery></Domain></CycloneDDS>")
 HISTORY = 32
+CHUNK = 1024  # [bytes] a payload travels as fixed-size chunks: Cyclone's Python layer copies each whole (a
+# sequence of single octets it would pack one by one, 3.5 ms for 50 kB against 0.1 ms)
 os.environ["CYCLONEDDS_URI"] = LOOPBACK_CONFIG  # read when this process's first participant is created
 
 from cyclonedds.core import InstanceState, Policy, Qos, ReadCondition, SampleState, ViewState, WaitSet  # noqa: E402
 from cyclonedds.domain import DomainParticipant  # noqa: E402
 from cyclonedds.idl import IdlStruct  # noqa: E402
-from cyclonedds.idl.types import int32, int64, sequence, uint8  # noqa: E402
+from cyclonedds.idl.types import array, int32, int64, sequence, uint8  # noqa: E402
 from cyclonedds.pub import DataWriter  # noqa: E402
 from cyclonedds.sub import DataReader  # noqa: E402
 from cyclonedds.topic import Topic  # noqa: E402
@@ -46,7 +49,7 @@ class Packet(IdlStruct, typename="sb3_magaddpg::Packet"):
 
     cycle: int64
     sender: int32
-    payload: sequence[uint8]
+    payload: sequence[array[uint8, CHUNK]]  # the pack() bytes, zero-padded to whole chunks
 
 
 def pack(meta: dict[str, Any], arrays: dict[str, np.ndarray] | None = None) -> bytes:
@@ -113,12 +116,15 @@ class Bus:
     def send(self, topic: str, cycle: int, sender: int, meta: dict[str, Any],
              arrays: dict[str, np.ndarray] | None = None) -> None:
         """Write one packet on ``topic``."""
-        self.writers[topic].write(Packet(cycle=int(cycle), sender=int(sender), payload=pack(meta, arrays)))
+        payload = pack(meta, arrays)
+        payload += bytes(-len(payload) % CHUNK)  # (unpack reads by the header's offsets: the padding is ignored)
+        chunks = [payload[k : k + CHUNK] for k in range(0, len(payload), CHUNK)]
+        self.writers[topic].write(Packet(cycle=int(cycle), sender=int(sender), payload=chunks))
 
     def take(self, topic: str) -> list[Message]:
         """Every packet waiting on ``topic``, decoded, stamped with the time it was taken."""
         now = time.monotonic()
-        return [Message(int(p.cycle), int(p.sender), *unpack(bytes(p.payload)), now)
+        return [Message(int(p.cycle), int(p.sender), *unpack(b"".join(p.payload)), now)
                 for p in self.readers[topic].take(N=HISTORY)]
 
     def wait(self, until: float) -> None:
@@ -156,4 +162,4 @@ class Inbox:
             self.bus.wait(until)
 
 
-__all__ = ["HISTORY", "LOOPBACK_CONFIG", "Bus", "Inbox", "Message", "Packet", "pack", "unpack"]
+__all__ = ["CHUNK", "HISTORY", "LOOPBACK_CONFIG", "Bus", "Inbox", "Message", "Packet", "pack", "unpack"]

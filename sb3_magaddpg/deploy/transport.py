@@ -30,7 +30,7 @@ LOOPBACK_CONFIG = (
     "</Discovery></Domain></CycloneDDS>")
 HISTORY = 32
 CHUNK = 1024  # [bytes] a payload travels as fixed-size chunks: Cyclone's Python layer copies each whole (a
-# sequence of single octets it would pack one by one, 3.5 ms for 50 kB against 0.1 ms)
+# sequence of single octets it packs one by one, most of a 20 Hz cycle for the four perceptions)
 os.environ["CYCLONEDDS_URI"] = LOOPBACK_CONFIG  # read when this process's first participant is created
 
 from cyclonedds.core import InstanceState, Policy, Qos, ReadCondition, SampleState, ViewState, WaitSet  # noqa: E402

@@ -62,6 +62,8 @@ METRICS: dict[str, tuple[str, Callable[[dict[str, Any]], Any]]] = {
     "travel_time_mean_s": ("mean travel time of the arrived CAVs [s]", _key("travel_time_mean_s")),
     "corrections_per_episode": ("safety-inspector corrections per episode", _key("corrections_per_episode")),
 }
+
+
 @dataclass(frozen=True)
 class Run:
     """One evaluated run: its folder, column (algorithm or reference), scenario, seed and ``summary.json``."""

@@ -150,10 +150,10 @@ class SafetyWrapper(BaseParallelWrapper):
         if live and all(math.isfinite(x) for x in proposed):  # (a NaN goes to the env, which names it)
             result, used, agents = self._inspect(live, proposed)
             self.last_result = result
+            corrected = result.corrected & self.correcting
             for k, agent in enumerate(agents):
-                if self.inspector and self.guarded and result.corrected[k]:
+                if corrected[k]:
                     executed[agent] = np.array([result.actions[k]], dtype=np.float32)
-            corrected = result.corrected & (self.inspector and self.guarded)
             self.episode_decisions += len(agents)
             self.episode_conflicts += int((result.ci_before > 0).sum())
             self.episode_corrections += int(corrected.sum())
@@ -175,11 +175,16 @@ class SafetyWrapper(BaseParallelWrapper):
                 info["safety"] = {"rank": int(result.rank[k]), "committed": bool(result.committed[k]),
                                   "corrected": bool(corrected[k]), "ci_before": int(result.ci_before[k]),
                                   "ci_after": int(ci_after), "proposed": np.asarray(actions[agent], np.float32)
-                                  .reshape(1), "prior": used, "guarded": bool(self.inspector and self.guarded),
+                                  .reshape(1), "prior": used, "guarded": self.correcting,
                                   "penalty": penalty, **totals}
                 value = info["executed_action"] if "executed_action" in info else np.clip(executed[agent], -1, 1)
                 info["executed_action"] = np.asarray(value, dtype=np.float32).reshape(1)
         return obs, rewards, terms, truncs, infos
+
+    @property
+    def correcting(self) -> bool:
+        """This episode's actions are corrected: the inspector is on and the schedule's draw guarded it."""
+        return self.inspector and self.guarded
 
     def _reset_counters(self) -> None:
         self.episode_decisions = 0

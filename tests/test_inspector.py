@@ -9,7 +9,7 @@ import pytest
 
 from sb3_magaddpg.envs.config import DRIVER_STYLES
 from sb3_magaddpg.safety.conflict import conflict_points, route_positions, separations
-from sb3_magaddpg.safety.inspector import InspectorConfig, default_horizon, inspect
+from sb3_magaddpg.safety.inspector import InspectorConfig, default_horizon, inspect, reserved_limit
 from sb3_magaddpg.safety.prediction import plan_travel, predict_traffic
 from sb3_magaddpg.safety.scene import CAV, HV, STATIC, Scene
 
@@ -274,3 +274,37 @@ def test_separations_equal_the_dense_reference(seed):
     assert (separation != exact).any() and (separation == exact).any()
     threshold = rng.uniform(1.0, 4.0, 3)
     np.testing.assert_array_equal(conflict_points(separation, threshold), separation < threshold[None, :, None])
+
+
+def test_reserved_limit_stops_a_way_out_before_the_areas_of_the_cavs_in_the_box():
+    inf = math.inf
+    entries = np.array([[inf, 20.0, 30.0],
+                        [5.0, inf, inf],
+                        [8.0, inf, inf]])  # cav 0 crosses the paths of cavs 1 and 2
+    # cav 1's plan stops past its entry (6 > 5): it is in the box, cav 0 must stop before its area with it
+    assert reserved_limit(entries, np.array([0.0, 6.0, 3.0]), 0, own_stop=10.0) == 20.0
+    assert reserved_limit(entries, np.array([0.0, 6.0, 9.0]), 0, own_stop=10.0) == 20.0  # the nearer one
+    assert reserved_limit(entries, np.array([0.0, 4.0, 7.0]), 0, own_stop=10.0) == inf  # nobody in the box
+    # cav 0's own full braking passes its entry to the area with cav 1: it is in the box too, no limit there
+    assert reserved_limit(entries, np.array([0.0, 6.0, 3.0]), 0, own_stop=21.0) == inf
+    # cav 1 and cav 2 do not meet: cav 2 in the box sets no limit for cav 1
+    assert reserved_limit(entries, np.array([0.0, 0.0, 9.0]), 1, own_stop=1.0) == inf
+
+
+def test_a_cav_in_the_box_holds_its_area_until_it_has_cleared_it():
+    # cav 1 is 4 m before the crossing at 10 m/s: in the box; cav 0 is 25 m away at 10 m/s and proposes full
+    # throttle, whose way out (22 m of braking after the step) would stop inside the area cav 1 holds
+    scene = scene_of({"start": (-25, 0), "heading": EAST, "speed": 10.0},
+                     {"start": (0, -4), "heading": NORTH, "speed": 10.0})
+    proposed, prior = np.array([1.0, 1.0]), np.array([0, 1])
+    result = inspect(proposed, prior, scene)
+    assert result.committed.tolist() == [False, True] and not result.corrected[1]
+    assert result.corrected[0] and result.ci_before[0] == 0  # no conflict point: the reservation corrected it
+    config = CONFIG
+    executed = plan_travel(scene.speed[:1], config.to_acceleration(result.actions[:1])[:, None], config.braking,
+                           config.speed_max, config.frame, config.frames, config.frames_per_step)[0, 0]
+    assert executed[-1] <= scene.cav_entries[0, 1]  # its way out stops before the area
+    # without the rule the way out passes: cav 1 will be gone when cav 0 stops there
+    assert not inspect(proposed, prior, scene, InspectorConfig(reservation=False)).corrected.any()
+    with pytest.raises(ValueError, match="reservation=True needs fallback=True"):
+        InspectorConfig(fallback=False)

@@ -66,9 +66,14 @@ def test_lower_ranked_cav_is_corrected_and_nobody_crashes(prior, preset):
     assert not first[high]["safety"]["corrected"] and first[high]["executed_action"][0] == 1.0
     assert first[low]["safety"]["corrected"] and first[low]["executed_action"][0] < 1.0
     low_safety = first[low]["safety"]
-    assert low_safety["ci_before"] > 0 and low_safety["ci_after"] < low_safety["ci_before"]
+    if preset == "paper":
+        assert low_safety["ci_before"] > 0 and low_safety["ci_after"] < low_safety["ci_before"]
+    else:  # a conflict point, or the reservation rule before there is one (cav_0 is in the box first)
+        assert low_safety["ci_after"] == 0
     assert first[low]["safety"]["prior"] == "stand_in"  # no attention source attached
-    assert env.episode_corrections >= 1 and env.episode_conflicts >= env.episode_corrections
+    assert env.episode_corrections >= 1
+    if preset == "paper":  # (with reservations a correction needs no conflict point)
+        assert env.episode_conflicts >= env.episode_corrections
 
 
 def test_monitor_only_reports_but_does_not_correct():
@@ -246,3 +251,23 @@ def test_magaddpg_fades_the_inspector_out_over_training_and_logs_the_schedule(tm
     with pytest.raises(ValueError, match="unknown kind"):
         MAGADDPG("MlpPolicy", venv, inspector_schedule="never")
     venv.close()
+
+
+@pytest.mark.parametrize("seed", [30_000_003, 30_000_007, 30_000_009])
+def test_full_throttle_cav_only_traffic_does_not_gridlock_with_reservations(seed):
+    # every CAV proposes full throttle: with the way out alone, the left-turners stop inside each other's paths
+    # until the time limit; with the reservation rule all four arrive, and none crashes
+    outcomes = {}
+    for reservation in (False, True):
+        env = make_parallel_env(traffic="cav_only", safety=True, safety_prior="stand_in",
+                                safety_inspector_config={"reservation": reservation})
+        obs, _ = env.reset(seed=seed)
+        arrived, crashed = set(), False
+        while env.agents:
+            obs, _, _, _, infos = env.step({agent: np.ones(1, np.float32) for agent in obs})
+            arrived |= {agent for agent, info in infos.items() if info.get("arrived")}
+            crashed |= any(v.crashed for v in env.unwrapped.road.vehicles)
+        outcomes[reservation] = (len(arrived), crashed)
+        env.close()
+    assert outcomes[False][0] < 4 and not outcomes[False][1]
+    assert outcomes[True] == (4, False)

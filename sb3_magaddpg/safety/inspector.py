@@ -18,7 +18,12 @@ Algorithm 2, line by line, as :func:`inspect` runs it (docs/safety.md gives the 
 - lines 11-15, *a passes if CI_i(a) = 0, else a* = argmax SED(a, a') = CI_i(a) - CI_i(a')*: with the plans'
   fallback, CI_i(a') = 0 means the CAV can still brake to a stop without a conflict after a', so a passes
   only when it leaves the CAV that way out, and a* is the safe candidate closest to a (ties: the lower
-  acceleration); where none is safe (a prediction failed), full braking, the proper response.
+  acceleration); where none is safe (a prediction failed), full braking, the proper response;
+- beyond the paper, *reservations* (``reservation``, what keeps the ways out from becoming a gridlock): a CAV
+  whose plan can no longer stop before a conflict area with another CAV is in the box and holds every conflict
+  area of its path; a candidate is admissible only if its way out stops before the areas with the CAVs in the
+  box (:func:`reserved_limit`), and a* is the admissible candidate of the largest SED. Without it, four
+  left-turners can each keep a way out and all stop inside each other's paths.
 
 ``InspectorConfig.preset("paper", ...)`` is the paper's literal setting: T = 5 decision steps, the candidate held
 over the horizon, the prior's order as it is, the HVs at their predictions.
@@ -26,6 +31,7 @@ over the horizon, the prior's order as it is, the HVs at their predictions.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 from functools import cached_property
 from typing import Any, Literal
@@ -78,6 +84,8 @@ class InspectorConfig:
         its prediction (``False``: at its prediction)
     :param lower_ranked: how a CAV sees the CAVs not inspected yet: ``"yield"`` (full braking), ``"proposed"``
         (their policy's action, then braking if ``fallback``) or ``"ignore"``
+    :param reservation: a CAV's way out must stop before the conflict areas other CAVs have reserved
+        (:func:`reserved_limit`; needs ``fallback``: a held candidate never stops)
     """
 
     horizon: float = 8.0
@@ -91,6 +99,7 @@ class InspectorConfig:
     committed_first: bool = True
     hv_braking: bool = True
     lower_ranked: LowerRanked = "yield"
+    reservation: bool = True
 
     def __post_init__(self) -> None:
         if not (self.frame > 0 and self.dt >= self.frame and self.horizon >= self.dt):
@@ -103,6 +112,9 @@ class InspectorConfig:
                              "use 'yield', 'proposed' or 'ignore'")
         if not self.candidates or max(abs(c) for c in self.candidates) > 1.0:
             raise ValueError(f"InspectorConfig.candidates must be actions in [-1, 1], got {self.candidates}")
+        if self.reservation and not self.fallback:
+            raise ValueError("InspectorConfig: reservation=True needs fallback=True (the reservation rule is about "
+                             "where a plan's way out stops; a held candidate never stops)")
         if self.acc_range[0] >= 0 or self.acc_range[1] <= 0:
             raise ValueError(f"InspectorConfig.acc_range must be (braking < 0, acceleration > 0), got {self.acc_range}")
 
@@ -118,7 +130,7 @@ class InspectorConfig:
         base = cls(**{k: v for k, v in values.items() if k != "horizon"})
         if name == "paper":
             base = replace(base, horizon=PAPER_STEPS * base.dt, fallback=False, committed_first=False,
-                           hv_braking=False)
+                           hv_braking=False, reservation=False)
         else:
             base = replace(base, horizon=default_horizon(base.speed_max, base.braking, base.dt))
         return replace(base, **values) if "horizon" in values else base
@@ -182,6 +194,28 @@ def inspection_order(order: np.ndarray, committed: np.ndarray) -> np.ndarray:
     """The prior's ``order`` with the committed CAVs moved before the others (each group in the prior's order)."""
     order = np.asarray(order, dtype=int)
     return np.concatenate([order[committed[order]], order[~committed[order]]])
+
+
+def reserved_limit(entries: np.ndarray, stops: np.ndarray, i: int, own_stop: float) -> float:
+    """How far CAV i's way out may go [m]: to its first conflict area with a CAV already in the box.
+
+    CAV j is *in the box* when its plan, as i sees it, stops past its entry to a conflict area with any CAV
+    (``stops[j] > entries[j, k]``: it is inside one or can no longer stop before it). Such a CAV holds every
+    conflict area of its path: i's way out must stop before its own entry to its area with j. So a CAV that
+    enters the box never stands on the path of one that was there first, and the first in is never held up
+    by another CAV. An area i itself can no longer stop before (its full braking, ``own_stop``, passes the
+    entry) sets no limit: i is in the box too.
+
+    :param entries: (N_cav, N_cav) ``Scene.cav_entries``: CAV a's distance to its conflict area with CAV b [m]
+        (0 inside, ``inf`` none)
+    :param stops: (N_cav,) where each CAV's plan, as i sees it, comes to a stop [m along its route]
+    :param i: the CAV being inspected
+    :param own_stop: where i's full braking stops [m along its route]
+    """
+    in_box = (np.asarray(stops)[:, None] > entries).any(axis=1)
+    holds = in_box & np.isfinite(entries[:, i]) & (entries[i] >= own_stop)
+    holds[i] = False
+    return float(entries[i, holds].min()) if holds.any() else math.inf
 
 
 def conflict_distance(fallback_separation: np.ndarray, radius_sum: np.ndarray, margin: float) -> np.ndarray:
@@ -282,9 +316,14 @@ def inspect(actions: np.ndarray, order: np.ndarray, scene: Scene, config: Inspec
         ci = conflict_points(separation, threshold).sum(axis=(1, 2))
         ci_before[i] = ci_after[i] = ci[0]
         final[i] = own_travel[0]
-        if ci[0] > 0:  # lines 11-13: a* = argmax SED among the candidates
-            if ci.min() == 0:  # the safe candidate closest to a
-                best = best_candidate(candidates, safety_enhancement_degree(ci[0], ci), candidates[0])
+        admissible = np.ones(candidates.size, dtype=bool)  # full braking (row 1) always is
+        if config.reservation and n_cav > 1:
+            limit = reserved_limit(scene.cav_entries, final[:, -1], int(i), own_travel[1, -1])
+            admissible = own_travel[:, -1] <= limit
+        if ci[0] > 0 or not admissible[0]:  # lines 11-13: a* = argmax SED among the admissible candidates
+            if (ci[admissible] == 0).any():  # the safe candidate closest to a
+                sed = np.where(admissible, safety_enhancement_degree(ci[0], ci), -np.inf)
+                best = best_candidate(candidates, sed, candidates[0])
             else:  # none is safe (a prediction error broke the way out): the proper response, full braking
                 best = 1 + int(np.argmin(candidates[1:]))
             if best != 0:
@@ -303,4 +342,4 @@ def inspect(actions: np.ndarray, order: np.ndarray, scene: Scene, config: Inspec
 
 
 __all__ = ["CLEARING_TIME", "PAPER_STEPS", "PRESETS", "InspectionResult", "InspectorConfig", "committed_cavs",
-           "conflict_distance", "default_horizon", "inspect", "inspection_order"]
+           "conflict_distance", "default_horizon", "inspect", "inspection_order", "reserved_limit"]

@@ -22,6 +22,10 @@ from sb3_magaddpg.envs.routes import RoutePath, route_points, shares_lane_ahead
 CAV, HV, STATIC = 0, 1, 2  # Scene.kind: a CAV (plans from the inspector), an HV (IDM), a crashed vehicle
 BEHIND = 3.0  # [m] of route sampled behind each vehicle (its rear footprint circle; a whole number of samples)
 ENTRY_WINDOW = 40.0  # [m] of route ahead in which the CAVs' conflict areas with each other are looked for
+# [m] grown on every side of a CAV's rectangle where the CAVs' conflict areas are looked for: the inspector's
+# footprint, two circles of radius sqrt((L/4)^2 + (W/2)^2) that reach 0.6 m beyond a 5 m x 2 m car's sides, and
+# half its 0.5 m margin. A CAV that stops before such an area is no conflict point for the others' plans.
+ENTRY_MARGIN = math.hypot(VEHICLE_LENGTH / 4.0, VEHICLE_WIDTH / 2.0) - VEHICLE_WIDTH / 2.0 + 0.25
 
 
 @dataclass
@@ -49,7 +53,8 @@ class Scene:
     :param stop_clear: (N,) distance that vehicle has to travel to have cleared the area [m] (the yield ends)
     :param cav_rows: (N_cav,) the CAVs' rows
     :param cav_entries: (N_cav, N_cav) distance of CAV i to its conflict area with CAV j [m] (0 inside, ``inf``
-        none or one follows the other on a shared lane); default from the paths (no follower exclusion)
+        none or one follows the other on a shared lane), footprints grown by :data:`ENTRY_MARGIN`; default from
+        the paths (no follower exclusion)
     :param ids: (N,) vehicle identities (default ``arange(N)``)
     """
 
@@ -131,9 +136,11 @@ class Scene:
 
 
 def cav_conflict_entries(scene: Scene, follows: np.ndarray) -> np.ndarray:
-    """(N_cav, N_cav) distance of CAV i along its route to its conflict area with CAV j (the road's definition).
+    """(N_cav, N_cav) distance of CAV i along its route to its conflict area with CAV j [m].
 
-    ``follows[i, j]``: one drives on a lane the other will drive (car following, no conflict area): ``inf``.
+    The road's definition (:func:`~sb3_magaddpg.envs.conflicts.conflict_entries`) with the footprints grown by
+    :data:`ENTRY_MARGIN`. ``follows[i, j]``: one drives on a lane the other will drive (car following, no
+    conflict area): ``inf``.
     """
     n_cav = scene.n_cav
     entries = np.full((n_cav, n_cav), math.inf)
@@ -141,7 +148,7 @@ def cav_conflict_entries(scene: Scene, follows: np.ndarray) -> np.ndarray:
     for i in range(n_cav):
         for j in range(i + 1, n_cav):
             if not follows[i, j]:
-                entries[i, j], entries[j, i] = conflict_entries(paths[i], paths[j])
+                entries[i, j], entries[j, i] = conflict_entries(paths[i], paths[j], ENTRY_MARGIN)
     return entries
 
 
@@ -237,5 +244,5 @@ def gather_scene(env: Any, horizon: float, speed_max: float, ds: float = 1.0) ->
     return scene
 
 
-__all__ = ["BEHIND", "CAV", "ENTRY_WINDOW", "HV", "STATIC", "OnTargetLane", "Scene", "cav_conflict_entries",
-           "conflict_exit", "gather_scene"]
+__all__ = ["BEHIND", "CAV", "ENTRY_MARGIN", "ENTRY_WINDOW", "HV", "STATIC", "OnTargetLane", "Scene",
+           "cav_conflict_entries", "conflict_exit", "gather_scene"]

@@ -51,7 +51,7 @@ import subprocess
 import sys
 import time
 import zipfile
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -70,6 +70,8 @@ SCENARIO_IDS = {
     "threelane": "sb3_magaddpg/Intersection-ThreeLane-v1",
 }
 ALGOS = ("maddpg", "attention_maddpg", "magaddpg")
+# the named ablations (--ablations): the variant folder suffix and the evaluate flag
+ABLATIONS = {"magaddpg": ("no_inspector", "--no-safety"), "attention_maddpg": ("with_inspector", "--safety")}
 CURVE_PREFIXES = ("rollout/", "train/", "safety/")
 
 
@@ -83,10 +85,17 @@ class Cell:
     budget: int
     config: str
     hyperparams: list[str] = field(default_factory=list)
+    env_kwargs: list[str] = field(default_factory=list)  # rl-zoo3 --env-kwargs of the training env
+    tag: str = ""  # a sub-folder of runs/grid/, results/ and models/ for cells outside the grid's tables (pilots)
+    eval_seed: int | None = None  # the evaluation's first scenario seed (None: the unseen test scenarios)
+    ablation: bool = False  # also the named ablation evaluation (ABLATIONS)
 
     @property
     def name(self) -> str:
         return f"{self.algo}_{self.scenario}_seed{self.seed}"
+
+    def _under(self, folder: str) -> Path:
+        return Path(folder) / self.tag if self.tag else Path(folder)
 
     @property
     def env_id(self) -> str:
@@ -94,15 +103,21 @@ class Cell:
 
     @property
     def run_dir(self) -> Path:
-        return Path("runs") / "grid" / self.name
+        return self._under("runs/grid") / self.name
 
     @property
     def results_dir(self) -> Path:
-        return Path("results") / self.name
+        return self._under("results") / self.name
 
     @property
     def model_path(self) -> Path:
-        return Path("models") / f"{self.name}.zip"
+        return self._under("models") / f"{self.name}.zip"
+
+    @property
+    def ablation_dir(self) -> Path | None:
+        """``results/<cell>_<variant>`` of the cell's ablation (``None``: the algorithm has none)."""
+        variant = ABLATIONS.get(self.algo)
+        return None if variant is None else self.results_dir.with_name(f"{self.name}_{variant[0]}")
 
     def train_command(self, resume: tuple[Path, int] | None = None) -> list[str]:
         """The training command; ``resume = (model, steps)`` continues that model for the rest of the budget."""
@@ -112,13 +127,20 @@ class Cell:
                    "--eval-freq", "-1", "--tensorboard-log", str(self.run_dir / "tb"), "--num-threads", "1",
                    "--no-progress"]
         command += [] if resume is None else ["-i", str(resume[0])]
+        command += ["--env-kwargs", *self.env_kwargs] if self.env_kwargs else []
         return command + (["--hyperparams", *self.hyperparams] if self.hyperparams else [])
 
-    def evaluate_command(self, episodes: int) -> list[str]:
-        """The evaluation command of the cell's model (``models/<cell>.zip``) on ``episodes`` unseen scenarios."""
+    def evaluate_command(self, episodes: int, ablation: bool = False) -> list[str]:
+        """The evaluation command of the cell's model (``models/<cell>.zip``) on ``episodes`` unseen scenarios.
+
+        ``ablation``: the named ablation's instead (:data:`ABLATIONS`), into ``<run_dir>/eval_<variant>``.
+        """
+        variant, flag = ABLATIONS[self.algo] if ablation else ("", "--safety" if self.algo == "magaddpg" else "")
+        out = self.run_dir / (f"eval_{variant}" if ablation else "eval")
         command = [sys.executable, "train_cli.py", "evaluate", "--model", str(self.model_path), "--env",
-                   self.env_id, "--episodes", str(episodes), "--out", str(self.run_dir / "eval"), "--no-progress"]
-        return command + (["--safety"] if self.algo == "magaddpg" else [])
+                   self.env_id, "--episodes", str(episodes), "--out", str(out), "--no-progress"]
+        command += [] if self.eval_seed is None else ["--seed", str(self.eval_seed)]
+        return command + ([flag] if flag else [])
 
 
 def trained_model(cell: Cell) -> Path:
@@ -197,7 +219,8 @@ def run_cell(cell: Cell, episodes: int) -> dict:
     cell.run_dir.mkdir(parents=True, exist_ok=True)
     log = cell.run_dir / "grid.log"
     record: dict = {"cell": cell.name, "commit": current_commit(), "budget": cell.budget, "config": cell.config,
-                    "hyperparams": cell.hyperparams, "started": time.strftime("%Y-%m-%d %H:%M:%S")}
+                    "hyperparams": cell.hyperparams, "env_kwargs": cell.env_kwargs,
+                    "started": time.strftime("%Y-%m-%d %H:%M:%S")}
     start = time.perf_counter()
     resume = interrupted_model(cell)
     train, evaluate = cell.train_command(resume), cell.evaluate_command(episodes)
@@ -208,11 +231,19 @@ def run_cell(cell: Cell, episodes: int) -> dict:
     else:
         record["train_seconds"] = None  # trained before (an interrupted grid): evaluation only
 
-    cell.model_path.parent.mkdir(exist_ok=True)
+    cell.model_path.parent.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(trained_model(cell), cell.model_path)
     run(evaluate, log)
+    commands = [train, evaluate]
+    ablation = cell.ablation_dir if cell.ablation else None
+    if ablation is not None:  # the same model on the same scenarios, the inspector switched
+        commands.append(cell.evaluate_command(episodes, ablation=True))
+        run(commands[-1], log)
+        ablation.mkdir(parents=True, exist_ok=True)
+        for name in ("summary.json", "episodes.csv"):
+            shutil.copyfile(cell.run_dir / f"eval_{ABLATIONS[cell.algo][0]}" / name, ablation / name)
     record["seconds"] = round(time.perf_counter() - start)
-    record["commands"] = [" ".join(["python", *c[1:]]) for c in (train, evaluate)]
+    record["commands"] = [" ".join(["python", *c[1:]]) for c in commands]
 
     cell.results_dir.mkdir(parents=True, exist_ok=True)
     for name in ("summary.json", "episodes.csv"):
@@ -348,7 +379,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--budget", type=int, default=200_000, help="agent transitions per training run")
     parser.add_argument("--config", default="zoo_configs/stable.py", help="rl-zoo3 --conf-file")
     parser.add_argument("--hyperparams", nargs="*", default=[], help="rl-zoo3 --hyperparams overrides")
+    parser.add_argument("--env-kwargs", nargs="*", default=[],
+                        help="rl-zoo3 --env-kwargs of the training env (e.g. safety_correction_penalty:0.5)")
     parser.add_argument("--episodes", type=int, default=100)
+    parser.add_argument("--ablations", action="store_true",
+                        help="also evaluate each model's named ablation: MA-GA-DDPG without its inspector "
+                             "(results/<cell>_no_inspector), Attention-MADDPG with one (<cell>_with_inspector)")
+    parser.add_argument("--tag", default="", help="sub-folder of runs/grid/, results/ and models/ for cells outside "
+                                                  "the tables (pilots): results/<tag>/<cell>")
+    parser.add_argument("--eval-seed", type=int, help="first evaluation scenario seed (default: the unseen test "
+                                                      "scenarios; pilots choose on others, e.g. 20000000)")
     parser.add_argument("--jobs", type=int, help="CPUs of the local Ray, so cells at once (default 2); not with "
                         "--address, where the cluster's CPUs decide")
     parser.add_argument("--address", help="HOST:PORT of a running Ray cluster's head to run the cells on (default: "
@@ -373,12 +413,19 @@ def main(argv: list[str] | None = None) -> int:
     else:
         cells = [Cell(algo, scenario, seed, args.budget, args.config, args.hyperparams)
                  for seed in args.seeds for scenario in args.scenarios for algo in args.algos]
+    if args.tag and (Path(args.tag).is_absolute() or ".." in Path(args.tag).parts):
+        parser.error(f"--tag {args.tag!r}: a relative sub-folder name (e.g. pilots/fade)")
+    cells = [replace(c, tag=args.tag, eval_seed=args.eval_seed, ablation=args.ablations, env_kwargs=args.env_kwargs)
+             for c in cells]
     todo = [c for c in cells if args.force or not (root / c.results_dir / "summary.json").exists()]
     where = f"on the Ray cluster at {args.address}" if args.address else f"on a local Ray of {args.jobs or 2} CPUs"
     print(f"{len(cells)} cells, {len(cells) - len(todo)} done already, {len(todo)} to run {where}", flush=True)
     if args.dry_run:
         for cell in todo:
-            print(" ".join(cell.train_command()[1:]), "&&", " ".join(cell.evaluate_command(args.episodes)[1:]))
+            commands = [cell.train_command(), cell.evaluate_command(args.episodes)]
+            if cell.ablation and cell.algo in ABLATIONS:
+                commands.append(cell.evaluate_command(args.episodes, ablation=True))
+            print(" && ".join(" ".join(c[1:]) for c in commands))
         return 0
     if not todo:
         return 0

@@ -226,3 +226,30 @@ def test_ctrl_c_saves_the_training_and_a_rerun_resumes_it(cluster: str, root: Pa
     record = json.loads((root / "results" / name / "run.json").read_text())
     assert record["resumed_at_steps"] == steps
     assert json.loads((root / "results" / name / "summary.json").read_text())["model_steps"] == budget
+
+
+def test_a_tagged_grid_files_apart_evaluates_on_its_seeds_and_runs_the_ablations(cluster: str, root: Path) -> None:
+    # pilots: results/<tag>/<cell>, validation scenarios, and each model's named ablation beside it
+    names = ["magaddpg_cavonly_seed0", "attention_maddpg_cavonly_seed0", "maddpg_cavonly_seed0"]
+    argv = ["--root", str(root), "--cells", *names, "--budget", "300", "--episodes", "2", "--config", "c.py",
+            "--tag", "pilots/fade", "--eval-seed", "20000000", "--ablations", "--env-kwargs",
+            "safety_correction_penalty:0.5"]
+    assert grid.main(argv) == 0
+    calls = _calls(root)
+    train = [c for c in calls if c[0] != "evaluate"]
+    assert len(train) == 3 and all(c[c.index("--env-kwargs") + 1] == "safety_correction_penalty:0.5" for c in train)
+    tagged = root / "results" / "pilots" / "fade"
+    for name in names:
+        summary = json.loads((tagged / name / "summary.json").read_text())
+        assert summary["first_seed"] == "20000000" and summary["safety"] == name.startswith("magaddpg")
+        assert (root / "models" / "pilots" / "fade" / f"{name}.zip").is_file()
+        assert not (root / "results" / name).exists()
+    without = json.loads((tagged / "magaddpg_cavonly_seed0_no_inspector" / "summary.json").read_text())
+    with_inspector = json.loads((tagged / "attention_maddpg_cavonly_seed0_with_inspector" / "summary.json").read_text())
+    assert not without["safety"] and with_inspector["safety"] and without["first_seed"] == "20000000"
+    assert sorted(p.name for p in tagged.iterdir()) == sorted([*names, "magaddpg_cavonly_seed0_no_inspector",
+                                                               "attention_maddpg_cavonly_seed0_with_inspector"])
+    record = json.loads((tagged / names[0] / "run.json").read_text())
+    assert len(record["commands"]) == 3 and "--no-safety" in record["commands"][2]
+    with pytest.raises(SystemExit):
+        grid.main([*argv[:-2], "--tag", "../elsewhere", "--dry-run"])

@@ -6,7 +6,9 @@ One cell is ``<algo>_<scenario>_seed<k>``. For each cell, in order:
    <config>`` into ``runs/grid/<cell>/`` (TensorBoard logs in ``runs/grid/<cell>/tb``);
 2. copy the final model to ``models/<cell>.zip``;
 3. evaluate it on the 100 unseen scenarios (``python train_cli.py evaluate --episodes 100``; MA-GA-DDPG with
-   ``--safety``, its inspector being part of the method) into ``runs/grid/<cell>/eval``;
+   ``--safety``, its inspector being part of the method) into ``runs/grid/<cell>/eval``, and (``--ablations``, on
+   by default) its named ablation on the same scenarios: MA-GA-DDPG without its inspector, Attention-MADDPG with
+   one, filed as ``results/<cell>_no_inspector/`` and ``results/<cell>_with_inspector/``;
 4. file the small outputs in ``results/<cell>/``: ``summary.json``, ``episodes.csv``, the training curves
    exported from TensorBoard (``training_curves.csv``: tag, step, value), ``trajectories.csv.gz`` for seed 0
    only (the others stay in ``runs/``), and ``run.json`` (the commands, the commit, wall time).
@@ -32,7 +34,10 @@ on a file system they all share (NFS or the like), or ``results/`` and ``runs/gr
 driver's host before a rerun: the driver skips only the cells whose results it can see, and a cell resumes
 only where its saved model is.
 
-    python experiments/grid.py --algos maddpg attention_maddpg magaddpg --scenarios heterogeneous --seeds 0 1 2
+    python experiments/grid.py                                    # 3 algorithms x 3 traffic modes x seeds 0-4
+    python experiments/grid.py --scenarios twolane threelane --seeds 0 1 2
+    python experiments/grid.py --algos magaddpg --scenarios heterogeneous --seeds 0 1 2 --budget 150000 \
+        --tag pilots/fade --eval-seed 20000000 --hyperparams "inspector_schedule:'fade:0.2:0.6'"   # a pilot
     python experiments/grid.py --address 10.0.0.1:6379 ...   # on a running Ray cluster
     python experiments/grid.py --dry-run ...                 # print the commands only
 """
@@ -311,7 +316,8 @@ def start_ray(address: str | None, jobs: int) -> bool:
     if ray.is_initialized():
         return False
     if address is None:
-        ray.init(num_cpus=jobs, include_dashboard=False)
+        # "local": a new Ray, also where a cluster runs on this machine (ray.init would join that one)
+        ray.init(address="local", num_cpus=jobs, include_dashboard=False)
     else:
         ray.init(address=address)
     return True
@@ -372,17 +378,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--algos", nargs="+", default=list(ALGOS), choices=ALGOS)
     parser.add_argument("--scenarios", nargs="+", default=["cavonly", "homogeneous", "heterogeneous"],
                         choices=list(SCENARIO_IDS))
-    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2, 3, 4])
     parser.add_argument("--cells", nargs="+", metavar="CELL",
                         help="explicit cells <algo>_<scenario>_seed<k>, run in this order (instead of the product "
                              "of --algos, --scenarios, --seeds)")
-    parser.add_argument("--budget", type=int, default=200_000, help="agent transitions per training run")
+    parser.add_argument("--budget", type=int, default=300_000, help="agent transitions per training run "
+                        "(the training curves have flattened by then: docs/results.md, 'Budget')")
     parser.add_argument("--config", default="zoo_configs/stable.py", help="rl-zoo3 --conf-file")
     parser.add_argument("--hyperparams", nargs="*", default=[], help="rl-zoo3 --hyperparams overrides")
     parser.add_argument("--env-kwargs", nargs="*", default=[],
                         help="rl-zoo3 --env-kwargs of the training env (e.g. safety_correction_penalty:0.5)")
     parser.add_argument("--episodes", type=int, default=100)
-    parser.add_argument("--ablations", action="store_true",
+    parser.add_argument("--ablations", action=argparse.BooleanOptionalAction, default=True,
                         help="also evaluate each model's named ablation: MA-GA-DDPG without its inspector "
                              "(results/<cell>_no_inspector), Attention-MADDPG with one (<cell>_with_inspector)")
     parser.add_argument("--tag", default="", help="sub-folder of runs/grid/, results/ and models/ for cells outside "

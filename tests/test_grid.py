@@ -105,7 +105,8 @@ def test_bad_ray_options_are_one_line_errors(capsys: pytest.CaptureFixture[str],
 @pytest.fixture(scope="module")
 def cluster() -> Iterator[str]:
     """A local Ray of 2 CPUs for this module; its address, for a driver in another process to join."""
-    ray.init(num_cpus=2, include_dashboard=False, object_store_memory=80 * 1024**2, log_to_driver=False)
+    ray.init(address="local", num_cpus=2, include_dashboard=False, object_store_memory=80 * 1024**2,
+             log_to_driver=False)  # "local": a new one, even beside a cluster running on this machine
     try:
         yield ray.get_runtime_context().gcs_address
     finally:
@@ -138,7 +139,8 @@ def test_cells_run_on_ray_are_filed_and_a_second_run_skips_them(cluster: str, ro
         _fake_model(trained_before, steps=300)
     finally:
         os.chdir(cwd)
-    argv = ["--root", str(root), "--cells", *names, "--budget", "300", "--episodes", "2", "--config", "c.py"]
+    argv = ["--root", str(root), "--cells", *names, "--budget", "300", "--episodes", "2", "--config", "c.py",
+            "--no-ablations"]
     assert grid.main(argv) == 0
     out = capsys.readouterr()
     assert "3 cells, 0 done already, 3 to run" in out.out
@@ -165,7 +167,7 @@ def test_cells_run_on_ray_are_filed_and_a_second_run_skips_them(cluster: str, ro
     assert "3 cells, 3 done already, 0 to run" in capsys.readouterr().out
     assert len(_calls(root)) == len(calls)
     # --force redoes a filed cell: its finished training is kept, the evaluation runs again
-    assert grid.main([*argv[:3], names[0], "--budget", "300", "--episodes", "2", "--force"]) == 0
+    assert grid.main([*argv[:3], names[0], "--budget", "300", "--episodes", "2", "--force", "--no-ablations"]) == 0
     again = _calls(root)
     assert len(again) == len(calls) + 1 and again[-1][:3] == ["evaluate", "--model", f"models/{names[0]}.zip"]
 

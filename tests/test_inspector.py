@@ -308,3 +308,17 @@ def test_a_cav_in_the_box_holds_its_area_until_it_has_cleared_it():
     assert not inspect(proposed, prior, scene, InspectorConfig(reservation=False)).corrected.any()
     with pytest.raises(ValueError, match="reservation=True needs fallback=True"):
         InspectorConfig(fallback=False)
+
+
+def test_a_reservation_never_costs_safety():
+    # as before, cav 1 holds the crossing; an HV coming south crosses cav 0's road 15 m ahead of it. Braking
+    # (and every candidate that stops before cav 1's area) meets the HV; only the faster candidates pass in
+    # front of it, and their ways out stop inside the area cav 1 holds: safety comes first
+    scene = scene_of({"start": (-25, 0), "heading": EAST, "speed": 10.0},
+                     {"start": (0, -4), "heading": NORTH, "speed": 10.0},
+                     {"start": (-15, 17), "heading": -NORTH, "speed": 10.0, "kind": HV, "v0": 10.0})
+    result = inspect(np.array([-1.0, 1.0]), np.array([0, 1]), scene)
+    assert result.ci_before[0] > 0 and result.ci_after[0] == 0 and result.actions[0] > 0
+    stop = plan_travel(scene.speed[:1], CONFIG.to_acceleration(result.actions[:1])[:, None], CONFIG.braking,
+                       CONFIG.speed_max, CONFIG.frame, CONFIG.frames, CONFIG.frames_per_step)[0, 0, -1]
+    assert stop > scene.cav_entries[0, 1]  # not admissible under the reservation, and still chosen

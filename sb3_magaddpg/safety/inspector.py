@@ -22,7 +22,8 @@ Algorithm 2, line by line, as :func:`inspect` runs it (docs/safety.md gives the 
 - beyond the paper, *reservations* (``reservation``, what keeps the ways out from becoming a gridlock): a CAV
   whose plan can no longer stop before a conflict area with another CAV is in the box and holds every conflict
   area of its path; a candidate is admissible only if its way out stops before the areas with the CAVs in the
-  box (:func:`reserved_limit`), and a* is the admissible candidate of the largest SED. Without it, four
+  box (:func:`reserved_limit`), and a* is the admissible candidate of the largest SED (where no admissible
+  candidate is safe, every candidate is admissible: safety before reservations). Without it, four
   left-turners can each keep a way out and all stop inside each other's paths.
 
 ``InspectorConfig.preset("paper", ...)`` is the paper's literal setting: T = 5 decision steps, the candidate held
@@ -320,6 +321,8 @@ def inspect(actions: np.ndarray, order: np.ndarray, scene: Scene, config: Inspec
         if config.reservation and n_cav > 1:
             limit = reserved_limit(scene.cav_entries, final[:, -1], int(i), own_travel[1, -1])
             admissible = own_travel[:, -1] <= limit
+        if not (admissible & (ci == 0)).any():  # a reservation never costs safety: then every safe candidate
+            admissible[:] = True
         if ci[0] > 0 or not admissible[0]:  # lines 11-13: a* = argmax SED among the admissible candidates
             if (ci[admissible] == 0).any():  # the safe candidate closest to a
                 sed = np.where(admissible, safety_enhancement_degree(ci[0], ci), -np.inf)

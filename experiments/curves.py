@@ -1,6 +1,6 @@
 """Training curves of filed cells as a markdown table: one logged value, averaged over bins of agent transitions.
 
-Reads the ``training_curves.csv`` (tag, step, value) that ``experiments/grid.py`` exports from each cell's
+Reads the ``training_curves.csv.gz`` (tag, step, value) that ``experiments/grid.py`` exports from each cell's
 TensorBoard logs, averages the rows of ``--tag`` (default ``rollout/success_rate``: the share of successful
 training episodes, with exploration noise) over bins of ``--bin`` transitions, and prints one column per
 folder. Whether a budget is enough is read off the last bins: a curve has flattened when they agree within the
@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import gzip
 import math
 import sys
 from collections import defaultdict
@@ -21,9 +22,10 @@ from pathlib import Path
 
 
 def binned(path: Path, tag: str, width: int) -> dict[int, float]:
-    """Mean of ``tag``'s values per bin ``[k width, (k + 1) width)`` of steps in ``path`` (a training_curves.csv)."""
+    """Mean of ``tag``'s values per bin ``[k width, (k + 1) width)`` of steps in ``path`` (training curves, a CSV
+    or gzipped CSV)."""
     sums: dict[int, list[float]] = defaultdict(list)
-    with path.open(newline="") as handle:
+    with gzip.open(path, "rt", newline="") if path.suffix == ".gz" else path.open(newline="") as handle:
         for row in csv.DictReader(handle):
             if row["tag"] == tag and math.isfinite(value := float(row["value"])):
                 sums[int(row["step"]) // width].append(value)
@@ -35,9 +37,9 @@ def table(folders: list[Path], tag: str, width: int) -> str:
     ``results/``); ``-`` where it has none."""
     curves = {}
     for folder in folders:
-        path = folder / "training_curves.csv" if folder.is_dir() else folder
+        path = folder / "training_curves.csv.gz" if folder.is_dir() else folder
         if not path.is_file():
-            raise FileNotFoundError(f"{folder}: no training_curves.csv")
+            raise FileNotFoundError(f"{folder}: no training_curves.csv.gz")
         name = (folder if folder.is_dir() else folder.parent).as_posix().removeprefix("results/")
         curves[name] = binned(path, tag, width)
     bins = sorted({k for curve in curves.values() for k in curve})
@@ -50,7 +52,7 @@ def table(folders: list[Path], tag: str, width: int) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("folders", nargs="+", type=Path, help="results/<cell> folders (or training_curves.csv files)")
+    parser.add_argument("folders", nargs="+", type=Path, help="results/<cell> folders (or curve files)")
     parser.add_argument("--tag", default="rollout/success_rate")
     parser.add_argument("--bin", type=int, default=40_000, help="bin width [agent transitions]")
     args = parser.parse_args(argv)

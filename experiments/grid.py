@@ -10,7 +10,8 @@ One cell is ``<algo>_<scenario>_seed<k>``. For each cell, in order:
    by default) its named ablation on the same scenarios: MA-GA-DDPG without its inspector, Attention-MADDPG with
    one, filed as ``results/<cell>_no_inspector/`` and ``results/<cell>_with_inspector/``;
 4. file the small outputs in ``results/<cell>/``: ``summary.json``, ``episodes.csv``, the training curves
-   exported from TensorBoard (``training_curves.csv``: tag, step, value), ``trajectories.csv.gz`` for seed 0
+   exported from TensorBoard (``training_curves.csv.gz``: tag, step, value, averaged over bins of 1000
+   transitions), ``trajectories.csv.gz`` for seed 0
    only (the others stay in ``runs/``), and ``run.json`` (the commands, the commit, wall time).
 
 Every cell is a Ray task of one CPU (``--cpus-per-cell``); Ray's scheduler hands each cell to one worker, so
@@ -78,6 +79,8 @@ ALGOS = ("maddpg", "attention_maddpg", "magaddpg")
 # the named ablations (--ablations): the variant folder suffix and the evaluate flag
 ABLATIONS = {"magaddpg": ("no_inspector", "--no-safety"), "attention_maddpg": ("with_inspector", "--safety")}
 CURVE_PREFIXES = ("rollout/", "train/", "safety/")
+CURVE_CONSTANT = ("train/learning_rate",)
+CURVE_BIN = 1000  # agent transitions per row of training_curves.csv.gz
 
 
 @dataclass
@@ -179,22 +182,28 @@ def interrupted_model(cell: Cell) -> tuple[Path, int] | None:
     return saved if saved is not None and 0 < saved[1] < cell.budget else None
 
 
-def export_curves(tb_dir: Path, out: Path) -> int:
-    """Write the scalars of the TensorBoard logs under ``tb_dir`` to ``out`` (tag, step, value); the row count."""
+def export_curves(tb_dir: Path, out: Path, width: int = CURVE_BIN) -> int:
+    """Write the scalars of the TensorBoard logs under ``tb_dir`` to ``out`` (gzipped CSV: tag, step, value).
+
+    Each tag's values are averaged over bins of ``width`` agent transitions (``step`` is the bin's first one):
+    SB3 logs every episode, 4-5k rows per tag over 480k transitions, ten times what a curve needs; a constant
+    tag (``train/learning_rate``) is left out. Returns the row count.
+    """
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-    rows = []
+    bins: dict[tuple[str, int], list[float]] = {}
     for events in sorted(tb_dir.rglob("events.out.tfevents.*")):
         accumulator = EventAccumulator(str(events), size_guidance={"scalars": 0})
         accumulator.Reload()
         for tag in accumulator.Tags().get("scalars", []):
-            if tag.startswith(CURVE_PREFIXES):
-                rows += [(tag, event.step, f"{event.value:.6g}") for event in accumulator.Scalars(tag)]
-    with out.open("w", newline="") as handle:
+            if tag.startswith(CURVE_PREFIXES) and tag not in CURVE_CONSTANT:
+                for event in accumulator.Scalars(tag):
+                    bins.setdefault((tag, event.step // width * width), []).append(event.value)
+    with gzip.open(out, "wt", newline="") as handle:
         writer = csv.writer(handle)
         writer.writerow(["tag", "step", "value"])
-        writer.writerows(rows)
-    return len(rows)
+        writer.writerows((tag, step, f"{sum(v) / len(v):.6g}") for (tag, step), v in sorted(bins.items()))
+    return len(bins)
 
 
 def run(command: list[str], log: Path) -> None:
@@ -257,7 +266,7 @@ def run_cell(cell: Cell, episodes: int) -> dict:
         with (cell.run_dir / "eval" / "trajectories.csv").open("rb") as src, \
                 gzip.open(cell.results_dir / "trajectories.csv.gz", "wb") as dst:
             shutil.copyfileobj(src, dst)
-    record["curve_rows"] = export_curves(cell.run_dir / "tb", cell.results_dir / "training_curves.csv")
+    record["curve_rows"] = export_curves(cell.run_dir / "tb", cell.results_dir / "training_curves.csv.gz")
     (cell.results_dir / "run.json").write_text(json.dumps(record, indent=2) + "\n")
     return record
 

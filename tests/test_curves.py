@@ -1,3 +1,4 @@
+import gzip
 from pathlib import Path
 
 import pytest
@@ -8,7 +9,8 @@ from experiments import curves
 def _write(folder: Path, rows: list[tuple[str, int, float]]) -> Path:
     folder.mkdir(parents=True)
     lines = ["tag,step,value", *(f"{tag},{step},{value}" for tag, step, value in rows)]
-    (folder / "training_curves.csv").write_text("\n".join(lines) + "\n")
+    with gzip.open(folder / "training_curves.csv.gz", "wt") as handle:
+        handle.write("\n".join(lines) + "\n")
     return folder
 
 

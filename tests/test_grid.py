@@ -158,8 +158,9 @@ def test_cells_run_on_ray_are_filed_and_a_second_run_skips_them(cluster: str, ro
         record = json.loads((results / "run.json").read_text())
         assert record["cell"] == name and record["resumed_at_steps"] is None
         assert (record["train_seconds"] is None) == (name == names[2])
-    curves = (root / "results" / names[0] / "training_curves.csv").read_text().splitlines()
-    assert curves == ["tag,step,value", "rollout/mean_reward,300,0.25"]
+    with gzip.open(root / "results" / names[0] / "training_curves.csv.gz", "rt") as handle:
+        curves = handle.read().splitlines()
+    assert curves == ["tag,step,value", "rollout/mean_reward,0,0.25"]  # step 300 in the bin of 0-999
     with gzip.open(root / "results" / names[0] / "trajectories.csv.gz", "rt") as handle:
         assert handle.readline().startswith("episode,time_s")
 

@@ -51,7 +51,8 @@ def _cell(root: Path, name: str, seed: int, compress: bool) -> None:
             shutil.copyfileobj(src, dst)
         (folder / "trajectories.csv").unlink()
     rows = [f"rollout/mean_reward,{step},{0.1 * step / 1000 + seed}" for step in range(0, 5000, 500)]
-    (folder / "training_curves.csv").write_text("tag,step,value\n" + "\n".join(rows) + "\n")
+    with gzip.open(folder / "training_curves.csv.gz", "wt") as handle:  # as experiments/grid.py files them
+        handle.write("tag,step,value\n" + "\n".join(rows) + "\n")
 
 
 def test_notebook_on_a_small_grid(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

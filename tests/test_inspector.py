@@ -322,3 +322,21 @@ def test_a_reservation_never_costs_safety():
     stop = plan_travel(scene.speed[:1], CONFIG.to_acceleration(result.actions[:1])[:, None], CONFIG.braking,
                        CONFIG.speed_max, CONFIG.frame, CONFIG.frames, CONFIG.frames_per_step)[0, 0, -1]
     assert stop > scene.cav_entries[0, 1]  # not admissible under the reservation, and still chosen
+
+
+def test_the_reserved_limit_keeps_one_route_sample_of_slack():
+    inf = math.inf
+    entries = np.array([[inf, 20.0], [5.0, inf]])
+    stops = np.array([0.0, 6.0])  # cav 1 is in the box
+    assert reserved_limit(entries, stops, 0, own_stop=10.0, ds=1.0) == 19.0  # one sample before the entry
+    # braking that ends within one sample past the entry may be a sampling artefact: the area is still held
+    assert reserved_limit(entries, stops, 0, own_stop=20.5, ds=1.0) == 19.0
+    assert reserved_limit(entries, stops, 0, own_stop=21.5, ds=1.0) == inf  # past it for good: in the box too
+
+
+def test_a_cav_standing_inside_an_area_is_in_the_box():
+    inf = math.inf
+    entries = np.array([[inf, 0.0], [12.0, inf]])  # cav 0 stands inside its area with cav 1
+    stops = np.array([0.0, 5.0])
+    assert reserved_limit(entries, stops, 1, own_stop=5.0, ds=1.0) == 11.0  # cav 0 holds it: cav 1 waits
+    assert reserved_limit(entries, np.array([0.0, 13.0]), 0, own_stop=0.0, ds=1.0) == inf  # inside: no limit

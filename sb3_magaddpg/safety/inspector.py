@@ -197,26 +197,32 @@ def inspection_order(order: np.ndarray, committed: np.ndarray) -> np.ndarray:
     return np.concatenate([order[committed[order]], order[~committed[order]]])
 
 
-def reserved_limit(entries: np.ndarray, stops: np.ndarray, i: int, own_stop: float) -> float:
+def reserved_limit(entries: np.ndarray, stops: np.ndarray, i: int, own_stop: float, ds: float = 0.0) -> float:
     """How far CAV i's way out may go [m]: to its first conflict area with a CAV already in the box.
 
-    CAV j is *in the box* when its plan, as i sees it, stops past its entry to a conflict area with any CAV
-    (``stops[j] > entries[j, k]``: it is inside one or can no longer stop before it). Such a CAV holds every
+    CAV j is *in the box* when it is inside a conflict area with any CAV (``entries[j, k] <= 0``) or its plan,
+    as i sees it, stops past its entry to one (``stops[j] > entries[j, k]``). Such a CAV holds every
     conflict area of its path: i's way out must stop before its own entry to its area with j. So a CAV that
     enters the box never stands on the path of one that was there first, and the first in is never held up
-    by another CAV. An area i itself can no longer stop before (its full braking, ``own_stop``, passes the
-    entry) sets no limit: i is in the box too.
+    by another CAV. An area i is inside, or can no longer stop before (its full braking, ``own_stop``, passes
+    the entry), sets no limit: i is in the box too.
+
+    The entries are route samples ``ds`` apart (the first whose footprint overlaps), so an area may begin up to
+    ``ds`` before its entry and the sampling moves with the vehicle: the limit is one sample before the entry,
+    and i's braking counts as past an entry only one sample beyond it. Without that slack a CAV waiting in
+    front of a held area read, after one resampling, as past it, and entered the box behind the CAV in it.
 
     :param entries: (N_cav, N_cav) ``Scene.cav_entries``: CAV a's distance to its conflict area with CAV b [m]
         (0 inside, ``inf`` none)
     :param stops: (N_cav,) where each CAV's plan, as i sees it, comes to a stop [m along its route]
     :param i: the CAV being inspected
     :param own_stop: where i's full braking stops [m along its route]
+    :param ds: the sampling step of the routes the entries were found on [m]
     """
-    in_box = (np.asarray(stops)[:, None] > entries).any(axis=1)
-    holds = in_box & np.isfinite(entries[:, i]) & (entries[i] >= own_stop)
+    in_box = ((np.asarray(stops)[:, None] > entries) | (entries <= 0.0)).any(axis=1)  # (a standing CAV inside)
+    holds = in_box & np.isfinite(entries[:, i]) & (entries[i] > 0.0) & (entries[i] + ds >= own_stop)
     holds[i] = False
-    return float(entries[i, holds].min()) if holds.any() else math.inf
+    return float(entries[i, holds].min() - ds) if holds.any() else math.inf
 
 
 def conflict_distance(fallback_separation: np.ndarray, radius_sum: np.ndarray, margin: float) -> np.ndarray:
@@ -317,10 +323,11 @@ def inspect(actions: np.ndarray, order: np.ndarray, scene: Scene, config: Inspec
         ci = conflict_points(separation, threshold).sum(axis=(1, 2))
         ci_before[i] = ci_after[i] = ci[0]
         final[i] = own_travel[0]
-        admissible = np.ones(candidates.size, dtype=bool)  # full braking (row 1) always is
+        admissible = np.ones(candidates.size, dtype=bool)
         if config.reservation and n_cav > 1:
-            limit = reserved_limit(scene.cav_entries, final[:, -1], int(i), own_travel[1, -1])
+            limit = reserved_limit(scene.cav_entries, final[:, -1], int(i), own_travel[1, -1], scene.ds)
             admissible = own_travel[:, -1] <= limit
+            admissible[1] = True  # full braking, whatever the sampling slack
         if not (admissible & (ci == 0)).any():  # a reservation never costs safety: then every safe candidate
             admissible[:] = True
         if ci[0] > 0 or not admissible[0]:  # lines 11-13: a* = argmax SED among the admissible candidates

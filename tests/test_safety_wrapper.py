@@ -271,3 +271,19 @@ def test_full_throttle_cav_only_traffic_does_not_gridlock_with_reservations(seed
         env.close()
     assert outcomes[False][0] < 4 and not outcomes[False][1]
     assert outcomes[True] == (4, False)
+
+
+def test_magaddpg_trains_by_the_pilots_defaults_and_algorithm_3_is_a_setting():
+    from sb3_magaddpg import MAGADDPG
+
+    venv = make_vec_env("sb3_magaddpg/Intersection-CAVOnly-v1", n_envs=1, seed=0, safety=True)
+    model = MAGADDPG("MlpPolicy", venv, learning_starts=50, buffer_size=2_000, seed=0)
+    (wrapper,) = safety_wrappers(venv)
+    assert str(model.inspector_schedule) == "fade:0.2:0.6" and wrapper.correction_penalty == 0.25
+    literal = MAGADDPG("MlpPolicy", venv, buffer_size=2_000, inspector_schedule="always", correction_penalty=0.0)
+    assert str(literal.inspector_schedule) == "always" and wrapper.correction_penalty == 0.0
+    MAGADDPG("MlpPolicy", venv, buffer_size=2_000, correction_penalty=None)  # the env's own setting stays
+    assert wrapper.correction_penalty == 0.0
+    with pytest.raises(ValueError, match="correction_penalty must be a finite number >= 0 or None"):
+        MAGADDPG("MlpPolicy", venv, buffer_size=2_000, correction_penalty=float("nan"))
+    venv.close()

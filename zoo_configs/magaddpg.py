@@ -7,4 +7,6 @@ MA-GA-DDPG trains with the safety inspector (``make_vec_env(..., safety=True)``,
 from sb3_magaddpg.envs import SCENARIOS
 from sb3_magaddpg.maddpg.table_ii import TABLE_II
 
-hyperparams = {env_id: dict(TABLE_II) for env_id in SCENARIOS}
+# the paper's Algorithm 3 as written: the inspector in every training episode, no penalty on its corrections
+# (the class defaults, from the pilots of docs/algorithms.md, fade it out and penalise them)
+hyperparams = {env_id: dict(TABLE_II, inspector_schedule="always", correction_penalty=0.0) for env_id in SCENARIOS}

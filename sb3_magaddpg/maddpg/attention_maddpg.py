@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import Any, ClassVar, Protocol, TypeVar
 
@@ -16,6 +17,9 @@ from sb3_magaddpg.maddpg.policies import AttentionMADDPGPolicy
 from sb3_magaddpg.safety.schedule import InspectorSchedule
 
 SelfAttentionMADDPG = TypeVar("SelfAttentionMADDPG", bound="AttentionMADDPG")
+# how MA-GA-DDPG trains with its inspector, chosen on pilots (docs/algorithms.md, "Pilots")
+DEFAULT_INSPECTOR_SCHEDULE = "fade:0.2:0.6"
+DEFAULT_CORRECTION_PENALTY = 0.25
 AttentionFn = Callable[[np.ndarray], np.ndarray]
 
 
@@ -111,14 +115,25 @@ class MAGADDPG(AttentionMADDPG):
     (:class:`~sb3_magaddpg.safety.schedule.InspectorSchedule`): ``"always"`` (Algorithm 3 read literally),
     ``"off"`` or ``"fade:<start>:<end>"`` (guarded until the fraction ``start`` of the ``learn`` call's budget,
     then fewer and fewer episodes, none from ``end``); its value is logged as ``safety/inspector_schedule``.
+    A corrected CAV's training reward loses ``correction_penalty * |a - a*|``
+    (:class:`~sb3_magaddpg.safety.wrapper.SafetyWrapper`'s ``correction_penalty``, set on the training env's
+    wrappers; ``None`` leaves theirs). The defaults, fading the inspector out over 20-60 % of the budget with a
+    penalty of 0.25, come from pilots of three seeds (docs/algorithms.md, "Pilots"); Algorithm 3 as written is
+    ``inspector_schedule="always", correction_penalty=0.0``.
 
     :param safety_wrapper: an extra attention consumer to attach, or ``None``
     :param inspector_schedule: when the training episodes are guarded
+    :param correction_penalty: reward taken off a corrected CAV per unit of ``|a - a*|`` in training
     The other parameters are :class:`MADDPG`'s.
     """
 
     def __init__(self, *args: Any, safety_wrapper: AttentionConsumer | None = None,
-                 inspector_schedule: str | InspectorSchedule = "always", **kwargs: Any) -> None:
+                 inspector_schedule: str | InspectorSchedule = DEFAULT_INSPECTOR_SCHEDULE,
+                 correction_penalty: float | None = DEFAULT_CORRECTION_PENALTY, **kwargs: Any) -> None:
+        if correction_penalty is not None and not (math.isfinite(correction_penalty) and correction_penalty >= 0):
+            raise ValueError(f"MAGADDPG: correction_penalty must be a finite number >= 0 or None, "
+                             f"got {correction_penalty}")
+        self.correction_penalty = correction_penalty
         self.safety_wrapper = safety_wrapper
         self.inspector_schedule = InspectorSchedule.parse(inspector_schedule)
         self.n_attached = 0
@@ -140,6 +155,9 @@ class MAGADDPG(AttentionMADDPG):
         if self.env is not None:
             self.n_attached = attach_attention_source(self.env, self.attention_weights)
             self._guards = safety_wrappers(self.env)
+            if self.correction_penalty is not None:
+                for wrapper in self._guards:
+                    wrapper.correction_penalty = float(self.correction_penalty)
 
     def attach_safety_wrapper(self, safety_wrapper: AttentionConsumer | None) -> None:
         """Attach (or replace) the attention consumer; ``None`` detaches nothing and attaches nothing."""

@@ -396,7 +396,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--config", default="zoo_configs/stable.py", help="rl-zoo3 --conf-file")
     parser.add_argument("--hyperparams", nargs="*", default=[], help="rl-zoo3 --hyperparams overrides")
     parser.add_argument("--env-kwargs", nargs="*", default=[],
-                        help="rl-zoo3 --env-kwargs of the training env (e.g. safety_correction_penalty:0.5)")
+                        help="rl-zoo3 --env-kwargs of the training env (e.g. hv_arrival_rate:0.5; MA-GA-DDPG's "
+                             "correction penalty is its hyperparameter correction_penalty)")
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--ablations", action=argparse.BooleanOptionalAction, default=True,
                         help="also evaluate each model's named ablation: MA-GA-DDPG without its inspector "

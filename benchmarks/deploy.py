@@ -35,7 +35,7 @@ from sb3_magaddpg.deploy.report import percentiles  # noqa: E402
 from sb3_magaddpg.evaluation.rollout import EVALUATION_SEED  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results"
-ENV = "sb3_magaddpg/Intersection-Heterogeneous-v1"
+ENV = "sb3_magaddpg/Intersection-Heterogeneous-v2"
 
 
 def finished(folder: Path) -> bool:

@@ -12,7 +12,7 @@ backward, ``torch.utils.flop_counter``) at the rate this machine's one thread re
 the element-wise work (activations, softmax, Adam) is not in it.
 
     python benchmarks/gradient_step.py                          # 5 rounds of 20 gradient steps
-    python benchmarks/gradient_step.py --baseline c5deb3e --env sb3_magaddpg/Intersection-Heterogeneous-v1
+    python benchmarks/gradient_step.py --baseline c5deb3e --env sb3_magaddpg/Intersection-Heterogeneous-v2
 """
 
 from __future__ import annotations
@@ -81,7 +81,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--steps", type=int, default=20, help="gradient steps per round")
     parser.add_argument("--fill", type=int, default=2000, help="agent transitions collected first")
-    parser.add_argument("--env", default="sb3_magaddpg/Intersection-CAVOnly-v1")
+    parser.add_argument("--env", default="sb3_magaddpg/Intersection-CAVOnly-v2")
     parser.add_argument("--baseline", help="an earlier commit to time beside this checkout")
     args = parser.parse_args(argv)
     th.set_num_threads(1)

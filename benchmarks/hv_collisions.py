@@ -1,10 +1,10 @@
-"""Who is at fault in the collisions involving HVs: two CAV policies, the v1 world against the v0 rules.
+"""Who is at fault in the collisions involving HVs: two CAV policies, the current world (v2) against the v0 rules.
 
 Usage::
 
     python benchmarks/hv_collisions.py                  # 200 episodes per (policy, world)
     python benchmarks/hv_collisions.py --quick          # 20 episodes
-    python benchmarks/hv_collisions.py --episodes 50 --worlds v1 --json out.json
+    python benchmarks/hv_collisions.py --episodes 50 --worlds v2 --json out.json
 
 Scenarios: heterogeneous traffic, ``--lanes`` lanes (1), env seeds ``20_000_000 + k`` (never training or
 the default evaluation seeds); every (policy, world) runs on the same seeds.
@@ -17,7 +17,7 @@ Policies:
   stopped for good inside the junction box, an obstacle the HVs must not drive into.
 - ``fcfs``: the FCFS reservation reference (``references.fcfs_policy()``).
 
-Worlds: ``v1`` (the default config: HVs yield to committed vehicles, leaders across connected lanes) and
+Worlds: ``v2`` (the default config: HVs yield to committed vehicles, leaders across connected lanes) and
 ``v0 rules`` (``hv_yield_rule="lane_priority"``, ``neighbour_vehicles_connected_lanes=False``).
 
 Collisions are found at the simulation frame (10 Hz; the road's ``step`` is wrapped on each new road): a
@@ -80,7 +80,7 @@ from sb3_magaddpg.make_env import make_parallel_env
 
 SEED = 20_000_000
 WORLDS: dict[str, dict[str, Any]] = {
-    "v1": {},
+    "v2": {},
     "v0 rules": {"hv_yield_rule": "lane_priority", "neighbour_vehicles_connected_lanes": False},
 }
 PAIR_DISTANCE = 6.0  # [m] centres of a colliding pair

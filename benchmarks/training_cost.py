@@ -3,7 +3,7 @@
 Usage::
 
     python benchmarks/training_cost.py                  # 20k agent transitions per algorithm, turns of 1k
-    python benchmarks/training_cost.py --transitions 8000 --env sb3_magaddpg/Intersection-CAVOnly-v1
+    python benchmarks/training_cost.py --transitions 8000 --env sb3_magaddpg/Intersection-CAVOnly-v2
 
 Both algorithms train with ``zoo_configs/stable.py``'s hyperparameters (``learning_starts`` lowered to
 ``--learning-starts`` so that most of the run has gradient steps) on one env copy, one torch thread; MA-GA-DDPG
@@ -63,7 +63,7 @@ def build(name: str, env_id: str, learning_starts: int, seed: int) -> tuple[Any,
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--env", default="sb3_magaddpg/Intersection-Heterogeneous-v1")
+    parser.add_argument("--env", default="sb3_magaddpg/Intersection-Heterogeneous-v2")
     parser.add_argument("--transitions", type=int, default=20_000, help="agent transitions per run")
     parser.add_argument("--chunk", type=int, default=1_000, help="agent transitions per turn")
     parser.add_argument("--learning-starts", type=int, default=2_000)

@@ -4,7 +4,7 @@ an earlier commit, side by side in one process.
 Usage::
 
     python benchmarks/training_throughput.py c5deb3e                     # 20k transitions per run, turns of 2k
-    python benchmarks/training_throughput.py c5deb3e --transitions 8000 --env sb3_magaddpg/Intersection-CAVOnly-v1
+    python benchmarks/training_throughput.py c5deb3e --transitions 8000 --env sb3_magaddpg/Intersection-CAVOnly-v2
 
 The package of the earlier commit is imported beside the checkout's (``compare_wrapper.import_commit``:
 ``git archive``, renamed ``sb3_magaddpg_<commit>``). Each algorithm trains once with each version, with
@@ -32,7 +32,7 @@ each version for seeds 0..N-1 (one run at a time, no turns), and the success of 
 (success rate per fifth of the episodes) averaged over the seeds::
 
     python benchmarks/training_throughput.py c5deb3e --learning-seeds 3 --transitions 30000 \
-        --env sb3_magaddpg/Intersection-CAVOnly-v1 --learning-starts 5000
+        --env sb3_magaddpg/Intersection-CAVOnly-v2 --learning-starts 5000
 """
 
 from __future__ import annotations
@@ -171,7 +171,7 @@ def final_rate(episodes: list[float]) -> float:
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("baseline", help="the earlier commit to compare with")
-    parser.add_argument("--env", default="sb3_magaddpg/Intersection-Heterogeneous-v1")
+    parser.add_argument("--env", default="sb3_magaddpg/Intersection-Heterogeneous-v2")
     parser.add_argument("--transitions", type=int, default=20_000, help="agent transitions per run")
     parser.add_argument("--chunk", type=int, default=2_000, help="agent transitions per turn")
     parser.add_argument("--learning-starts", type=int, default=2_000)

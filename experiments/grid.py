@@ -69,11 +69,11 @@ from sb3_magaddpg.evaluation.runs import parse_run_name
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIO_IDS = {
-    "cavonly": "sb3_magaddpg/Intersection-CAVOnly-v1",
-    "homogeneous": "sb3_magaddpg/Intersection-Homogeneous-v1",
-    "heterogeneous": "sb3_magaddpg/Intersection-Heterogeneous-v1",
-    "twolane": "sb3_magaddpg/Intersection-TwoLane-v1",
-    "threelane": "sb3_magaddpg/Intersection-ThreeLane-v1",
+    "cavonly": "sb3_magaddpg/Intersection-CAVOnly-v2",
+    "homogeneous": "sb3_magaddpg/Intersection-Homogeneous-v2",
+    "heterogeneous": "sb3_magaddpg/Intersection-Heterogeneous-v2",
+    "twolane": "sb3_magaddpg/Intersection-TwoLane-v2",
+    "threelane": "sb3_magaddpg/Intersection-ThreeLane-v2",
 }
 ALGOS = ("maddpg", "attention_maddpg", "magaddpg")
 # the named ablations (--ablations): the variant folder suffix and the evaluate flag

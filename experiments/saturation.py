@@ -5,7 +5,7 @@ Runs each model deterministically on a few scenarios and reports, over the obser
 ``|u|`` is large *and* nearly constant across observations has locked at one action (full throttle or a standstill): its
 gradient through the tanh is ``1 - tanh(u)^2 ~ 4 exp(-2|u|)``, zero for practical purposes past ``|u| ~ 5``.
 
-    python experiments/saturation.py models/maddpg_cavonly_seed2.zip --env sb3_magaddpg/Intersection-CAVOnly-v1
+    python experiments/saturation.py models/maddpg_cavonly_seed2.zip --env sb3_magaddpg/Intersection-CAVOnly-v2
 """
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ def main(argv: list[str] | None = None) -> None:
     """Print the ``|u|`` statistics of each model given."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("models", nargs="+")
-    parser.add_argument("--env", default="sb3_magaddpg/Intersection-CAVOnly-v1", choices=SCENARIOS)
+    parser.add_argument("--env", default="sb3_magaddpg/Intersection-CAVOnly-v2", choices=SCENARIOS)
     parser.add_argument("--episodes", type=int, default=5)
     parser.add_argument("--seed", type=int, default=EVALUATION_SEED)
     args = parser.parse_args(argv)

@@ -1,6 +1,6 @@
 """sb3-magaddpg: MA-GA-DDPG for connected automated vehicles at unsignalized intersections.
 
-Importing the package registers the gymnasium ids ``sb3_magaddpg/Intersection-*-v1``.
+Importing the package registers the gymnasium ids ``sb3_magaddpg/Intersection-*-v2``.
 """
 
 from sb3_magaddpg.envs import register_envs

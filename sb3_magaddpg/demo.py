@@ -48,7 +48,7 @@ def random_rollout(env_id: str, episodes: int, seed: int) -> dict[str, float]:
 def main(argv: list[str] | None = None) -> None:
     """Command line: ``demo [--env ID] [--timesteps N] [--episodes N] [--seed S] [--out DIR] [--random]``."""
     parser = argparse.ArgumentParser(prog="train_cli.py demo", description=__doc__)
-    parser.add_argument("--env", default="sb3_magaddpg/Intersection-CAVOnly-v1", choices=list(SCENARIOS))
+    parser.add_argument("--env", default="sb3_magaddpg/Intersection-CAVOnly-v2", choices=list(SCENARIOS))
     parser.add_argument("--timesteps", type=int, default=40_000, help="agent transitions to train for")
     parser.add_argument("--episodes", type=int, default=20, help="evaluation episodes (unseen seeds)")
     parser.add_argument("--seed", type=int, default=0, help="training seed")

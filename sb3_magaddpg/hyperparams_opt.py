@@ -1,6 +1,6 @@
 """Optuna search spaces for rl-zoo3's ``-optimize`` with MADDPG, Attention-MADDPG and MA-GA-DDPG.
 
-``python train_cli.py --algo magaddpg --env sb3_magaddpg/Intersection-CAVOnly-v1 -optimize --n-trials 20 -n 50000``
+``python train_cli.py --algo magaddpg --env sb3_magaddpg/Intersection-CAVOnly-v2 -optimize --n-trials 20 -n 50000``
 
 The space is rl-zoo3's TD3 space (:func:`rl_zoo3.hyperparams_opt.sample_td3_params`: learning rate, batch size,
 ``train_freq`` with as many gradient steps, tau, exploration noise, network size) with two changes:

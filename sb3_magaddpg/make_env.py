@@ -41,7 +41,7 @@ def make_parallel_env(traffic: str = "heterogeneous", lanes: int = 1, seed: int 
     return parallel
 
 
-def make_vec_env(env_id: str = "sb3_magaddpg/Intersection-Heterogeneous-v1", n_envs: int = 1,
+def make_vec_env(env_id: str = "sb3_magaddpg/Intersection-Heterogeneous-v2", n_envs: int = 1,
                  seed: int | None = None, monitor: bool = True, **config: Any) -> VecEnv:
     """The documented SB3 VecEnv factory: ``n_envs`` copies of a scenario, one slot per CAV (SuperSuit).
 

@@ -1,6 +1,6 @@
 """Training from the command line on rl-zoo3's machinery, with our algorithms, envs and configs.
 
-``python train_cli.py --algo magaddpg --env sb3_magaddpg/Intersection-CAVOnly-v1 [rl-zoo3 flags]``
+``python train_cli.py --algo magaddpg --env sb3_magaddpg/Intersection-CAVOnly-v2 [rl-zoo3 flags]``
 
 What differs from plain ``python -m rl_zoo3.train``:
 
@@ -55,7 +55,7 @@ ALGORITHMS: dict[str, type[BaseAlgorithm]] = {
     "magaddpg": MAGADDPG,
 }
 DEFAULT_ALGO = "magaddpg"
-DEFAULT_ENV = "sb3_magaddpg/Intersection-Heterogeneous-v1"
+DEFAULT_ENV = "sb3_magaddpg/Intersection-Heterogeneous-v2"
 
 
 def _config_dir() -> Path:

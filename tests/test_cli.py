@@ -20,8 +20,8 @@ from sb3_magaddpg.zoo import DEFAULT_ENV, prepare_arguments
 from tests.test_maddpg import small
 
 ROOT = Path(__file__).resolve().parent.parent
-ENV_ID = "sb3_magaddpg/Intersection-CAVOnly-v1"
-RUN = "sb3_magaddpg-Intersection-CAVOnly-v1"
+ENV_ID = "sb3_magaddpg/Intersection-CAVOnly-v2"
+RUN = "sb3_magaddpg-Intersection-CAVOnly-v2"
 PARAMS = {"learning_starts": 64, "train_freq": 16, "batch_size": 32, "buffer_size": 4000}
 
 
@@ -64,7 +64,7 @@ def test_help_lists_the_subcommands_then_rl_zoo3_flags(tmp_path: Path) -> None:
     for name, summary in SUMMARIES.items():
         assert f"  {name:<10} {summary}" in out
     assert out.index("demo") < out.index("--trained-agent")  # ours first, then rl-zoo3's flags
-    assert "--algo magaddpg --env sb3_magaddpg/Intersection-Heterogeneous-v1" in out
+    assert "--algo magaddpg --env sb3_magaddpg/Intersection-Heterogeneous-v2" in out
 
 
 def test_without_algo_and_env_it_trains_magaddpg_on_heterogeneous_traffic(tmp_path: Path) -> None:

@@ -31,7 +31,7 @@ from sb3_magaddpg.safety.scene import gather_scene
 from sb3_magaddpg.safety.wrapper import inspector_config_from_env
 
 ROOT = Path(__file__).resolve().parents[1]
-ENV = "sb3_magaddpg/Intersection-Heterogeneous-v1"
+ENV = "sb3_magaddpg/Intersection-Heterogeneous-v2"
 SEED = 10_000_003  # an evaluation seed
 SHORT = 4.0  # [s] episodes of the deployment tests
 CYCLES = 8  # their decisions at 2 Hz (no CAV arrives within 4 s)
@@ -227,7 +227,7 @@ def test_bad_input_is_a_one_line_error(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="--decision-rate must be a whole number"):
         deployment_env_config(ENV, 0, None)
     with pytest.raises(ValueError, match="unknown scenario --env"):
-        deployment_env_config("sb3_magaddpg/Intersection-Nowhere-v1", None, None)
+        deployment_env_config("sb3_magaddpg/Intersection-Nowhere-v2", None, None)
     with pytest.raises(ValueError, match=r"--decision-rate must be .* in \[1, 100\]"):
         deployment_env_config(ENV, 1000, None)
     with pytest.raises(ValueError, match=r"--duration -1.0: .*duration"):

@@ -134,7 +134,7 @@ def test_config_accepts_the_bounds_and_numpy_integers():
 
 
 def test_bad_actions():
-    env = gymnasium.make("sb3_magaddpg/Intersection-CAVOnly-v1")
+    env = gymnasium.make("sb3_magaddpg/Intersection-CAVOnly-v2")
     env.reset(seed=0)
     with pytest.raises(ValueError, match="NaN"):
         env.step(np.array([[np.nan], [0.0], [0.0], [0.0]]))
@@ -200,7 +200,7 @@ def test_no_reversing():
 
 def test_vec_env_slots_seeding_and_episode_ends():
     def rollout(seed):
-        venv = make_vec_env("sb3_magaddpg/Intersection-Heterogeneous-v1", n_envs=2, seed=seed)
+        venv = make_vec_env("sb3_magaddpg/Intersection-Heterogeneous-v2", n_envs=2, seed=seed)
         assert venv.num_envs == 8
         obs = venv.reset()
         rng = np.random.default_rng(1)
@@ -244,7 +244,7 @@ def test_render_rgb_array_headless():
 
 
 def test_episode_lengths_do_not_count_padding_steps():
-    venv = make_vec_env("sb3_magaddpg/Intersection-CAVOnly-v1", n_envs=1, seed=3)
+    venv = make_vec_env("sb3_magaddpg/Intersection-CAVOnly-v2", n_envs=1, seed=3)
     venv.reset()
     rng = np.random.default_rng(0)
     active_steps = np.zeros(4, dtype=int)

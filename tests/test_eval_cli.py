@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-CAV_ONLY = "sb3_magaddpg/Intersection-CAVOnly-v1"
+CAV_ONLY = "sb3_magaddpg/Intersection-CAVOnly-v2"
 
 
 def _cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
@@ -107,7 +107,7 @@ def test_record_checks_its_out_first(tmp_path: Path) -> None:
 @pytest.mark.parametrize(("command", "args", "named"), [
     ("evaluate", ["--seed", "-1"], "-1"),
     ("evaluate", ["--episodes", "0"], "0"),
-    ("evaluate", ["--env", "sb3_magaddpg/Intersection-Nowhere-v1"], "Intersection-Nowhere-v1"),
+    ("evaluate", ["--env", "sb3_magaddpg/Intersection-Nowhere-v2"], "Intersection-Nowhere-v2"),
     ("record", ["--seed", "-1"], "-1"),
     ("record", ["--env", "Nowhere"], "Nowhere"),
 ])

@@ -66,7 +66,7 @@ def test_success_and_collision_rates():
 
 
 def test_evaluation_run_writes_the_files(tmp_path):
-    records = run_evaluation(random_policy(0), "sb3_magaddpg/Intersection-CAVOnly-v1", episodes=3, seed=123,
+    records = run_evaluation(random_policy(0), "sb3_magaddpg/Intersection-CAVOnly-v2", episodes=3, seed=123,
                              progress=False)
     assert [r.seed for r in records] == [123, 124, 125]
     summary = write_outputs(tmp_path, records, {"model": "random"})
@@ -95,7 +95,7 @@ def test_evaluate_cli_rejects_a_corrupt_checkpoint(tmp_path):
 def test_evaluate_cli_with_a_reference_policy(tmp_path):
     from train_cli import main
 
-    main(["evaluate", "--policy", "random", "--env", "sb3_magaddpg/Intersection-CAVOnly-v1", "--episodes", "2",
+    main(["evaluate", "--policy", "random", "--env", "sb3_magaddpg/Intersection-CAVOnly-v2", "--episodes", "2",
           "--seed", "50", "--out", str(tmp_path), "--no-progress"])
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["seeds"] == [50, 51] and summary["env_config"]["traffic"] == "cav_only"
@@ -105,7 +105,7 @@ def test_training_refuses_evaluation_seeds():
     from train_cli import main
 
     with pytest.raises(SystemExit, match="--seed must be"):
-        main(["--algo", "maddpg", "--env", "sb3_magaddpg/Intersection-CAVOnly-v1", "--seed", "10000000"])
+        main(["--algo", "maddpg", "--env", "sb3_magaddpg/Intersection-CAVOnly-v2", "--seed", "10000000"])
 
 
 def test_load_model_loads_each_algorithm_as_its_own_class(tmp_path):
@@ -113,7 +113,7 @@ def test_load_model_loads_each_algorithm_as_its_own_class(tmp_path):
     from sb3_magaddpg.maddpg import MADDPG, MAGADDPG, AttentionMADDPG
     from sb3_magaddpg.make_env import make_vec_env
 
-    venv = make_vec_env("sb3_magaddpg/Intersection-CAVOnly-v1", n_envs=1, seed=0)
+    venv = make_vec_env("sb3_magaddpg/Intersection-CAVOnly-v2", n_envs=1, seed=0)
     for cls, name, has_attention in ((MADDPG, "maddpg", False), (AttentionMADDPG, "attention_maddpg", True),
                                      (MAGADDPG, "magaddpg", True)):
         cls("MlpPolicy", venv, seed=0, buffer_size=1_000).save(tmp_path / f"{name}.zip")
@@ -151,8 +151,8 @@ def test_training_time_evaluation_of_magaddpg_runs_its_prior():
     from sb3_magaddpg.maddpg import MAGADDPG
     from sb3_magaddpg.make_env import make_vec_env
 
-    venv = make_vec_env("sb3_magaddpg/Intersection-CAVOnly-v1", n_envs=1, seed=0, safety=True)
-    eval_env = make_vec_env("sb3_magaddpg/Intersection-CAVOnly-v1", n_envs=1, seed=1_000_000, safety=True)
+    venv = make_vec_env("sb3_magaddpg/Intersection-CAVOnly-v2", n_envs=1, seed=0, safety=True)
+    eval_env = make_vec_env("sb3_magaddpg/Intersection-CAVOnly-v2", n_envs=1, seed=1_000_000, safety=True)
     evaluation = EvalCallback(eval_env, eval_freq=10**9, n_eval_episodes=1)
     attach = AttentionSourceCallback([evaluation])
     model = MAGADDPG("MlpPolicy", venv, buffer_size=1_000, learning_starts=1_000, seed=0, device="cpu")
@@ -168,7 +168,7 @@ def test_trajectories_hold_every_frame_and_the_arrivals():
     success of an episode can be recomputed from the trajectories alone."""
     from sb3_magaddpg.evaluation import fcfs_policy
 
-    records = run_evaluation(fcfs_policy(), "sb3_magaddpg/Intersection-CAVOnly-v1", episodes=2, seed=3,
+    records = run_evaluation(fcfs_policy(), "sb3_magaddpg/Intersection-CAVOnly-v2", episodes=2, seed=3,
                              progress=False)
     for record in records:
         frames = sorted({row[1] for row in record.rows})

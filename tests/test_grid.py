@@ -33,7 +33,7 @@ def test_names_and_commands(cell: grid.Cell) -> None:
     assert cell.name == "magaddpg_twolane_seed1"
     assert cell.model_path == Path("models/magaddpg_twolane_seed1.zip")
     train = cell.train_command()
-    assert train[train.index("--env") + 1] == "sb3_magaddpg/Intersection-TwoLane-v1"
+    assert train[train.index("--env") + 1] == "sb3_magaddpg/Intersection-TwoLane-v2"
     assert train[train.index("-n") + 1] == "1000" and "--hyperparams" not in train
     assert "--safety" in cell.evaluate_command(100)  # MA-GA-DDPG is evaluated with its inspector
     other = grid.Cell("maddpg", "cavonly", 0, 10, "c.py", ["actor_reg:0.0"])
@@ -66,7 +66,7 @@ def test_dry_run_lists_the_cells_to_run(capsys: pytest.CaptureFixture[str], tmp_
     monkeypatch.chdir(tmp_path)  # main() moves to the repository root; this puts the test's cwd back
     grid.main(["--algos", "maddpg", "--scenarios", "cavonly", "threelane", "--seeds", "7", "--dry-run"])
     out = capsys.readouterr().out
-    assert "2 cells" in out and "--seed 7" in out and "Intersection-ThreeLane-v1" in out
+    assert "2 cells" in out and "--seed 7" in out and "Intersection-ThreeLane-v2" in out
 
 
 def test_explicit_cells_keep_their_order_and_bad_names_are_refused(capsys: pytest.CaptureFixture[str],

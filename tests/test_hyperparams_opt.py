@@ -65,7 +65,7 @@ def test_a_stored_trial_converts_back_to_hyperparameters() -> None:
 
 def test_optimize_runs_a_two_trial_study_from_the_cli(tmp_path: Path) -> None:
     command = [sys.executable, str(ROOT / "train_cli.py"), "--algo", "maddpg", "--env",
-               "sb3_magaddpg/Intersection-CAVOnly-v1", "-optimize", "--n-trials", "2", "-n", "64",
+               "sb3_magaddpg/Intersection-CAVOnly-v2", "-optimize", "--n-trials", "2", "-n", "64",
                "--n-evaluations", "1", "--eval-episodes", "1", "--no-optim-plots", "--sampler", "random",
                "--pruner", "none", "--seed", "0", "--no-progress", "-f", str(tmp_path / "logs"),
                "-params", "learning_starts:16", "buffer_size:1000"]

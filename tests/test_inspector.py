@@ -114,6 +114,7 @@ def test_an_hv_on_the_crossing_road_is_not_assumed_to_yield():
                      {"start": (0, -25), "heading": NORTH, "speed": 9.0, "kind": HV})
     result = inspect(np.array([1.0]), np.array([0]), scene)
     assert result.corrected[0] and result.ci_after[0] == 0
+    assert result.blockers[0].tolist() == [1]  # what the policy's action conflicts with: the HV's row
 
 
 def test_an_hv_that_yields_to_the_cav_lets_it_through():
@@ -122,7 +123,7 @@ def test_an_hv_that_yields_to_the_cav_lets_it_through():
                      {"start": (0, -27), "heading": NORTH, "speed": 6.0, "kind": HV},
                      stop_gap=[math.inf, 20.0], stop_for=[-1, 0], stop_clear=[0.0, 31.0])
     result = inspect(np.array([1.0]), np.array([0]), scene)
-    assert not result.corrected[0]
+    assert not result.corrected[0] and result.blockers[0].size == 0
 
 
 def test_the_vehicle_ahead_may_brake_harder_than_the_cav():
@@ -340,3 +341,18 @@ def test_a_cav_standing_inside_an_area_is_in_the_box():
     stops = np.array([0.0, 5.0])
     assert reserved_limit(entries, stops, 1, own_stop=5.0, ds=1.0) == 11.0  # cav 0 holds it: cav 1 waits
     assert reserved_limit(entries, np.array([0.0, 13.0]), 0, own_stop=0.0, ds=1.0) == inf  # inside: no limit
+
+
+def test_a_standing_hv_is_passed_closer_than_a_moving_one():
+    """``standing_margin``: an HV at rest over the whole horizon (here waiting for the CAV) has no motion to
+    mispredict; its front circle is 3.65 m from the CAV's path: beyond 3.20 + 0.25, within 3.20 + 0.5."""
+    scene = scene_of({"start": (-20, 0), "heading": EAST, "speed": 8.0},
+                     {"start": (0, -4.9), "heading": NORTH, "speed": 0.0, "kind": HV},
+                     stop_gap=[math.inf, 1.0], stop_for=[-1, 0], stop_clear=[0.0, 1e3])
+    assert CONFIG.standing_margin == 0.25 and CONFIG.margin == 0.5
+    assert not inspect(np.array([1.0]), np.array([0]), scene).corrected[0]
+    assert inspect(np.array([1.0]), np.array([0]), scene, InspectorConfig(standing_margin=0.5)).corrected[0]
+    paper = InspectorConfig.preset("paper")
+    assert paper.standing_margin == paper.margin
+    with pytest.raises(ValueError, match="standing_margin"):
+        InspectorConfig(standing_margin=-0.1)

@@ -127,7 +127,7 @@ def test_magaddpg_attaches_to_the_safety_wrappers_of_its_env() -> None:
     from sb3_magaddpg.make_env import make_vec_env
     from sb3_magaddpg.safety.wrapper import safety_wrappers
 
-    venv = make_vec_env("sb3_magaddpg/Intersection-CAVOnly-v1", n_envs=2, seed=0, safety=True)
+    venv = make_vec_env("sb3_magaddpg/Intersection-CAVOnly-v2", n_envs=2, seed=0, safety=True)
     model = MAGADDPG("MlpPolicy", venv, learning_starts=50, seed=0)
     assert model.n_attached == 2
     assert len(safety_wrappers(venv)) == 2

@@ -16,7 +16,7 @@ from sb3_magaddpg.evaluation import random_policy, run_evaluation, write_outputs
 
 ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOK = ROOT / "notebooks" / "analysis.ipynb"
-CAV_ONLY = "sb3_magaddpg/Intersection-CAVOnly-v1"
+CAV_ONLY = "sb3_magaddpg/Intersection-CAVOnly-v2"
 
 
 def _run(monkeypatch: pytest.MonkeyPatch, directory: Path | None) -> tuple[str, nbformat.NotebookNode]:

@@ -61,11 +61,11 @@ def test_the_installed_command_trains_with_the_installed_configs(wheel: Path, tm
     command = [sys.executable, str(target / "bin" / "sb3-magaddpg")]
     help_text = subprocess.run([*command, "--help"], capture_output=True, text=True, cwd=work, env=env, timeout=300)
     assert help_text.returncode == 0 and "evaluate" in help_text.stdout, help_text.stderr[-2000:]
-    result = subprocess.run([*command, "--algo", "maddpg", "--env", "sb3_magaddpg/Intersection-CAVOnly-v1", "-n", "16",
+    result = subprocess.run([*command, "--algo", "maddpg", "--env", "sb3_magaddpg/Intersection-CAVOnly-v2", "-n", "16",
                              "--seed", "0", "--conf-file", "stable", "--no-progress", "-f", "logs",
                              "-params", "learning_starts:8", "buffer_size:100"],
                             capture_output=True, text=True, cwd=work, env=env, timeout=600)
     assert result.returncode == 0, result.stderr[-3000:]
     installed = target / "sb3_magaddpg" / "zoo_configs" / "stable.py"
     assert f"Loading hyperparameters from: {installed}" in result.stdout
-    assert (work / "logs" / "maddpg" / "sb3_magaddpg-Intersection-CAVOnly-v1_1").is_dir()
+    assert (work / "logs" / "maddpg" / "sb3_magaddpg-Intersection-CAVOnly-v2_1").is_dir()

@@ -23,7 +23,7 @@ def readme_block() -> str:
 
 def test_the_readme_drives_the_parallel_env_with_a_loaded_model(tmp_path: Path,
                                                                capsys: pytest.CaptureFixture[str]) -> None:
-    model = MAGADDPG("MlpPolicy", make_vec_env("sb3_magaddpg/Intersection-Heterogeneous-v1", seed=0),
+    model = MAGADDPG("MlpPolicy", make_vec_env("sb3_magaddpg/Intersection-Heterogeneous-v2", seed=0),
                      buffer_size=100, learning_starts=0)
     model.save(tmp_path / "model.zip")
     code = readme_block()

@@ -13,7 +13,7 @@ from sb3_magaddpg.evaluation import model_policy, random_policy
 from sb3_magaddpg.evaluation.record import VIEW, attention_segments, draw_frame, record_episode
 from sb3_magaddpg.make_env import make_parallel_env, make_vec_env
 
-CAV_ONLY = "sb3_magaddpg/Intersection-CAVOnly-v1"
+CAV_ONLY = "sb3_magaddpg/Intersection-CAVOnly-v2"
 
 
 def _frames(path) -> list[np.ndarray]:
@@ -38,7 +38,7 @@ def test_attention_segments_map_rows_to_vehicles() -> None:
 
 def test_random_policy_gif(tmp_path) -> None:
     out = tmp_path / "random.gif"
-    n = record_episode(random_policy(0), "sb3_magaddpg/Intersection-Heterogeneous-v1", seed=5, out=out, max_steps=6)
+    n = record_episode(random_policy(0), "sb3_magaddpg/Intersection-Heterogeneous-v2", seed=5, out=out, max_steps=6)
     frames = _frames(out)
     assert n == len(frames) == 1 + 6 * 5 and frames[0].shape == (600, 600, 3)  # every frame: 5 per decision
     assert all((a != b).any() for a, b in itertools.pairwise(frames))  # vehicles move and the clock runs

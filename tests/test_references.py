@@ -9,7 +9,7 @@ from sb3_magaddpg.evaluation import fcfs_policy, idm_policy, random_policy, run_
 from sb3_magaddpg.evaluation.references import box_paths, box_phase, conflict_matrix
 from sb3_magaddpg.make_env import make_parallel_env
 
-CAV_ONLY = "sb3_magaddpg/Intersection-CAVOnly-v1"
+CAV_ONLY = "sb3_magaddpg/Intersection-CAVOnly-v2"
 
 
 def _success(policy, episodes: int = 10) -> float:

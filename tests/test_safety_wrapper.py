@@ -147,7 +147,7 @@ def test_config_from_env_and_kwargs_through_make_vec_env():
         make_parallel_env(traffic="cav_only", safety=True, safety_inspector_config={"substeps": 5})
     with pytest.raises(ValueError, match="prior"):
         make_parallel_env(traffic="cav_only", safety=True, safety_prior="telepathy")
-    venv = make_vec_env("sb3_magaddpg/Intersection-CAVOnly-v1", n_envs=2, seed=0, safety=True)
+    venv = make_vec_env("sb3_magaddpg/Intersection-CAVOnly-v2", n_envs=2, seed=0, safety=True)
     assert len(safety_wrappers(venv)) == 2
     assert attach_attention_source(venv, lambda obs: np.ones(obs.shape[:2]) / obs.shape[1]) == 2
     venv.reset()
@@ -226,7 +226,7 @@ def test_magaddpg_fades_the_inspector_out_over_training_and_logs_the_schedule(tm
 
     from sb3_magaddpg import MAGADDPG
 
-    venv = make_vec_env("sb3_magaddpg/Intersection-CAVOnly-v1", n_envs=1, seed=0, safety=True)
+    venv = make_vec_env("sb3_magaddpg/Intersection-CAVOnly-v2", n_envs=1, seed=0, safety=True)
     model = MAGADDPG("MlpPolicy", venv, learning_starts=50, buffer_size=2_000, train_freq=8, seed=0,
                      inspector_schedule="fade:0.0:0.5")
     model.set_logger(configure(str(tmp_path), ["csv"]))
@@ -276,7 +276,7 @@ def test_full_throttle_cav_only_traffic_does_not_gridlock_with_reservations(seed
 def test_magaddpg_trains_by_the_pilots_defaults_and_algorithm_3_is_a_setting():
     from sb3_magaddpg import MAGADDPG
 
-    venv = make_vec_env("sb3_magaddpg/Intersection-CAVOnly-v1", n_envs=1, seed=0, safety=True)
+    venv = make_vec_env("sb3_magaddpg/Intersection-CAVOnly-v2", n_envs=1, seed=0, safety=True)
     model = MAGADDPG("MlpPolicy", venv, learning_starts=50, buffer_size=2_000, seed=0)
     (wrapper,) = safety_wrappers(venv)
     assert str(model.inspector_schedule) == "fade:0.2:0.6" and wrapper.correction_penalty == 0.25

@@ -6,10 +6,10 @@ import math
 
 import numpy as np
 
-from sb3_magaddpg.envs.routes import route_points, shares_lane_ahead
+from sb3_magaddpg.envs.routes import RoutePath, route_points, shares_lane_ahead
 from sb3_magaddpg.make_env import make_parallel_env
 from sb3_magaddpg.safety.prediction import plan_travel, predict_traffic
-from sb3_magaddpg.safety.scene import CAV, HV, STATIC, gather_scene
+from sb3_magaddpg.safety.scene import CAV, HV, STATIC, conflict_exit, gather_scene
 
 HORIZON, SPEED_MAX = 8.0, 12.0
 
@@ -101,3 +101,19 @@ def test_an_hv_changing_lanes_is_on_both_lanes():
             np.testing.assert_allclose(scene.path_xy[row, at_zero], target.position(s, 0.0), atol=1e-6)
             seen += 1
     assert seen > 0
+
+
+def _straight(x0: float, y0: float, heading: float, n: int) -> RoutePath:
+    d = np.arange(n, dtype=float)
+    xy = np.array([x0, y0]) + d[:, None] * np.array([math.cos(heading), math.sin(heading)])
+    return RoutePath(xy, np.full(n, heading), d)
+
+
+def test_a_vehicle_on_the_stretch_only_where_it_stands_leaves_it_one_sample_on():
+    """``conflict_exit`` is 0 only when the vehicle is never on the stretch (an HV waiting for it is released)."""
+    other = _straight(0.0, 0.0, 0.0, 20)  # east; its footprint grown by 0.5 m spans x in [-3, 3] where it stands
+    assert conflict_exit(other, _straight(-4.4, -10.0, math.pi / 2, 21)) == 1.0  # [-5.9, -2.9]: at sample 0 only
+    assert conflict_exit(other, _straight(-2.0, -10.0, math.pi / 2, 21)) == 3.0  # [-3.5, -0.5]: samples 0-2
+    assert conflict_exit(other, _straight(-10.0, -10.0, math.pi / 2, 21)) == 0.0  # never
+    assert other.at(2.5).distances.tolist() == [3.0] and other.at(100.0).distances.tolist() == [19.0]
+    assert other.start().distances.tolist() == [0.0]

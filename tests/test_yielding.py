@@ -51,6 +51,18 @@ def _add(road: IntersectionRoad, arm: int, turn: str, distance: float, speed: fl
     return vehicle
 
 
+def _standing_in_turn(road: IntersectionRoad, arm: int, s: float) -> CAVehicle:
+    """A CAV standing ``s`` metres into its left turn from arm ``arm`` (on the box lane)."""
+    cav = _add(road, arm, "left", 0.0, 0.0, cav=True)
+    turn = road.network.get_lane((f"ir{arm}", f"il{(arm + 1) % 4}", 0))
+    cav.position[:] = turn.position(s, 0.0)
+    cav.heading = turn.heading_at(s)
+    cav.route = cav.route[1:]
+    cav.on_state_update()
+    road.invalidate()
+    return cav
+
+
 def _stock_pairs(road: IntersectionRoad) -> list[tuple[int, int]]:
     vehicles = road.vehicles
     return [(i, j) for i in range(len(vehicles)) for j in range(i + 1, len(vehicles))
@@ -133,14 +145,8 @@ def test_an_hv_yields_to_a_cav_that_can_no_longer_stop(road: IntersectionRoad) -
 
 
 def test_an_hv_yields_to_a_cav_inside_the_area_and_waits_until_it_clears(road: IntersectionRoad) -> None:
-    cav = _add(road, 1, "left", 0.0, 0.0, cav=True)  # priority road's left turn, will stand in the box
+    cav = _standing_in_turn(road, 1, 10.0)  # priority road's left turn
     hv = _add(road, 2, "straight", 30.0, 9.0)  # minor road, crossing the turn
-    turn = road.network.get_lane(("ir1", "il2", 0))
-    cav.position[:] = turn.position(10.0, 0.0)
-    cav.heading = turn.heading_at(10.0)
-    cav.route = cav.route[1:]
-    cav.on_state_update()
-    road.invalidate()
     for _ in range(80):
         road.act()
         road.step(0.1)
@@ -210,6 +216,12 @@ def test_the_rule_on_pairs() -> None:
     assert yielding_side(side(0.0, 2.0, room=3.0), side(0.0, 2.0)) == 0  # both inside: the one whose way is blocked
     assert yielding_side(side(0.0, 2.0, room=6.0), side(0.0, 2.0, room=2.0)) == 1
     assert yielding_side(side(math.inf, 9.0), side(0.0, 0.0)) is None
+    # one inside, the other committed (it cannot stop before the area, so it will be inside): the room decides
+    assert yielding_side(side(0.0, 0.0, room=4.0), side(3.0, 9.0)) == 0  # the committed one's way is free
+    assert yielding_side(side(0.0, 0.0), side(3.0, 9.0, room=4.0)) == 1  # it is not: it yields
+    assert yielding_side(side(0.0, 0.0, room=4.0), side(3.0, 9.0, room=9.0)) == 1  # neither is: the one outside
+    assert yielding_side(side(0.0, 0.0), side(0.0, 3.0)) == 0  # both ways free: the slower one waits
+    assert yielding_side(side(0.0, 3.0), side(0.0, 0.0)) == 1
     assert stopping_distance(9.0, 6.0, 0.5) == pytest.approx(4.5 + 6.75)
     assert side(11.0, 9.0).committed and not side(11.5, 9.0).committed
 
@@ -287,3 +299,33 @@ def test_conflict_entries_equal_every_pair_of_samples(road: IntersectionRoad) ->
                 assert conflict_entries(path_a, other) == expected
                 met += hit.any()
     assert met >= 8  # crossing pairs, and pairs already overlapping where they stand
+
+
+def test_the_keeper_whose_way_is_not_free_holds_short_of_the_other(road: IntersectionRoad,
+                                                                  monkeypatch: pytest.MonkeyPatch) -> None:
+    """Rule 1 with neither way free: the one with less room yields, the other drives on only up to its room."""
+    a, b = _add(road, 0, "straight", 1.0, 2.0), _add(road, 1, "left", 1.0, 2.0)
+
+    def sides(room_a: float, room_b: float) -> tuple[ConflictSide, ConflictSide]:
+        return (ConflictSide(0.0, 2.0, 6.0, 0.5, 1, room=room_a), ConflictSide(0.0, 2.0, 6.0, 0.5, 3, room=room_b))
+
+    monkeypatch.setattr(road, "pair_sides", lambda *args: sides(2.0, 5.0))
+    assert road._pair_decisions(a, b) == [(a, b, 0.0), (b, a, 5.0)]  # b drives on 5 m at most
+    assert road.yield_decision(a, b) == (a, b, 0.0)
+    monkeypatch.setattr(road, "pair_sides", lambda *args: sides(2.0, math.inf))
+    assert road._pair_decisions(a, b) == [(a, b, 0.0)]  # b's way is free: it drives on and clears the area
+
+
+def test_an_hv_that_cannot_stop_before_a_standing_cav_drives_past_it_if_its_way_is_free(
+        road: IntersectionRoad) -> None:
+    """Rule 1: the HV would stop inside the area, across the path of the CAV waiting in it; it drives past."""
+    cav = _standing_in_turn(road, 1, 3.5)
+    hv = _add(road, 3, "straight", 2.0, 8.0)  # the opposite approach, 2 m out: it cannot stop (4 + 5.3 m)
+    sides = road.pair_sides(hv, cav)
+    assert sides is not None and sides[0].committed and not sides[0].inside and sides[1].inside
+    assert math.isinf(sides[0].room) and yielding_side(*sides) == 1  # its way is free of the CAV's body
+    for _ in range(30):
+        road.act()
+        road.step(0.1)
+        assert not hv.is_yielding
+    assert not hv.crashed and not cav.crashed and hv.speed > 5.0 and hv.lane_index[0] == "il1"

@@ -56,7 +56,7 @@ def export(argv: list[str]) -> dict[str, Any]:
                             formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--model", required=True, help="a trained attention_maddpg or magaddpg model .zip")
     parser.add_argument("--out", required=True, help="output folder: actor.onnx, actor.json")
-    parser.add_argument("--env", default="sb3_magaddpg/Intersection-Heterogeneous-v1",
+    parser.add_argument("--env", default="sb3_magaddpg/Intersection-Heterogeneous-v2",
                         help="the scenario of the recorded episodes of the parity check")
     parser.add_argument("--episodes", type=int, default=3, help="recorded episodes for the parity check (>= 1)")
     args = parser.parse_args(argv)
@@ -145,7 +145,7 @@ def deploy(argv: list[str]) -> dict[str, Any]:
     parser = ArgumentParser(prog="train_cli.py deploy", description=__doc__,
                             formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--model", required=True, help="a model .zip (exported first) or a folder of export")
-    parser.add_argument("--env", default="sb3_magaddpg/Intersection-Heterogeneous-v1",
+    parser.add_argument("--env", default="sb3_magaddpg/Intersection-Heterogeneous-v2",
                         help=f"the scenario, one of: {', '.join(SCENARIOS)}")
     parser.add_argument("--episodes", type=int, default=100, help="scenarios to run (>= 1)")
     parser.add_argument("--seed", type=int, default=EVALUATION_SEED, help="first scenario seed (then seed+1, ...)")

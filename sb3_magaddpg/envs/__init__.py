@@ -17,11 +17,11 @@ from sb3_magaddpg.envs.vec_env import parallel_env_to_vec_env
 
 # gymnasium id -> the config overrides it stands for
 SCENARIOS: dict[str, dict[str, Any]] = {
-    "sb3_magaddpg/Intersection-CAVOnly-v1": {"traffic": "cav_only", "lanes": 1},
-    "sb3_magaddpg/Intersection-Homogeneous-v1": {"traffic": "homogeneous", "lanes": 1},
-    "sb3_magaddpg/Intersection-Heterogeneous-v1": {"traffic": "heterogeneous", "lanes": 1},
-    "sb3_magaddpg/Intersection-TwoLane-v1": {"traffic": "heterogeneous", "lanes": 2},
-    "sb3_magaddpg/Intersection-ThreeLane-v1": {"traffic": "heterogeneous", "lanes": 3},
+    "sb3_magaddpg/Intersection-CAVOnly-v2": {"traffic": "cav_only", "lanes": 1},
+    "sb3_magaddpg/Intersection-Homogeneous-v2": {"traffic": "homogeneous", "lanes": 1},
+    "sb3_magaddpg/Intersection-Heterogeneous-v2": {"traffic": "heterogeneous", "lanes": 1},
+    "sb3_magaddpg/Intersection-TwoLane-v2": {"traffic": "heterogeneous", "lanes": 2},
+    "sb3_magaddpg/Intersection-ThreeLane-v2": {"traffic": "heterogeneous", "lanes": 3},
 }
 
 

@@ -12,10 +12,14 @@ distance at its braking limit (``v tau + v^2 / (2 b_max)``).
 
 **Who yields** (:func:`yielding_side`), whatever the lane priorities:
 
-1. a vehicle inside the area never yields to one outside it (it has to clear the area); when both are
-   inside, the one with less room yields: the one that would touch the other sooner if that one stood still
-   (a vehicle with its way free drives on and clears the area);
-2. otherwise a committed vehicle has the right of way over one that can still stop;
+1. when one is inside the area and the other inside too or committed (it will be inside, it cannot stop
+   before), their *room* decides: how far each can drive before touching the other where that one would
+   stand if it braked now (rectangles grown by ``ROOM_MARGIN``). A vehicle whose way is free drives on and
+   clears the area, and the other yields, instead of stopping in the area where it would stand in the free
+   one's way; if both ways are free the slower one yields; if neither is and both are inside, the one with
+   less room yields;
+2. otherwise a vehicle inside never yields to one outside (it has to clear the area), and a committed vehicle
+   has the right of way over one that can still stop;
 3. when both are committed, the one arriving later (entry distance over speed) yields;
 4. when both can still stop, the priority rule stays: the lower route priority yields, at equal priority the
    one arriving later.
@@ -34,6 +38,7 @@ from sb3_magaddpg.envs.routes import RoutePath
 
 VEHICLE_LENGTH, VEHICLE_WIDTH = 5.0, 2.0  # [m] highway-env's Vehicle.LENGTH, Vehicle.WIDTH
 FOOTPRINT_MARGIN = 0.5  # [m] added on every side of a vehicle's rectangle in the conflict-area test
+ROOM_MARGIN = 0.25  # [m] the same in rule 1's room: the route's 1 m sampling and the steering's lag in the turns
 
 
 def conflict_entries(a: RoutePath, b: RoutePath, margin: float = FOOTPRINT_MARGIN) -> tuple[float, float]:
@@ -100,8 +105,8 @@ class ConflictSide:
     :param braking: its braking limit [m/s^2]
     :param response_time: how long [s] it takes to start braking
     :param priority: the lane priority of its route through the box
-    :param room: how far [m] it can drive before touching the other vehicle where that one stands now (``inf``:
-        it can drive on; the tie rule when both are inside)
+    :param room: how far [m] it can drive before touching the other vehicle where that one would stand if it
+        braked now (``inf``: it can drive on; rule 1, filled in by the road only where rule 1 applies)
     """
 
     entry: float
@@ -119,7 +124,12 @@ class ConflictSide:
     @property
     def committed(self) -> bool:
         """Inside the conflict area, or unable to stop before it at its braking limit."""
-        return self.inside or self.entry < stopping_distance(self.speed, self.braking, self.response_time)
+        return self.inside or self.entry < self.stop
+
+    @property
+    def stop(self) -> float:
+        """How far [m] it drives if it starts braking now (response time, then its braking limit)."""
+        return stopping_distance(self.speed, self.braking, self.response_time)
 
     @property
     def arrival(self) -> float:
@@ -131,8 +141,14 @@ def yielding_side(a: ConflictSide, b: ConflictSide) -> int | None:
     """Who yields in a pair: 0 for ``a``, 1 for ``b``, ``None`` when their routes do not meet (see the module doc)."""
     if math.isinf(a.entry) or math.isinf(b.entry):
         return None
-    if a.inside and b.inside:
-        return 0 if a.room < b.room else 1
+    if (a.inside and b.committed) or (b.inside and a.committed):  # (inside is committed too)
+        free_a, free_b = math.isinf(a.room), math.isinf(b.room)
+        if free_a != free_b:  # the one whose way is free drives on
+            return 1 if free_a else 0
+        if free_a:  # both free: the one standing (or slower) waits, the other is on its way out
+            return 0 if a.speed < b.speed else 1
+        if a.inside and b.inside:  # neither can get out: the one with less room
+            return 0 if a.room < b.room else 1
     if a.inside != b.inside:
         return 1 if a.inside else 0
     if a.committed != b.committed:

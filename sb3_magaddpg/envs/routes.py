@@ -154,7 +154,12 @@ class RoutePath:
 
     def start(self) -> RoutePath:
         """The path's first sample only: the vehicle where it stands."""
-        return RoutePath(self.points[:1], self.headings[:1], self.distances[:1])
+        return self.at(0.0)
+
+    def at(self, distance: float) -> RoutePath:
+        """One sample only: the first at least ``distance`` metres ahead (the last one if the path is shorter)."""
+        k = min(int(np.searchsorted(self.distances, distance - 1e-9)), self.distances.size - 1)
+        return RoutePath(self.points[k : k + 1], self.headings[k : k + 1], self.distances[k : k + 1])
 
 
 def route_path(vehicle: Vehicle, length: float, spacing: float = 1.0) -> RoutePath:

@@ -23,13 +23,14 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 from highway_env.road.road import LaneIndex, Road, RoadNetwork
 from highway_env.vehicle.kinematics import Vehicle
 
-from sb3_magaddpg.envs.conflicts import FOOTPRINT_MARGIN, ConflictSide, conflict_entries, yielding_side
+from sb3_magaddpg.envs.conflicts import FOOTPRINT_MARGIN, ROOM_MARGIN, ConflictSide, conflict_entries, yielding_side
 from sb3_magaddpg.envs.geometry import lane_table, rotated_rectangles_overlap
 from sb3_magaddpg.envs.leaders import chain_neighbours
 from sb3_magaddpg.envs.routes import (
@@ -330,7 +331,7 @@ class IntersectionRoad(Road):
 
         Braking limit: a CAV's ``max_braking``, an HV's ``ACC_MAX`` (the bound on every IDM command). Response
         time: an HV's is the rule's period (it acts at the next check), a CAV's 0 (its inspector acts at once).
-        ``room``: how far it can drive before touching ``other`` where that one stands now.
+        ``room``: how far it can drive before touching ``other`` where that one would stand if it braked now.
         """
         is_cav = getattr(vehicle, "is_cav", False)
         braking = float(getattr(vehicle, "max_braking", 0.0) or getattr(vehicle, "ACC_MAX", 6.0))
@@ -354,19 +355,23 @@ class IntersectionRoad(Road):
                    ) -> tuple[ConflictSide, ConflictSide] | None:
         """The pair ``(a, b)`` as the yielding rule sees it, ``None`` when one follows the other on a shared lane.
 
-        ``paths`` caches the vehicles' route stretches for one check. When both are inside their conflict area,
-        each side's ``room`` (the distance it can drive before touching the other where it stands) is filled in.
+        ``paths`` caches the vehicles' route stretches for one check. Where rule 1 of
+        :func:`~sb3_magaddpg.envs.conflicts.yielding_side` applies (one inside, the other inside or committed),
+        each side's ``room`` is filled in: the distance it can drive before its body touches the other's (grown
+        by ``ROOM_MARGIN``) where that one would stand if it braked now.
         """
         if shares_lane_ahead(a, b):
             return None
         paths = {} if paths is None else paths
         path_a, path_b = self._path(a, paths), self._path(b, paths)
         entry_a, entry_b = conflict_entries(path_a, path_b)
-        room_a = room_b = math.inf
-        if entry_a <= 0.0 and entry_b <= 0.0:
-            room_a = conflict_entries(path_a, path_b.start())[0]
-            room_b = conflict_entries(path_b, path_a.start())[0]
-        return self.conflict_side(a, entry_a, b, room_a), self.conflict_side(b, entry_b, a, room_b)
+        side_a, side_b = self.conflict_side(a, entry_a, b), self.conflict_side(b, entry_b, a)
+        if (side_a.inside and side_b.committed) or (side_b.inside and side_a.committed):  # rule 1's room
+            # where the other would stand if it yielded (braking now), with a smaller margin than the area's (that
+            # is the buffer for entering it; inside, what counts is whether a vehicle gets out)
+            side_a = replace(side_a, room=conflict_entries(path_a, path_b.at(side_b.stop), ROOM_MARGIN)[0])
+            side_b = replace(side_b, room=conflict_entries(path_b, path_a.at(side_a.stop), ROOM_MARGIN)[0])
+        return side_a, side_b
 
     def yield_decision(self, a: Vehicle, b: Vehicle, paths: dict[int, RoutePath] | None = None,
                        ) -> tuple[Vehicle, Vehicle, float] | None:
@@ -375,17 +380,32 @@ class IntersectionRoad(Road):
         ``None`` when one follows the other on a shared lane (car following is IDM's job) or their routes do not
         meet within the looked-at stretches.
         """
+        decisions = self._pair_decisions(a, b, paths)
+        return decisions[0] if decisions else None
+
+    def _pair_decisions(self, a: Vehicle, b: Vehicle, paths: dict[int, RoutePath] | None = None,
+                        ) -> list[tuple[Vehicle, Vehicle, float]]:
+        """The pair's yield decision and, where both are inside and the one with the right of way has no free way
+        either (rule 1, its ``room`` finite), its hold: it drives on only up to where it would touch the yielding
+        one. (Not where the yielding one is still outside: the one inside drives on and clears the area.)"""
         sides = self.pair_sides(a, b, paths)
         side = None if sides is None else yielding_side(*sides)
         if side is None:
-            return None
-        return (a, b, sides[0].entry) if side == 0 else (b, a, sides[1].entry)
+            return []
+        (yielder, yielding), (keeper, keeping) = ((a, sides[0]), (b, sides[1])) if side == 0 else \
+            ((b, sides[1]), (a, sides[0]))
+        decisions = [(yielder, keeper, yielding.entry)]
+        if keeping.inside and yielding.inside and math.isfinite(keeping.room):
+            decisions.append((keeper, yielder, keeping.room))
+        return decisions
 
     def yield_decisions(self, pairs: list[tuple[int, int]] | None = None, paths: dict[int, RoutePath] | None = None,
                         ) -> list[tuple[Vehicle, Vehicle, float]]:
         """The committed rule on the conflicting pairs (``conflicting_pairs()`` by default), CAVs included.
 
-        Each decision is ``(yielding vehicle, the vehicle it yields to, its distance to their conflict area)``.
+        Each decision is ``(yielding vehicle, the vehicle it yields to, the distance it may still drive)``: to
+        their conflict area, or for a hold (both inside, neither way free: rule 1) to where it would touch the
+        other.
         """
         vehicles = self.vehicles
         paths = {} if paths is None else paths
@@ -393,9 +413,7 @@ class IntersectionRoad(Road):
         self._fill_paths([vehicles[k] for pair in pairs for k in pair], paths)
         decisions = []
         for i, j in pairs:
-            decision = self.yield_decision(vehicles[i], vehicles[j], paths)
-            if decision is not None:
-                decisions.append(decision)
+            decisions += self._pair_decisions(vehicles[i], vehicles[j], paths)
         return decisions
 
     def _still_blocked(self, vehicle: Vehicle, other: Any, paths: dict[int, RoutePath]) -> float | None:

@@ -89,7 +89,7 @@ def add_source_arguments(parser: argparse.ArgumentParser) -> None:
     source.add_argument("--model", help="a trained model .zip (its algorithm is read from the archive)")
     source.add_argument("--policy", help=f"a reference policy instead of a model: {', '.join(REFERENCE_POLICIES)} "
                                          "(docs/evaluation.md)")
-    parser.add_argument("--env", default="sb3_magaddpg/Intersection-Heterogeneous-v1",
+    parser.add_argument("--env", default="sb3_magaddpg/Intersection-Heterogeneous-v2",
                         help=f"the scenario, one of: {', '.join(SCENARIOS)}")
     switch = parser.add_mutually_exclusive_group()
     switch.add_argument("--safety", dest="safety", action="store_true", default=None,

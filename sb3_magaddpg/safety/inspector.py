@@ -55,6 +55,7 @@ from sb3_magaddpg.safety.scene import HV, STATIC, Scene
 LowerRanked = Literal["yield", "proposed", "ignore"]
 CLEARING_TIME = 3.5  # [s] the longest a left-turning CAV occupies a crossing conflict area (3-4 s)
 PAPER_STEPS = 5  # the paper's T, in decision steps
+STANDING_MARGIN = 0.25  # [m] the margin against a vehicle predicted to stand (the covering circles' cushion only)
 PRESETS = ("default", "paper")
 
 
@@ -79,6 +80,9 @@ class InspectorConfig:
     :param acc_range: accelerations [m/s^2] of the normalised actions -1 and +1 (-1 = full braking)
     :param speed_max: the CAVs' speed limit [m/s]
     :param margin: safety margin of the two-circle conflict test [m]
+    :param standing_margin: the margin against an HV or crashed vehicle predicted to stand over the whole
+        horizon (both bounds at rest) [m]: ``margin`` absorbs errors in predicted motion, and such a vehicle has
+        none; a CAV may pass it closer (an HV waiting at its stop line beside a turn)
     :param fallback: plans brake after their first decision step (``False``: the candidate is held)
     :param committed_first: inspect committed CAVs before the others
     :param hv_braking: an HV may brake at its braking limit at any time: it is anywhere between that braking and
@@ -96,6 +100,7 @@ class InspectorConfig:
     acc_range: tuple[float, float] = (-3.0, 3.0)
     speed_max: float = 12.0
     margin: float = DEFAULT_MARGIN
+    standing_margin: float = STANDING_MARGIN
     fallback: bool = True
     committed_first: bool = True
     hv_braking: bool = True
@@ -116,6 +121,9 @@ class InspectorConfig:
         if self.reservation and not self.fallback:
             raise ValueError("InspectorConfig: reservation=True needs fallback=True (the reservation rule is about "
                              "where a plan's way out stops; a held candidate never stops)")
+        if self.margin < 0 or self.standing_margin < 0:
+            raise ValueError(f"InspectorConfig: margin and standing_margin must be >= 0, got {self.margin} and "
+                             f"{self.standing_margin}")
         if self.acc_range[0] >= 0 or self.acc_range[1] <= 0:
             raise ValueError(f"InspectorConfig.acc_range must be (braking < 0, acceleration > 0), got {self.acc_range}")
 
@@ -131,7 +139,7 @@ class InspectorConfig:
         base = cls(**{k: v for k, v in values.items() if k != "horizon"})
         if name == "paper":
             base = replace(base, horizon=PAPER_STEPS * base.dt, fallback=False, committed_first=False,
-                           hv_braking=False, reservation=False)
+                           hv_braking=False, reservation=False, standing_margin=base.margin)
         else:
             base = replace(base, horizon=default_horizon(base.speed_max, base.braking, base.dt))
         return replace(base, **values) if "horizon" in values else base
@@ -173,6 +181,8 @@ class InspectionResult:
     :param ci_before: (N_cav,) CI_i under the policy's action
     :param ci_after: (N_cav,) CI_i under the executed action
     :param plans: (N_cav, T, 2) planned centre positions at the end of each decision step under a*
+    :param blockers: per CAV, the scene rows of the vehicles its policy's action has conflict points with
+        (empty where none, or where the CAV was not inspected: ``until``, ``received``)
     """
 
     actions: np.ndarray
@@ -182,6 +192,7 @@ class InspectionResult:
     ci_before: np.ndarray
     ci_after: np.ndarray
     plans: np.ndarray
+    blockers: list[np.ndarray] = field(default_factory=list)
 
 
 def committed_cavs(scene: Scene, braking: float) -> np.ndarray:
@@ -225,7 +236,8 @@ def reserved_limit(entries: np.ndarray, stops: np.ndarray, i: int, own_stop: flo
     return float(entries[i, holds].min() - ds) if holds.any() else math.inf
 
 
-def conflict_distance(fallback_separation: np.ndarray, radius_sum: np.ndarray, margin: float) -> np.ndarray:
+def conflict_distance(fallback_separation: np.ndarray, radius_sum: np.ndarray,
+                      margin: float | np.ndarray) -> np.ndarray:
     """(M,) the distance a CAV's footprints must keep from each other vehicle's over the horizon [m].
 
     ``r_i + r_m + margin``, unless the CAV's full braking already comes closer to vehicle m than that: the margin
@@ -234,7 +246,7 @@ def conflict_distance(fallback_separation: np.ndarray, radius_sum: np.ndarray, m
 
     :param fallback_separation: (M, T) :func:`~sb3_magaddpg.safety.conflict.separations` of the CAV's full braking
     :param radius_sum: (M,) ``r_i + r_m``
-    :param margin: the safety margin [m]
+    :param margin: the safety margin [m], one for all or (M,) one per vehicle
     """
     closest = fallback_separation.min(axis=1) if fallback_separation.shape[1] else np.full(radius_sum.shape, np.inf)
     return np.minimum(radius_sum + margin, np.maximum(radius_sum, closest - 1e-6))
@@ -291,6 +303,9 @@ def inspect(actions: np.ndarray, order: np.ndarray, scene: Scene, config: Inspec
     radius, reach = circle_radius(scene.length, scene.width), scene.length / 4.0
     seen = np.ones((n_cav, rows.size), dtype=bool) if visible is None else np.asarray(visible, bool)[:, rows]
     seen |= scene.kind[rows] == STATIC
+    # a vehicle at rest over the whole horizon, in both bounds, has no motion to mispredict (standing_margin);
+    # a CAV, when its plan as i sees it stands
+    standing = upper[rows].max(axis=1, initial=0.0) <= 0.0
 
     executed = actions.copy()
     final = travel[:, 1].copy()  # each CAV's plan as the others see it: full braking until it is inspected
@@ -298,6 +313,7 @@ def inspect(actions: np.ndarray, order: np.ndarray, scene: Scene, config: Inspec
         final = travel[:, 0].copy()
     decided = np.zeros(n_cav, dtype=bool)
     ci_before, ci_after = np.zeros(n_cav, dtype=int), np.zeros(n_cav, dtype=int)
+    blockers = [np.zeros(0, dtype=int) for _ in range(n_cav)]
     for i in order:  # line 1
         if received is not None and i in received:  # a higher-ranked CAV's final plan, received by V2V
             final[i], decided[i] = received[i], True
@@ -311,16 +327,20 @@ def inspect(actions: np.ndarray, order: np.ndarray, scene: Scene, config: Inspec
         low = np.concatenate([lower[rows[counted]], final[cavs]])
         high = np.concatenate([upper[rows[counted]], final[cavs]])
         radius_sum = radius[cav_rows[i]] + radius[other_rows]
+        at_rest = np.concatenate([standing[counted], final[cavs].max(axis=1, initial=0.0) <= 0.0])
+        margin = np.where(at_rest, config.standing_margin, config.margin)
         others = (np.ascontiguousarray(scene.path_xy[other_rows]), low, high, reach[other_rows],
-                  radius_sum + config.margin, scene.distances[0], scene.ds, fps)
+                  radius_sum + margin, scene.distances[0], scene.ds, fps)
         # line 10 for a and, in the same pass, for every candidate a' (row 0: a; row 1: full braking, the
         # smallest of A_i)
         candidates = np.concatenate([[proposed[i]], config.action_set])
         own_travel = plans(np.array([i]), candidates)[0]
         separation = separations(np.ascontiguousarray(scene.path_xy[cav_rows[i]]), own_travel, reach[cav_rows[i]],
                                  *others)  # (C, M, T)
-        threshold = conflict_distance(separation[1], radius_sum, config.margin)
-        ci = conflict_points(separation, threshold).sum(axis=(1, 2))
+        threshold = conflict_distance(separation[1], radius_sum, margin)
+        points = conflict_points(separation, threshold)  # (C, M, T)
+        ci = points.sum(axis=(1, 2))
+        blockers[i] = other_rows[points[0].any(axis=1)]
         ci_before[i] = ci_after[i] = ci[0]
         final[i] = own_travel[0]
         admissible = np.ones(candidates.size, dtype=bool)
@@ -348,8 +368,8 @@ def inspect(actions: np.ndarray, order: np.ndarray, scene: Scene, config: Inspec
     ends = plan_travel(scene.speed[cav_rows], config.to_acceleration(np.clip(executed, -1, 1))[:, None],
                        config.braking, config.speed_max, config.frame, k, fps, config.fallback)[:, 0, fps - 1 :: fps]
     plans_xy = route_positions(scene, cav_rows, ends)  # (N_cav, T, 2) at the end of each decision step
-    return InspectionResult(executed, corrected, rank, committed, ci_before, ci_after, plans_xy)
+    return InspectionResult(executed, corrected, rank, committed, ci_before, ci_after, plans_xy, blockers)
 
 
-__all__ = ["CLEARING_TIME", "PAPER_STEPS", "PRESETS", "InspectionResult", "InspectorConfig", "committed_cavs",
-           "conflict_distance", "default_horizon", "inspect", "inspection_order", "reserved_limit"]
+__all__ = ["CLEARING_TIME", "PAPER_STEPS", "PRESETS", "STANDING_MARGIN", "InspectionResult", "InspectorConfig",
+           "committed_cavs", "conflict_distance", "default_horizon", "inspect", "inspection_order", "reserved_limit"]

@@ -160,10 +160,15 @@ def conflict_exit(other: RoutePath, stretch: RoutePath) -> float:
     """How far ``other`` drives along its route until its footprint leaves ``stretch`` for good [m] (0: never on it).
 
     The last sample of ``other`` whose footprint overlaps ``stretch`` is the first of its reversed route that does
-    (:func:`~sb3_magaddpg.envs.conflicts.conflict_entries`).
+    (:func:`~sb3_magaddpg.envs.conflicts.conflict_entries`); the footprint has left at the next sample. (Where
+    only the current position overlaps, that is one sample on, not 0: an HV waiting for a vehicle that has
+    a metre left to clear its path was predicted released, and the vehicle waited for it in turn.)
     """
     entry = conflict_entries(_reversed(other), stretch)[0]
-    return 0.0 if math.isinf(entry) else float(other.distances[-1] - entry)
+    if math.isinf(entry):
+        return 0.0
+    step = float(other.distances[1] - other.distances[0]) if other.distances.size > 1 else 0.0
+    return float(other.distances[-1] - entry) + step
 
 
 class OnTargetLane:
@@ -225,7 +230,9 @@ def gather_scene(env: Any, horizon: float, speed_max: float, ds: float = 1.0) ->
         if getattr(vehicle, "yield_stop", None) is not None and id(other) in row_of:
             stop_gap[k] = vehicle.yield_stop - vehicle.distance_travelled + vehicle.LENGTH
             stop_for[k] = j = row_of[id(other)]
-            ahead = (distances >= stop_gap[k] - vehicle.LENGTH) & (distances <= stop_gap[k] + VEHICLE_LENGTH)
+            # the road keeps the HV waiting while the other's footprint is on the stretch of route its rule looks
+            # at (``look_ahead``), not only near its stop line
+            ahead = (distances >= 0.0) & (distances <= road.look_ahead(vehicle))
             stretch = RoutePath(path_xy[k, ahead], path_heading[k, ahead], distances[ahead])
             if stretch.distances.size:
                 other_path = RoutePath(path_xy[j, distances >= 0], path_heading[j, distances >= 0],

@@ -32,7 +32,7 @@ from pettingzoo.utils.wrappers import BaseParallelWrapper
 
 from sb3_magaddpg.safety.game_prior import cav_order, fcfs_score
 from sb3_magaddpg.safety.inspector import InspectionResult, InspectorConfig, inspect
-from sb3_magaddpg.safety.scene import gather_scene
+from sb3_magaddpg.safety.scene import Scene, gather_scene
 
 AttentionFn = Callable[[np.ndarray], np.ndarray]
 PRIORS = ("attention", "stand_in")
@@ -94,6 +94,7 @@ class SafetyWrapper(BaseParallelWrapper):
         self._agent_row = {agent: k for k, agent in enumerate(env.possible_agents)}
         self._attention_fn: AttentionFn | None = None
         self.last_result: InspectionResult | None = None
+        self.last_scene: Scene | None = None  # the scene of last_result
         self._reset_counters()
 
     @property
@@ -123,7 +124,7 @@ class SafetyWrapper(BaseParallelWrapper):
 
     def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
         self._reset_counters()
-        self.last_result = None
+        self.last_result, self.last_scene = None, None
         if seed is not None:
             self._guard_rng = np.random.default_rng(seed)
         p = self.guard_probability
@@ -194,7 +195,7 @@ class SafetyWrapper(BaseParallelWrapper):
     def _inspect(self, live: list[str], proposed: list[float]) -> tuple[InspectionResult, str, list[str]]:
         """Algorithm 2 on the current state: the result (in the scene's CAV order), the prior used, the agents."""
         env = self.unwrapped
-        scene = gather_scene(env, self.config.horizon, self.config.speed_max)
+        scene = self.last_scene = gather_scene(env, self.config.horizon, self.config.speed_max)
         row_of_id = {int(scene.ids[row]): int(row) for row in scene.cav_rows}
         cav_id_of = {agent: int(env.cav_ids[self._agent_row[agent]]) for agent in live}
         agent_of_row = {row_of_id[vid]: agent for agent, vid in cav_id_of.items() if vid in row_of_id}

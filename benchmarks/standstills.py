@@ -1,0 +1,147 @@
+"""Why proposals guarded by the safety inspector time out: what each CAV left at the time limit is blocked by.
+
+Usage::
+
+    python benchmarks/standstills.py                                  # heterogeneous, full throttle, 200 episodes
+    python benchmarks/standstills.py --scenarios two_lane --episodes 50 --json out.json
+
+The proposals and scenarios are ``benchmarks/inspector.py``'s (same seeds, ``30_000_000 + k``; ``--policy``
+``full`` by default: every CAV proposes +1, so whatever keeps it from arriving is the inspector's doing or the
+traffic's). For each episode that ends without success (a time-out, or a collision: counted apart), every CAV
+still on the road at its last decision is classified by what its proposal conflicts with
+(``InspectionResult.blockers``):
+
+- ``reservation``: nothing, yet its action was replaced: a CAV in the box holds an area on its path;
+- ``free``: nothing and not replaced: it drives on (it lost its time earlier);
+- otherwise one entry per blocking vehicle: ``CAV`` / ``HV`` / ``crashed``, ``moving`` / ``standing`` (speed
+  above 0.1 m/s or not), and where it is: ``in path`` (at rest where it stands, its footprint and the CAV's
+  overlap somewhere along the CAV's next 25 m), ``in margin`` (they do not, but come closer than the
+  conflict distance) or ``clear`` (the conflict is with where it is predicted to go); for an HV, whom it is
+  yielding to (``yields to me`` / ``yields to a CAV`` / ``yields to an HV``).
+
+Each CAV is also marked ``box`` (committed: inside, or unable to stop before, a conflict area with another
+CAV) or ``out``. The table counts the CAVs of each (box, blocker) kind; ``--json`` writes every case.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+import os
+import sys
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+from inspector import CODE, SCENARIOS, SEED, Proposals
+
+from sb3_magaddpg.make_env import make_parallel_env
+from sb3_magaddpg.safety.conflict import circle_radius, separations
+from sb3_magaddpg.safety.scene import CAV, HV, Scene
+
+LOOK = 25.0  # [m] of the CAV's route searched for the blocker's footprint at rest
+STANDING = 0.1  # [m/s]
+
+
+def where(scene: Scene, row: int, other: int, margin: float) -> str:
+    """``in path``, ``in margin`` or ``clear``: ``other`` at rest against ``row`` driving its next ``LOOK`` m."""
+    samples = int(LOOK / scene.ds) + 1
+    travel = np.linspace(0.0, LOOK, samples)[None, :]
+    rest = np.zeros((1, samples))
+    rows = np.array([other])
+    gap = separations(np.ascontiguousarray(scene.path_xy[row]), travel, scene.length[row] / 4.0,
+                      np.ascontiguousarray(scene.path_xy[rows]), rest, rest, scene.length[rows] / 4.0,
+                      np.array([100.0]), scene.distances[0], scene.ds, samples)[0, 0].min()
+    touching = float(circle_radius(scene.length[row], scene.width[row]) +
+                     circle_radius(scene.length[other], scene.width[other]))
+    return "in path" if gap < touching else ("in margin" if gap < touching + margin else "clear")
+
+
+def blocker(scene: Scene, row: int, other: int, margin: float) -> str:
+    """One blocking vehicle as the table names it."""
+    kind = {CAV: "CAV", HV: "HV"}.get(int(scene.kind[other]), "crashed")
+    state = "moving" if scene.speed[other] > STANDING else "standing"
+    text = f"{kind} {state} {where(scene, row, other, margin)}"
+    if scene.kind[other] == HV and scene.stop_for[other] >= 0:
+        target = int(scene.stop_for[other])
+        text += " yields to " + ("me" if target == row else "a CAV" if scene.kind[target] == CAV else "an HV")
+    return text
+
+
+def classify(env: Any) -> list[dict[str, Any]]:
+    """The CAVs of the env's last inspection and what blocks each."""
+    scene, result = env.last_scene, env.last_result
+    margin = env.config.margin
+    cases = []
+    for i, row in enumerate(scene.cav_rows):
+        found = [blocker(scene, int(row), int(m), margin) for m in result.blockers[i]]
+        if not found:
+            found = ["reservation" if result.corrected[i] else "free"]
+        cases.append({"cav": int(scene.ids[row]), "box": bool(result.committed[i]),
+                      "speed": round(float(scene.speed[row]), 2), "blockers": sorted(set(found))})
+    return cases
+
+
+def run(scenario: str, policy_name: str, episodes: int, seed: int) -> dict[str, Any]:
+    """Every episode of the scenario; the unsuccessful ones classified."""
+    traffic, lanes = SCENARIOS[scenario]
+    env = make_parallel_env(traffic=traffic, lanes=lanes, safety=True)
+    policy = Proposals(policy_name)
+    failures, successes = [], 0
+    for k in tqdm(range(episodes), desc=scenario, unit="episode", dynamic_ncols=True):
+        obs, _ = env.reset(seed=seed + k)
+        policy.reset(env.unwrapped, seed + k)
+        success, crashed, last = False, False, []
+        while env.agents:
+            obs, _, _, _, infos = env.step(policy(obs, env))
+            success = success or any(info.get("success", False) for info in infos.values())
+            crashed = crashed or any(info.get("crashed", False) for info in infos.values())
+            if env.last_result is not None:
+                last = classify(env)
+        if success:
+            successes += 1
+        else:
+            failures.append({"seed": seed + k, "collision": crashed, "cavs": last})
+    return {"commit": CODE, "scenario": scenario, "policy": policy_name, "episodes": episodes, "seed": seed,
+            "successes": successes, "failures": failures}
+
+
+def table(results: list[dict[str, Any]]) -> str:
+    """Markdown: per scenario, the time-outs and the counts of (box, blocker) among their CAVs."""
+    lines = ["| scenario | episodes | success | collisions | time-outs | CAV in | blocked by | CAVs |",
+             "|---|---:|---:|---:|---:|---|---|---:|"]
+    for res in results:
+        timeouts = [f for f in res["failures"] if not f["collision"]]
+        counts = collections.Counter((("box" if c["box"] else "out"), b) for f in timeouts for c in f["cavs"]
+                                     for b in c["blockers"])
+        head = (f"| {res['scenario']} | {res['episodes']} | {res['successes'] / res['episodes']:.3f} | "
+                f"{len(res['failures']) - len(timeouts)} | {len(timeouts)} |")
+        rows = counts.most_common() or [(("-", "-"), 0)]
+        for n, ((box, what), count) in enumerate(rows):
+            lines.append((head if n == 0 else "| | | | | |") + f" {box} | {what} | {count} |")
+    commits = sorted({r["commit"] for r in results})
+    return "\n".join(lines) + f"\n\nOn {', '.join(f'`{c}`' for c in commits)}.\n"
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--scenarios", nargs="+", default=["heterogeneous"], choices=list(SCENARIOS))
+    parser.add_argument("--policy", default="full", choices=["full", "random", "pm1"])
+    parser.add_argument("--episodes", type=int, default=200)
+    parser.add_argument("--seed", type=int, default=SEED)
+    parser.add_argument("--json", default=None, help="write every classified case to this file")
+    args = parser.parse_args(argv)
+    results = [run(scenario, args.policy, args.episodes, args.seed) for scenario in args.scenarios]
+    if args.json:
+        with open(args.json, "w") as handle:
+            json.dump(results, handle, indent=1)
+    print(table(results))
+
+
+if __name__ == "__main__":
+    main()

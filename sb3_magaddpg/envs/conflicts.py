@@ -137,11 +137,16 @@ class ConflictSide:
         return self.entry / max(self.speed, 1e-3)
 
 
+def room_decides(a: ConflictSide, b: ConflictSide) -> bool:
+    """Whether rule 1 applies: one is inside the area and the other inside too or committed (inside is committed)."""
+    return (a.inside and b.committed) or (b.inside and a.committed)
+
+
 def yielding_side(a: ConflictSide, b: ConflictSide) -> int | None:
     """Who yields in a pair: 0 for ``a``, 1 for ``b``, ``None`` when their routes do not meet (see the module doc)."""
     if math.isinf(a.entry) or math.isinf(b.entry):
         return None
-    if (a.inside and b.committed) or (b.inside and a.committed):  # (inside is committed too)
+    if room_decides(a, b):
         free_a, free_b = math.isinf(a.room), math.isinf(b.room)
         if free_a != free_b:  # the one whose way is free drives on
             return 1 if free_a else 0

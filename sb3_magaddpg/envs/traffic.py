@@ -30,7 +30,14 @@ import numpy as np
 from highway_env.road.road import LaneIndex, Road, RoadNetwork
 from highway_env.vehicle.kinematics import Vehicle
 
-from sb3_magaddpg.envs.conflicts import FOOTPRINT_MARGIN, ROOM_MARGIN, ConflictSide, conflict_entries, yielding_side
+from sb3_magaddpg.envs.conflicts import (
+    FOOTPRINT_MARGIN,
+    ROOM_MARGIN,
+    ConflictSide,
+    conflict_entries,
+    room_decides,
+    yielding_side,
+)
 from sb3_magaddpg.envs.geometry import lane_table, rotated_rectangles_overlap
 from sb3_magaddpg.envs.leaders import chain_neighbours
 from sb3_magaddpg.envs.routes import (
@@ -366,7 +373,7 @@ class IntersectionRoad(Road):
         path_a, path_b = self._path(a, paths), self._path(b, paths)
         entry_a, entry_b = conflict_entries(path_a, path_b)
         side_a, side_b = self.conflict_side(a, entry_a, b), self.conflict_side(b, entry_b, a)
-        if (side_a.inside and side_b.committed) or (side_b.inside and side_a.committed):  # rule 1's room
+        if room_decides(side_a, side_b):
             # where the other would stand if it yielded (braking now), with a smaller margin than the area's (that
             # is the buffer for entering it; inside, what counts is whether a vehicle gets out)
             side_a = replace(side_a, room=conflict_entries(path_a, path_b.at(side_b.stop), ROOM_MARGIN)[0])

@@ -80,9 +80,10 @@ class InspectorConfig:
     :param acc_range: accelerations [m/s^2] of the normalised actions -1 and +1 (-1 = full braking)
     :param speed_max: the CAVs' speed limit [m/s]
     :param margin: safety margin of the two-circle conflict test [m]
-    :param standing_margin: the margin against an HV or crashed vehicle predicted to stand over the whole
-        horizon (both bounds at rest) [m]: ``margin`` absorbs errors in predicted motion, and such a vehicle has
-        none; a CAV may pass it closer (an HV waiting at its stop line beside a turn)
+    :param standing_margin: the margin against a vehicle at rest over the whole horizon [m]: an HV or crashed
+        vehicle in both bounds, a CAV whose plan (as the inspected CAV sees it) stands. ``margin`` absorbs errors
+        in predicted motion, and such a vehicle has none; a CAV may pass it closer (an HV waiting at its stop
+        line beside a turn)
     :param fallback: plans brake after their first decision step (``False``: the candidate is held)
     :param committed_first: inspect committed CAVs before the others
     :param hv_braking: an HV may brake at its braking limit at any time: it is anywhere between that braking and

@@ -4,7 +4,8 @@ One cell is ``<algo>_<scenario>_seed<k>``. For each cell, in order:
 
 1. train with ``python train_cli.py --algo <algo> --env <scenario id> --seed <k> -n <budget> --conf-file
    <config>`` into ``runs/grid/<cell>/`` (TensorBoard logs in ``runs/grid/<cell>/tb``);
-2. copy the final model to ``models/<cell>.zip``;
+2. copy the final model to ``models/<cell>.zip``, without its optimizers' state (the archive committed for
+   evaluation, half the size: ``sb3_magaddpg.maddpg.archive.evaluation_copy``; the full one stays in ``runs/``);
 3. evaluate it on the 100 unseen scenarios (``python train_cli.py evaluate --episodes 100``; MA-GA-DDPG with
    ``--safety``, its inspector being part of the method) into ``runs/grid/<cell>/eval``, and (``--ablations``, on
    by default) its named ablation on the same scenarios: MA-GA-DDPG without its inspector, Attention-MADDPG with
@@ -66,6 +67,7 @@ from tqdm import tqdm
 
 from sb3_magaddpg.evaluation.cli import current_commit
 from sb3_magaddpg.evaluation.runs import parse_run_name
+from sb3_magaddpg.maddpg.archive import evaluation_copy
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIO_IDS = {
@@ -246,7 +248,7 @@ def run_cell(cell: Cell, episodes: int) -> dict:
         record["train_seconds"] = None  # trained before (an interrupted grid): evaluation only
 
     cell.model_path.parent.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(trained_model(cell), cell.model_path)
+    evaluation_copy(trained_model(cell), cell.model_path)
     run(evaluate, log)
     commands = [train, evaluate]
     ablation = cell.ablation_dir if cell.ablation else None
@@ -295,7 +297,7 @@ def cell_task(cell: Cell, episodes: int, root: str) -> dict[str, Any]:
         signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         record = run_cell(cell, episodes)
-    except (RuntimeError, OSError) as error:
+    except (RuntimeError, OSError, ValueError) as error:
         return {"cell": cell.name, "error": str(error)}
     return {"cell": cell.name, "record": record,
             "summary": json.loads((cell.results_dir / "summary.json").read_text())}

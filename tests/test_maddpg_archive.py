@@ -6,11 +6,12 @@ import pickle
 from pathlib import Path
 
 import gymnasium
+import numpy as np
 import pytest
 from stable_baselines3 import DDPG, PPO
 
 from sb3_magaddpg import MADDPG, MAGADDPG, AttentionMADDPG
-from sb3_magaddpg.maddpg.archive import atomic_file, check_archive, saved_algorithm
+from sb3_magaddpg.maddpg.archive import atomic_file, check_archive, evaluation_copy, saved_algorithm
 from tests.test_maddpg import ALGOS, small
 
 
@@ -81,3 +82,31 @@ def test_attention_archives_load_as_either_attention_algorithm(tmp_path: Path) -
     small(MAGADDPG).save(tmp_path / "magaddpg.zip")
     assert check_archive(tmp_path / "magaddpg.zip", "AttentionMADDPG") == "MAGADDPG"
     assert isinstance(AttentionMADDPG.load(tmp_path / "magaddpg.zip"), AttentionMADDPG)
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_the_evaluation_copy_acts_as_the_model_and_drops_the_optimizer_state(algo: type[MADDPG],
+                                                                              tmp_path: Path) -> None:
+    model = small(algo)
+    model.learn(64)
+    model.save(tmp_path / "model")
+    evaluation_copy(tmp_path / "model.zip", tmp_path / "copy.zip")
+    assert (tmp_path / "copy.zip").stat().st_size < (tmp_path / "model.zip").stat().st_size
+    copy, full = algo.load(tmp_path / "copy.zip"), algo.load(tmp_path / "model.zip")
+    assert full.actor.optimizer.state_dict()["state"] and not copy.actor.optimizer.state_dict()["state"]
+    assert not copy.critic.optimizer.state_dict()["state"]
+    weights, copied = full.policy.state_dict(), copy.policy.state_dict()
+    assert weights.keys() == copied.keys() and all(bool((weights[k] == copied[k]).all()) for k in weights)
+    obs = np.stack([full.observation_space.sample() for _ in range(8)])
+    np.testing.assert_array_equal(full.predict(obs, deterministic=True)[0], copy.predict(obs, deterministic=True)[0])
+    assert copy.num_timesteps == full.num_timesteps
+    copy.set_env(model.get_env())
+    copy.learn(32, reset_num_timesteps=False)  # training goes on from it, its optimizers started afresh
+    assert copy.num_timesteps >= full.num_timesteps + 32
+
+
+def test_the_evaluation_copy_refuses_a_file_that_is_no_model(tmp_path: Path) -> None:
+    (tmp_path / "notes.zip").write_bytes(b"not an archive")
+    with pytest.raises(ValueError, match="not a Stable-Baselines3 model archive"):
+        evaluation_copy(tmp_path / "notes.zip", tmp_path / "copy.zip")
+    assert not (tmp_path / "copy.zip").exists()

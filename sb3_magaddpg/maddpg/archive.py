@@ -8,6 +8,10 @@ folder and renames it over the target only once it is complete (``os.replace`` i
 tells the algorithm from them: the policy class (``MADDPGPolicy`` for MADDPG, ``AttentionMADDPGPolicy`` for
 the attention algorithms) and the ``n_attached`` attribute that only MAGADDPG has. Nothing is unpickled: the
 policy class name is read from the pickle's opcodes.
+
+:func:`evaluation_copy` writes the archive a model is committed as (``models/``): the same archive with each
+optimizer's moment estimates left out. It loads with the algorithm's ``load`` and acts exactly as the full
+one; training resumed from it starts its optimizers afresh.
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ from __future__ import annotations
 import base64
 import binascii
 import contextlib
+import io
 import json
 import os
 import pickletools
@@ -23,6 +28,8 @@ import zipfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import IO, Any
+
+import torch as th
 
 OUR_POLICIES = {"MADDPGPolicy": "MADDPG", "AttentionMADDPGPolicy": "AttentionMADDPG"}
 
@@ -128,3 +135,26 @@ def check_archive(path: str | os.PathLike[str], algorithm: str) -> str:
     if saved != algorithm and not {saved, algorithm} <= attention:
         raise ValueError(f"{path} holds a {saved} model; {algorithm} cannot load it (load it with {saved})")
     return saved
+
+
+def evaluation_copy(source: str | os.PathLike[str], target: str | os.PathLike[str]) -> None:
+    """Write ``target``: the SB3 archive ``source`` without its optimizers' state, compressed.
+
+    Every ``*.optimizer.pth`` entry keeps its parameter groups (learning rate, betas, which parameters), so
+    ``load`` accepts the archive, and loses ``state`` (Adam's step counts and moment estimates): about half an
+    archive of our algorithms. The networks, the model's attributes and every other entry are copied unchanged.
+    Written atomically (:func:`atomic_file`).
+
+    :raises ValueError: ``source`` is not an SB3 archive
+    """
+    archive_data(source)  # a clear error for a file that is not an archive
+    with zipfile.ZipFile(with_suffix(source, "zip")) as archive, atomic_file(target, "zip") as file, \
+            zipfile.ZipFile(file, "w", compression=zipfile.ZIP_DEFLATED) as copy:
+        for entry in archive.infolist():
+            content = archive.read(entry)
+            if entry.filename.endswith(".optimizer.pth"):
+                state = th.load(io.BytesIO(content), map_location="cpu", weights_only=True)
+                buffer = io.BytesIO()
+                th.save({**state, "state": {}}, buffer)
+                content = buffer.getvalue()
+            copy.writestr(entry.filename, content)

@@ -66,17 +66,10 @@ import ray
 from tqdm import tqdm
 
 from sb3_magaddpg.evaluation.cli import current_commit
-from sb3_magaddpg.evaluation.runs import parse_run_name
+from sb3_magaddpg.evaluation.runs import SCENARIO_IDS, parse_run_name
 from sb3_magaddpg.maddpg.archive import evaluation_copy
 
 ROOT = Path(__file__).resolve().parent.parent
-SCENARIO_IDS = {
-    "cavonly": "sb3_magaddpg/Intersection-CAVOnly-v2",
-    "homogeneous": "sb3_magaddpg/Intersection-Homogeneous-v2",
-    "heterogeneous": "sb3_magaddpg/Intersection-Heterogeneous-v2",
-    "twolane": "sb3_magaddpg/Intersection-TwoLane-v2",
-    "threelane": "sb3_magaddpg/Intersection-ThreeLane-v2",
-}
 ALGOS = ("maddpg", "attention_maddpg", "magaddpg")
 # the named ablations (--ablations): the variant folder suffix and the evaluate flag
 ABLATIONS = {"magaddpg": ("no_inspector", "--no-safety"), "attention_maddpg": ("with_inspector", "--safety")}

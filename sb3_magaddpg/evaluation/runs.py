@@ -27,6 +27,13 @@ SCENARIOS: dict[str, str] = {
     "twolane": "Two-lane (heterogeneous HVs)",
     "threelane": "Three-lane (heterogeneous HVs)",
 }
+SCENARIO_IDS: dict[str, str] = {  # the short names of the run folders -> the gymnasium ids they ran on
+    "cavonly": "sb3_magaddpg/Intersection-CAVOnly-v2",
+    "homogeneous": "sb3_magaddpg/Intersection-Homogeneous-v2",
+    "heterogeneous": "sb3_magaddpg/Intersection-Heterogeneous-v2",
+    "twolane": "sb3_magaddpg/Intersection-TwoLane-v2",
+    "threelane": "sb3_magaddpg/Intersection-ThreeLane-v2",
+}
 ONE_LANE = ("cavonly", "homogeneous", "heterogeneous")
 VARIANTS: dict[str, str] = {  # ablations: ``<algo>_<scenario>_seed<k>_<variant>``, their own columns
     "no_inspector": "without the inspector",

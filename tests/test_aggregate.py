@@ -288,3 +288,20 @@ def test_probability_of_improvement_between_the_algorithms(tmp_path: Path) -> No
     assert improvement_table(runs, "mean_speed") is None and "mean_speed" not in HIGHER_IS_BETTER
     assert improvement_table(runs, "success_rate", resamples=1000) == table  # deterministic
     assert table in markdown_table(runs, "success_rate", resamples=1000)
+
+
+def test_the_ablations_are_compared_with_the_baseline_they_question(tmp_path: Path) -> None:
+    for seed in range(3):
+        write_run(tmp_path, f"magaddpg_heterogeneous_seed{seed}", success_rate=0.8 + 0.05 * seed, safety=True)
+        write_run(tmp_path, f"magaddpg_heterogeneous_seed{seed}_no_inspector", success_rate=0.2 + 0.1 * seed)
+        write_run(tmp_path, f"attention_maddpg_heterogeneous_seed{seed}", success_rate=0.6)
+        write_run(tmp_path, f"attention_maddpg_heterogeneous_seed{seed}_with_inspector", success_rate=0.7,
+                  safety=True)
+    table = improvement_table(collect_runs(tmp_path), "success_rate", resamples=500)
+    assert table is not None
+    rows = {line.split(" | ")[0].removeprefix("| "): line for line in table.splitlines()[4:]}
+    assert list(rows) == ["MA-GA-DDPG over Attention-MADDPG",
+                          "MA-GA-DDPG over Attention-MADDPG with the inspector at evaluation",
+                          "MA-GA-DDPG without the inspector over Attention-MADDPG"]
+    assert "| 1.00 [1.00, 1.00] (3 vs 3) |" in rows["MA-GA-DDPG over Attention-MADDPG with the inspector at evaluation"]
+    assert "| 0.00 [0.00, 0.00] (3 vs 3) |" in rows["MA-GA-DDPG without the inspector over Attention-MADDPG"]

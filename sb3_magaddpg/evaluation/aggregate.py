@@ -183,21 +183,27 @@ def format_improvement(value: Improvement | None) -> str:
     return f"{value.probability:.2f} [{value.low:.2f}, {value.high:.2f}] ({count})"
 
 
+# the two questions of the ablations, as pairs of columns: does training with the inspector beat adding it at
+# evaluation, and does the actor trained with it drive better on its own than the one trained without
+ABLATION_PAIRS = (("magaddpg", "attention_maddpg+with_inspector"), ("magaddpg+no_inspector", "attention_maddpg"))
+
+
 def improvement_table(runs: dict[tuple[str, str], list[Run]], metric: str, confidence: float = 0.95,
                       resamples: int = 10000, seed: int = 0) -> str | None:
-    """Probability of improvement of each algorithm over each earlier one in :data:`ALGOS`, per scenario and
-    over all the scenarios both ran (a markdown table); ``None`` if the metric has no direction or no pair ran."""
+    """Probability of improvement of each algorithm over each earlier one in :data:`ALGOS`, then of the pairs of
+    :data:`ABLATION_PAIRS`, per scenario and over all the scenarios both ran (a markdown table); ``None`` if the
+    metric has no direction or no pair ran."""
     if metric not in HIGHER_IS_BETTER:
         return None
-    scenarios = [s for s in SCENARIOS if sum((algo, s) in runs for algo in ALGOS) >= 2]
-    pairs = [(better, other) for i, better in enumerate(ALGOS) for other in list(ALGOS)[:i]]
+    pairs = [(better, other) for i, better in enumerate(ALGOS) for other in list(ALGOS)[:i]] + list(ABLATION_PAIRS)
+    scenarios = [s for s in SCENARIOS if any((a, s) in runs and (b, s) in runs for a, b in pairs)]
     rows = []
     for better, other in pairs:
         cells = [improvement(runs, metric, better, other, [s], confidence, resamples, seed) for s in scenarios]
         if not any(cells):
             continue
         overall = improvement(runs, metric, better, other, scenarios, confidence, resamples, seed)
-        rows.append([f"{ALGOS[better]} over {ALGOS[other]}", *map(format_improvement, cells),
+        rows.append([f"{column_name(better)} over {column_name(other)}", *map(format_improvement, cells),
                      format_improvement(overall)])
     if not rows:
         return None

@@ -4,6 +4,10 @@ Usage::
 
     python benchmarks/standstills.py                                  # heterogeneous, full throttle, 200 episodes
     python benchmarks/standstills.py --scenarios two_lane --episodes 50 --json out.json
+    python benchmarks/standstills.py --model models/magaddpg_heterogeneous_seed0.zip   # a trained policy's
+
+``--model`` proposes with a trained model instead (deterministic, one batched forward pass per step, the game
+prior on its attention as ``train_cli.py evaluate --safety`` runs it), on the same benchmark seeds.
 
 The proposals and scenarios are ``benchmarks/inspector.py``'s (same seeds, ``30_000_000 + k``; ``--policy``
 ``full`` by default: every CAV proposes +1, so whatever keeps it from arriving is the inspector's doing or the
@@ -40,9 +44,11 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 from inspector import CODE, SCENARIOS, SEED, Proposals
 
+from sb3_magaddpg.evaluation.cli import policy_source
 from sb3_magaddpg.make_env import make_parallel_env
 from sb3_magaddpg.safety.conflict import circle_radius, separations
 from sb3_magaddpg.safety.scene import CAV, HV, Scene
+from sb3_magaddpg.safety.wrapper import attach_attention_source
 
 LOOK = 25.0  # [m] of the CAV's route searched for the blocker's footprint at rest
 STANDING = 0.1  # [m/s]
@@ -87,15 +93,22 @@ def classify(env: Any) -> list[dict[str, Any]]:
     return cases
 
 
-def run(scenario: str, policy_name: str, episodes: int, seed: int) -> dict[str, Any]:
-    """Every episode of the scenario; the unsuccessful ones classified."""
+def run(scenario: str, policy_name: str, episodes: int, seed: int, model: str | None = None) -> dict[str, Any]:
+    """Every episode of the scenario; the unsuccessful ones classified. With ``model``, its policy proposes."""
     traffic, lanes = SCENARIOS[scenario]
     env = make_parallel_env(traffic=traffic, lanes=lanes, safety=True)
-    policy = Proposals(policy_name)
+    if model is None:
+        policy: Any = Proposals(policy_name)
+    else:
+        source = policy_source(model, None, True)
+        if source.setup.prior == "attention":
+            attach_attention_source(env, source.attention)
+        policy, policy_name = source.policy, os.path.basename(model)
     failures, successes = [], 0
     for k in tqdm(range(episodes), desc=scenario, unit="episode", dynamic_ncols=True):
         obs, _ = env.reset(seed=seed + k)
-        policy.reset(env.unwrapped, seed + k)
+        if model is None:
+            policy.reset(env.unwrapped, seed + k)
         success, crashed, last = False, False, []
         while env.agents:
             obs, _, _, _, infos = env.step(policy(obs, env))
@@ -113,17 +126,18 @@ def run(scenario: str, policy_name: str, episodes: int, seed: int) -> dict[str, 
 
 def table(results: list[dict[str, Any]]) -> str:
     """Markdown: per scenario, the time-outs and the counts of (box, blocker) among their CAVs."""
-    lines = ["| scenario | episodes | success | collisions | time-outs | CAV in | blocked by | CAVs |",
-             "|---|---:|---:|---:|---:|---|---|---:|"]
+    lines = ["| scenario | policy | episodes | success | collisions | time-outs | CAV in | blocked by | CAVs |",
+             "|---|---|---:|---:|---:|---:|---|---|---:|"]
     for res in results:
         timeouts = [f for f in res["failures"] if not f["collision"]]
         counts = collections.Counter((("box" if c["box"] else "out"), b) for f in timeouts for c in f["cavs"]
                                      for b in c["blockers"])
-        head = (f"| {res['scenario']} | {res['episodes']} | {res['successes'] / res['episodes']:.3f} | "
+        share = res["successes"] / res["episodes"]
+        head = (f"| {res['scenario']} | {res['policy']} | {res['episodes']} | {share:.3f} | "
                 f"{len(res['failures']) - len(timeouts)} | {len(timeouts)} |")
         rows = counts.most_common() or [(("-", "-"), 0)]
         for n, ((box, what), count) in enumerate(rows):
-            lines.append((head if n == 0 else "| | | | | |") + f" {box} | {what} | {count} |")
+            lines.append((head if n == 0 else "| | | | | | |") + f" {box} | {what} | {count} |")
     commits = sorted({r["commit"] for r in results})
     return "\n".join(lines) + f"\n\nOn {', '.join(f'`{c}`' for c in commits)}.\n"
 
@@ -134,9 +148,12 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--policy", default="full", choices=["full", "random", "pm1"])
     parser.add_argument("--episodes", type=int, default=200)
     parser.add_argument("--seed", type=int, default=SEED)
+    parser.add_argument("--model", default=None, help="a trained model's archive proposes instead of --policy")
     parser.add_argument("--json", default=None, help="write every classified case to this file")
     args = parser.parse_args(argv)
-    results = [run(scenario, args.policy, args.episodes, args.seed) for scenario in args.scenarios]
+    if args.model is not None and not os.path.isfile(args.model):
+        parser.error(f"--model {args.model}: no such file")
+    results = [run(scenario, args.policy, args.episodes, args.seed, args.model) for scenario in args.scenarios]
     if args.json:
         with open(args.json, "w") as handle:
             json.dump(results, handle, indent=1)

@@ -5,9 +5,13 @@ Usage::
     python benchmarks/standstills.py                                  # heterogeneous, full throttle, 200 episodes
     python benchmarks/standstills.py --scenarios two_lane --episodes 50 --json out.json
     python benchmarks/standstills.py --model models/magaddpg_heterogeneous_seed0.zip   # a trained policy's
+    python benchmarks/standstills.py --model models/magaddpg_heterogeneous_seed0.zip --trace 30000033:2
 
 ``--model`` proposes with a trained model instead (deterministic, one batched forward pass per step, the game
 prior on its attention as ``train_cli.py evaluate --safety`` runs it), on the same benchmark seeds.
+``--trace SEED:CAV`` replays one episode and prints, per decision step, that CAV's state and the inspector's
+action, and for each vehicle the action conflicts with, its class above and how the road's yielding rule sees
+the pair (``envs.traffic.IntersectionRoad.pair_sides``: entry, speed, inside / committed, rule 1's room).
 
 The proposals and scenarios are ``benchmarks/inspector.py``'s (same seeds, ``30_000_000 + k``; ``--policy``
 ``full`` by default: every CAV proposes +1, so whatever keeps it from arriving is the inspector's doing or the
@@ -93,22 +97,32 @@ def classify(env: Any) -> list[dict[str, Any]]:
     return cases
 
 
-def run(scenario: str, policy_name: str, episodes: int, seed: int, model: str | None = None) -> dict[str, Any]:
-    """Every episode of the scenario; the unsuccessful ones classified. With ``model``, its policy proposes."""
+def setup(scenario: str, policy_name: str, model: str | None) -> tuple[Any, Any, str]:
+    """The guarded env of the scenario, the proposing policy (``model``'s if given) and its name."""
     traffic, lanes = SCENARIOS[scenario]
     env = make_parallel_env(traffic=traffic, lanes=lanes, safety=True)
     if model is None:
-        policy: Any = Proposals(policy_name)
-    else:
-        source = policy_source(model, None, True)
-        if source.setup.prior == "attention":
-            attach_attention_source(env, source.attention)
-        policy, policy_name = source.policy, os.path.basename(model)
+        return env, Proposals(policy_name), policy_name
+    source = policy_source(model, None, True)
+    if source.setup.prior == "attention":
+        attach_attention_source(env, source.attention)
+    return env, source.policy, os.path.basename(model)
+
+
+def start(env: Any, policy: Any, seed: int) -> dict[str, np.ndarray]:
+    """Reset the env and the policy (a benchmark proposal's generator) to the episode of ``seed``."""
+    obs, _ = env.reset(seed=seed)
+    if isinstance(policy, Proposals):
+        policy.reset(env.unwrapped, seed)
+    return obs
+
+
+def run(scenario: str, policy_name: str, episodes: int, seed: int, model: str | None = None) -> dict[str, Any]:
+    """Every episode of the scenario; the unsuccessful ones classified. With ``model``, its policy proposes."""
+    env, policy, policy_name = setup(scenario, policy_name, model)
     failures, successes = [], 0
     for k in tqdm(range(episodes), desc=scenario, unit="episode", dynamic_ncols=True):
-        obs, _ = env.reset(seed=seed + k)
-        if model is None:
-            policy.reset(env.unwrapped, seed + k)
+        obs = start(env, policy, seed + k)
         success, crashed, last = False, False, []
         while env.agents:
             obs, _, _, _, infos = env.step(policy(obs, env))
@@ -122,6 +136,41 @@ def run(scenario: str, policy_name: str, episodes: int, seed: int, model: str | 
             failures.append({"seed": seed + k, "collision": crashed, "cavs": last})
     return {"commit": CODE, "scenario": scenario, "policy": policy_name, "episodes": episodes, "seed": seed,
             "successes": successes, "failures": failures}
+
+
+def _side(side: Any) -> str:
+    state = "inside" if side.inside else "committed" if side.committed else "free"
+    return f"entry {side.entry:.1f} m, {side.speed:.1f} m/s, {state}, room {side.room:.1f}"
+
+
+def trace(scenario: str, policy_name: str, seed: int, cav: int, model: str | None = None) -> str:
+    """One episode's timeline for CAV ``cav``: per decision step, its state and the inspector's decision, and per
+    vehicle its action conflicts with, where that one is (at the decision) and how the road's yielding rule sees
+    the pair (once the step has run: the rule is applied at every frame)."""
+    env, policy, _ = setup(scenario, policy_name, model)
+    obs = start(env, policy, seed)
+    joint = env.unwrapped
+    lines = []
+    while env.agents:
+        obs, *_ = env.step(policy(obs, env))
+        scene, result = env.last_scene, env.last_result
+        ids = [] if scene is None or result is None else [int(scene.ids[row]) for row in scene.cav_rows]
+        if cav not in ids:
+            continue
+        i = ids.index(cav)
+        row = int(scene.cav_rows[i])
+        x, y = scene.positions()[row]
+        lines.append(f"t={joint.time:5.1f} s  CAV {cav} at ({x:.1f}, {y:.1f}) {scene.speed[row]:.1f} m/s, action "
+                     f"{result.actions[i]:+.2f}{' (corrected)' if result.corrected[i] else ''}, rank {result.rank[i]}"
+                     f"{', in the box' if result.committed[i] else ''}")
+        vehicles = {v.vehicle_id: v for v in joint.road.vehicles}
+        for m in result.blockers[i]:
+            other = int(scene.ids[m])
+            sides = joint.road.pair_sides(vehicles[cav], vehicles[other]) if other in vehicles else None
+            rule = "" if sides is None else \
+                f"; the road after the step: CAV {_side(sides[0])} | other {_side(sides[1])}"
+            lines.append(f"        {blocker(scene, row, int(m), env.config.margin)} (vehicle {other}){rule}")
+    return "\n".join(lines)
 
 
 def table(results: list[dict[str, Any]]) -> str:
@@ -150,9 +199,17 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seed", type=int, default=SEED)
     parser.add_argument("--model", default=None, help="a trained model's archive proposes instead of --policy")
     parser.add_argument("--json", default=None, help="write every classified case to this file")
+    parser.add_argument("--trace", metavar="SEED:CAV", default=None,
+                        help="print one episode's timeline for one CAV (the first scenario) instead of the table")
     args = parser.parse_args(argv)
     if args.model is not None and not os.path.isfile(args.model):
         parser.error(f"--model {args.model}: no such file")
+    if args.trace is not None:
+        seed, _, cav = args.trace.partition(":")
+        if not (seed.isdigit() and cav.isdigit()):
+            parser.error(f"--trace {args.trace}: expected SEED:CAV, e.g. 30000033:2")
+        print(trace(args.scenarios[0], args.policy, int(seed), int(cav), args.model))
+        return
     results = [run(scenario, args.policy, args.episodes, args.seed, args.model) for scenario in args.scenarios]
     if args.json:
         with open(args.json, "w") as handle:

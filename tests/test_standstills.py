@@ -1,0 +1,42 @@
+"""benchmarks/standstills.py: the table of classified time-outs, and one CAV's traced episode."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_the_trace_of_a_cav_behind_a_standing_vehicle() -> None:
+    # full throttle in heterogeneous traffic, the benchmark's first seed: every CAV is corrected at some step
+    command = [sys.executable, str(ROOT / "benchmarks" / "standstills.py"), "--trace", "30000000:0"]
+    result = subprocess.run(command, capture_output=True, text=True, cwd=ROOT, timeout=600)
+    assert result.returncode == 0, result.stderr[-3000:]
+    steps = [line for line in result.stdout.splitlines() if line.startswith("t=")]
+    assert steps and all("CAV 0 at (" in line and "m/s, action " in line for line in steps)
+    assert any("(corrected)" in line for line in steps)
+    blockers = [line for line in result.stdout.splitlines() if line.startswith("        ")]
+    assert all("(vehicle " in line for line in blockers)
+    assert all("; the road after the step: CAV entry " in line for line in blockers if "the road" in line)
+
+
+def test_a_bad_trace_argument_is_named() -> None:
+    command = [sys.executable, str(ROOT / "benchmarks" / "standstills.py"), "--trace", "30000000"]
+    result = subprocess.run(command, capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert result.returncode == 2 and "--trace 30000000: expected SEED:CAV" in result.stderr
+
+
+def test_the_table_counts_the_cavs_of_the_time_outs() -> None:
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    import standstills
+
+    results = [{"commit": "abc", "scenario": "heterogeneous", "policy": "full", "episodes": 4, "successes": 2,
+                "failures": [{"seed": 1, "collision": True, "cavs": []},
+                             {"seed": 2, "collision": False, "cavs": [
+                                 {"cav": 0, "box": True, "speed": 0.0, "blockers": ["CAV standing in path"]},
+                                 {"cav": 1, "box": False, "speed": 0.0, "blockers": ["reservation"]}]}]}]
+    lines = standstills.table(results).splitlines()
+    assert lines[2] == "| heterogeneous | full | 4 | 0.500 | 1 | 1 | box | CAV standing in path | 1 |"
+    assert lines[3] == "| | | | | | | out | reservation | 1 |" and lines[-1] == "On `abc`."

@@ -11,8 +11,12 @@ interval of a difference of proportions; with both rates 0 or 1 only ``d = 0`` i
     python experiments/heldout.py                                  # every committed MA-GA-DDPG grid model
     python experiments/heldout.py --algos magaddpg attention_maddpg --jobs 2
 
-Each evaluation goes to ``<out>/<cell>/`` (``summary.json``, ``episodes.csv``); a cell whose summary is there
-already is not run again, so an interrupted check resumes. The table is written to ``<out>/README.md`` and the
+Beside them a rule-based policy (``--reference``, FCFS by default) runs on both blocks of each scenario: it
+learned nothing on either, so a difference in its success is the scenarios' own, shared by every model.
+
+Each evaluation goes to ``<out>/<cell>/`` (``summary.json``, ``episodes.csv``; the reference's to
+``<out>/<reference>_<scenario>_test`` and ``..._heldout``); one whose summary is there already is not run
+again, so an interrupted check resumes. The table is written to ``<out>/README.md`` and the
 figures to ``<out>/heldout.json``, with the commit they ran on.
 """
 
@@ -33,7 +37,8 @@ from sb3_magaddpg.evaluation.cli import current_commit
 from sb3_magaddpg.evaluation.runs import ALGOS, SCENARIO_IDS, parse_run_name
 
 ROOT = Path(__file__).resolve().parent.parent
-HELD_OUT_SEED = 10_000_100  # the first scenario after the 100 test scenarios
+TEST_SEED = 10_000_000  # the first of the 100 test scenarios the grid's figures come from
+HELD_OUT_SEED = 10_000_100  # the first scenario after them
 
 
 @dataclass(frozen=True)
@@ -59,6 +64,11 @@ class Check:
     def agrees(self) -> bool:
         return abs(self.difference) <= self.tolerance + 1e-12
 
+    def record(self) -> dict[str, object]:
+        """The check as ``heldout.json`` holds it."""
+        return {"cell": self.cell, "filed": self.filed, "held_out": self.held_out,
+                "difference": round(self.difference, 4), "tolerance": round(self.tolerance, 4), "agrees": self.agrees}
+
 
 def committed_cells(root: Path, algos: list[str]) -> list[str]:
     """The grid cells of ``algos`` with a committed model and a filed summary, in name order."""
@@ -72,25 +82,31 @@ def committed_cells(root: Path, algos: list[str]) -> list[str]:
     return cells
 
 
-def evaluate(root: Path, cell: str, out: Path, seed: int, episodes: int) -> Path:
-    """Run ``train_cli.py evaluate`` on the cell's committed model into ``out/<cell>``; its summary's path."""
-    summary = out / cell / "summary.json"
+def evaluate(root: Path, source: list[str], scenario: str, folder: Path, seed: int, episodes: int) -> Path:
+    """Run ``train_cli.py evaluate`` of ``source`` (``--model M`` or ``--policy P``) into ``folder``; its summary.
+
+    A folder that holds a summary already is not run again."""
+    summary = folder / "summary.json"
     if summary.is_file():
         return summary
-    _, scenario, _ = parse_run_name(cell)  # type: ignore[misc]
-    command = [sys.executable, str(root / "train_cli.py"), "evaluate", "--model", str(root / "models" / f"{cell}.zip"),
-               "--env", SCENARIO_IDS[scenario], "--episodes", str(episodes), "--seed", str(seed),
-               "--out", str(out / cell), "--no-progress"]
+    command = [sys.executable, str(root / "train_cli.py"), "evaluate", *source, "--env", SCENARIO_IDS[scenario],
+               "--episodes", str(episodes), "--seed", str(seed), "--out", str(folder), "--no-progress"]
     result = subprocess.run(command, cwd=root, capture_output=True, text=True)
     if result.returncode != 0:
-        raise RuntimeError(f"{cell}: evaluate failed ({result.returncode}): {result.stderr.strip()[-2000:]}")
+        raise RuntimeError(f"{folder.name}: evaluate failed ({result.returncode}): {result.stderr.strip()[-2000:]}")
     return summary
 
 
-def markdown(checks: list[Check], seed: int, commit: str, command: str) -> str:
-    """The table of the checks, with the command and commit."""
-    lines = [f"# Held-out check: {len(checks)} committed models on scenarios {seed:,}-{seed + checks[0].episodes - 1:,}"
-             if checks else "# Held-out check", "",
+def success(path: Path) -> tuple[float, int]:
+    """The success rate and episode count of a ``summary.json``."""
+    summary = json.loads(path.read_text())
+    return float(summary["success_rate"]), int(summary["episodes"])
+
+
+def markdown(checks: list[Check], references: list[Check], seed: int, commit: str, command: str) -> str:
+    """The tables of the checks and of the reference policy on the same blocks, with the command and commit."""
+    episodes = checks[0].episodes if checks else 0
+    lines = [f"# Held-out check: {len(checks)} committed models on scenarios {seed:,}-{seed + episodes - 1:,}", "",
              f"`{command}` on `{commit}`. Filed: the success in `results/<cell>/summary.json` (test scenarios "
              "10,000,000-10,000,099); held out: the same committed model on the next block. Agrees: the difference "
              "is within 1.96 standard errors of a difference of two proportions of that many episodes.", "",
@@ -100,6 +116,13 @@ def markdown(checks: list[Check], seed: int, commit: str, command: str) -> str:
                      f"{'yes' if c.agrees else '**no**'} |")
     agreeing = sum(c.agrees for c in checks)
     lines += ["", f"{agreeing} of {len(checks)} agree (at 95 %, about 1 in 20 disagrees by chance alone)."]
+    if references:
+        lines += ["", "The two blocks of scenarios with a rule-based policy, which learned nothing on either: a "
+                  "difference here is the scenarios', shared by every model evaluated on them (the check above "
+                  "treats the two blocks as independent samples, which it does not test).", "",
+                  "| reference | test block | held-out block | difference | tolerance |", "|---|---:|---:|---:|---:|"]
+        lines += [f"| {r.cell} | {r.filed:.2f} | {r.held_out:.2f} | {r.difference:+.2f} | {r.tolerance:.2f} |"
+                  for r in references]
     return "\n".join(lines) + "\n"
 
 
@@ -111,13 +134,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=HELD_OUT_SEED, help="first held-out scenario seed")
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--jobs", type=int, default=2, help="evaluations at once (one core each)")
+    parser.add_argument("--reference", default="fcfs", choices=["fcfs", "idm", "none"],
+                        help="a rule-based policy evaluated on both blocks of each scenario (their difficulty)")
     parser.add_argument("--out", default="results/heldout")
     parser.add_argument("--root", default=str(ROOT), help="the checkout whose models/ and results/ are checked")
     args = parser.parse_args(argv)
     root = Path(args.root).resolve()
     if args.episodes < 1 or args.jobs < 1:
         parser.error("--episodes and --jobs must be positive")
-    if 10_000_000 <= args.seed < 10_000_100:
+    if TEST_SEED <= args.seed < TEST_SEED + 100:
         parser.error(f"--seed {args.seed}: the test scenarios the filed figures come from; held out starts beyond")
     cells = args.cells or committed_cells(root, args.algos)
     for cell in cells:
@@ -126,24 +151,38 @@ def main(argv: list[str] | None = None) -> int:
     if not cells:
         parser.error(f"no committed model of {', '.join(args.algos)} with a filed summary under {root}")
     out = (root / args.out) if not Path(args.out).is_absolute() else Path(args.out)
+    scenarios = sorted({parse_run_name(cell)[1] for cell in cells})  # type: ignore[index]
+    jobs = {cell: (["--model", str(root / "models" / f"{cell}.zip")], parse_run_name(cell)[1],  # type: ignore[index]
+                   out / cell, args.seed) for cell in cells}
+    if args.reference != "none":  # the reference on both blocks, for each scenario
+        for scenario in scenarios:
+            for block, seed in (("test", TEST_SEED), ("heldout", args.seed)):
+                jobs[f"{args.reference}_{scenario}_{block}"] = (["--policy", args.reference], scenario,
+                                                                out / f"{args.reference}_{scenario}_{block}", seed)
     with ThreadPoolExecutor(args.jobs) as pool:
-        futures = [pool.submit(evaluate, root, cell, out, args.seed, args.episodes) for cell in cells]
-        summaries = [f.result() for f in tqdm(futures, desc="held-out", unit="model")]
+        futures = {name: pool.submit(evaluate, root, source, scenario, folder, seed, args.episodes)
+                   for name, (source, scenario, folder, seed) in jobs.items()}
+        summaries = {name: f.result() for name, f in tqdm(futures.items(), desc="held-out", unit="evaluation")}
     checks = []
-    for cell, path in zip(cells, summaries, strict=True):
-        filed = json.loads((root / "results" / cell / "summary.json").read_text())
-        held = json.loads(path.read_text())
-        if filed["episodes"] != held["episodes"]:
-            parser.error(f"{cell}: {filed['episodes']} filed episodes, {held['episodes']} held out; use --episodes")
-        checks.append(Check(cell, filed["success_rate"], held["success_rate"], held["episodes"]))
+    for cell in cells:
+        (filed, filed_n), (held, held_n) = success(root / "results" / cell / "summary.json"), success(summaries[cell])
+        if filed_n != held_n:
+            parser.error(f"{cell}: {filed_n} filed episodes, {held_n} held out; use --episodes {filed_n}")
+        checks.append(Check(cell, filed, held, held_n))
+    references = []
+    if args.reference != "none":
+        for scenario in scenarios:
+            (test, n), (held, _) = (success(summaries[f"{args.reference}_{scenario}_{block}"])
+                                    for block in ("test", "heldout"))
+            references.append(Check(f"{args.reference}, {scenario}", test, held, n))
     commit = current_commit()
-    command = "python experiments/heldout.py " + " ".join(argv if argv is not None else sys.argv[1:])
-    (out / "README.md").write_text(markdown(checks, args.seed, commit, command.strip()))
+    command = ("python experiments/heldout.py " + " ".join(argv if argv is not None else sys.argv[1:])).strip()
+    text = markdown(checks, references, args.seed, commit, command)
+    (out / "README.md").write_text(text)
     (out / "heldout.json").write_text(json.dumps(
-        {"commit": commit, "seed": args.seed, "command": command.strip(),
-         "checks": [{"cell": c.cell, "filed": c.filed, "held_out": c.held_out, "difference": round(c.difference, 4),
-                     "tolerance": round(c.tolerance, 4), "agrees": c.agrees} for c in checks]}, indent=2) + "\n")
-    print(markdown(checks, args.seed, commit, command.strip()))
+        {"commit": commit, "seed": args.seed, "command": command, "checks": [c.record() for c in checks],
+         "references": [r.record() for r in references]}, indent=2) + "\n")
+    print(text)
     return sum(not c.agrees for c in checks)
 
 

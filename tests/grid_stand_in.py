@@ -80,7 +80,7 @@ def evaluate(args: list[str]) -> int:
     out.mkdir(parents=True, exist_ok=True)
     summary = {"episodes": int(str(option(args, "--episodes"))), "success_rate": 0.75, "collision_rate": 0.25,
                "safety": "--safety" in args, "first_seed": option(args, "--seed"),
-               "model_steps": steps_of(str(option(args, "--model")))}
+               "model_steps": None if option(args, "--model") is None else steps_of(str(option(args, "--model")))}
     (out / "summary.json").write_text(json.dumps(summary))
     (out / "episodes.csv").write_text("episode,success\n0,True\n")
     (out / "trajectories.csv").write_text("episode,time_s,vehicle_id\n0,0.0,0\n")

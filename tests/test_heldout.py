@@ -50,12 +50,22 @@ def test_the_committed_grid_models_of_the_algorithm_are_checked(tmp_path: Path) 
     report = json.loads((root / "results" / "heldout" / "heldout.json").read_text())
     assert [c["cell"] for c in report["checks"]] == ["magaddpg_cavonly_seed0", "magaddpg_heterogeneous_seed1"]
     assert [c["agrees"] for c in report["checks"]] == [True, False] and report["seed"] == heldout.HELD_OUT_SEED
+    assert [r["cell"] for r in report["references"]] == ["fcfs, cavonly", "fcfs, heterogeneous"]
     calls = [json.loads(line) for line in (root / "calls.jsonl").read_text().splitlines()]
-    assert all(c[c.index("--seed") + 1] == "10000100" and c[c.index("--episodes") + 1] == "4" for c in calls)
-    assert "| magaddpg_heterogeneous_seed1 | 0.00 | 0.75 | +0.75 | 0.42 | **no** |" in (root / "results" / "heldout" /
-                                                                          "README.md").read_text()
+    models = [c for c in calls if "--model" in c]
+    assert len(models) == 2 and all(c[c.index("--seed") + 1] == "10000100" for c in models)
+    references = sorted((c[c.index("--env") + 1], c[c.index("--seed") + 1]) for c in calls if "--policy" in c)
+    assert references == [("sb3_magaddpg/Intersection-CAVOnly-v2", "10000000"),
+                          ("sb3_magaddpg/Intersection-CAVOnly-v2", "10000100"),
+                          ("sb3_magaddpg/Intersection-Heterogeneous-v2", "10000000"),
+                          ("sb3_magaddpg/Intersection-Heterogeneous-v2", "10000100")]
+    assert all(c[c.index("--episodes") + 1] == "4" for c in calls)
+    text = (root / "results" / "heldout" / "README.md").read_text()
+    assert "| magaddpg_heterogeneous_seed1 | 0.00 | 0.75 | +0.75 | 0.42 | **no** |" in text
+    assert "| fcfs, heterogeneous | 0.75 | 0.75 | +0.00 | 0.60 |" in text
 
-    heldout.main(["--root", str(root), "--episodes", "4"])  # done already: nothing runs again
+    heldout.main(["--root", str(root), "--episodes", "4", "--reference", "none"])  # done already: nothing runs
+    assert "fcfs" not in (root / "results" / "heldout" / "README.md").read_text()
     assert len((root / "calls.jsonl").read_text().splitlines()) == len(calls)
 
 

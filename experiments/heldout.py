@@ -14,9 +14,9 @@ interval of a difference of proportions; with both rates 0 or 1 only ``d = 0`` i
 Beside them a rule-based policy (``--reference``, FCFS by default) runs on both blocks of each scenario: it
 learned nothing on either, so a difference in its success is the scenarios' own, shared by every model.
 
-Each evaluation goes to ``<out>/<cell>/`` (``summary.json``, ``episodes.csv``; the reference's to
-``<out>/<reference>_<scenario>_test`` and ``..._heldout``); one whose summary is there already is not run
-again, so an interrupted check resumes. The table is written to ``<out>/README.md`` and the
+Each evaluation goes to ``<out>/<cell>/`` (``summary.json``, ``episodes.csv``; its trajectories are deleted),
+the reference's to ``<out>/<reference>_<scenario>_test`` and ``..._heldout``; one whose summary is there
+already is not run again, so an interrupted check resumes. The table is written to ``<out>/README.md`` and the
 figures to ``<out>/heldout.json``, with the commit they ran on.
 """
 
@@ -94,6 +94,7 @@ def evaluate(root: Path, source: list[str], scenario: str, folder: Path, seed: i
     result = subprocess.run(command, cwd=root, capture_output=True, text=True)
     if result.returncode != 0:
         raise RuntimeError(f"{folder.name}: evaluate failed ({result.returncode}): {result.stderr.strip()[-2000:]}")
+    (folder / "trajectories.csv").unlink(missing_ok=True)  # megabytes per evaluation, and the check reads none
     return summary
 
 

@@ -63,6 +63,7 @@ def test_the_committed_grid_models_of_the_algorithm_are_checked(tmp_path: Path) 
     text = (root / "results" / "heldout" / "README.md").read_text()
     assert "| magaddpg_heterogeneous_seed1 | 0.00 | 0.75 | +0.75 | 0.42 | **no** |" in text
     assert "| fcfs, heterogeneous | 0.75 | 0.75 | +0.00 | 0.60 |" in text
+    assert not list((root / "results" / "heldout").glob("*/trajectories.csv"))  # not kept
 
     heldout.main(["--root", str(root), "--episodes", "4", "--reference", "none"])  # done already: nothing runs
     assert "fcfs" not in (root / "results" / "heldout" / "README.md").read_text()

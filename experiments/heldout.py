@@ -34,11 +34,11 @@ from pathlib import Path
 from tqdm import tqdm
 
 from sb3_magaddpg.evaluation.cli import current_commit
+from sb3_magaddpg.evaluation.rollout import EVALUATION_SEED
 from sb3_magaddpg.evaluation.runs import ALGOS, SCENARIO_IDS, parse_run_name
 
 ROOT = Path(__file__).resolve().parent.parent
-TEST_SEED = 10_000_000  # the first of the 100 test scenarios the grid's figures come from
-HELD_OUT_SEED = 10_000_100  # the first scenario after them
+HELD_OUT_SEED = EVALUATION_SEED + 100  # the first scenario after the 100 test scenarios
 
 
 @dataclass(frozen=True)
@@ -143,7 +143,7 @@ def main(argv: list[str] | None = None) -> int:
     root = Path(args.root).resolve()
     if args.episodes < 1 or args.jobs < 1:
         parser.error("--episodes and --jobs must be positive")
-    if TEST_SEED <= args.seed < TEST_SEED + 100:
+    if EVALUATION_SEED <= args.seed < EVALUATION_SEED + 100:
         parser.error(f"--seed {args.seed}: the test scenarios the filed figures come from; held out starts beyond")
     cells = args.cells or committed_cells(root, args.algos)
     for cell in cells:
@@ -157,7 +157,7 @@ def main(argv: list[str] | None = None) -> int:
                    out / cell, args.seed) for cell in cells}
     if args.reference != "none":  # the reference on both blocks, for each scenario
         for scenario in scenarios:
-            for block, seed in (("test", TEST_SEED), ("heldout", args.seed)):
+            for block, seed in (("test", EVALUATION_SEED), ("heldout", args.seed)):
                 jobs[f"{args.reference}_{scenario}_{block}"] = (["--policy", args.reference], scenario,
                                                                 out / f"{args.reference}_{scenario}_{block}", seed)
     with ThreadPoolExecutor(args.jobs) as pool:

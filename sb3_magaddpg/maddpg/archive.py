@@ -29,8 +29,6 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import IO, Any
 
-import torch as th
-
 OUR_POLICIES = {"MADDPGPolicy": "MADDPG", "AttentionMADDPGPolicy": "AttentionMADDPG"}
 
 
@@ -147,6 +145,8 @@ def evaluation_copy(source: str | os.PathLike[str], target: str | os.PathLike[st
 
     :raises ValueError: ``source`` is not an SB3 archive
     """
+    import torch as th  # only here: reading an archive's attributes needs no torch
+
     archive_data(source)  # a clear error for a file that is not an archive
     with zipfile.ZipFile(with_suffix(source, "zip")) as archive, atomic_file(target, "zip") as file, \
             zipfile.ZipFile(file, "w", compression=zipfile.ZIP_DEFLATED) as copy:

@@ -73,7 +73,7 @@ def test_explicit_cells_keep_their_order_and_bad_names_are_refused(capsys: pytes
                                                                     tmp_path: Path,
                                                                     monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.chdir(tmp_path)
-    grid.main(["--cells", "magaddpg_threelane_seed4", "attention_maddpg_cavonly_seed3", "--dry-run"])
+    grid.main(["--cells", "magaddpg_threelane_seed4", "attention_maddpg_cavonly_seed3", "--dry-run", "--force"])
     lines = capsys.readouterr().out.splitlines()
     assert "--algo magaddpg" in lines[1] and "--seed 4" in lines[1] and "--algo attention_maddpg" in lines[2]
     with pytest.raises(SystemExit):

@@ -19,7 +19,9 @@ traffic's). For each episode that ends without success (a time-out, or a collisi
 still on the road at its last decision is classified by what its proposal conflicts with
 (``InspectionResult.blockers``):
 
-- ``reservation``: nothing, yet its action was replaced: a CAV in the box holds an area on its path;
+- ``reservation``: nothing, yet its action was replaced: a CAV in the box, or an HV committed to an area, holds
+  an area on its path;
+- ``released``: nothing, and it was waiting: the release rule made it go;
 - ``free``: nothing and not replaced: it drives on (it lost its time earlier);
 - otherwise one entry per blocking vehicle: ``CAV`` / ``HV`` / ``crashed``, ``moving`` / ``standing`` (speed
   above 0.1 m/s or not), and where it is: ``in path`` (at rest where it stands, its footprint and the CAV's
@@ -91,7 +93,7 @@ def classify(env: Any) -> list[dict[str, Any]]:
     for i, row in enumerate(scene.cav_rows):
         found = [blocker(scene, int(row), int(m), margin) for m in result.blockers[i]]
         if not found:
-            found = ["reservation" if result.corrected[i] else "free"]
+            found = ["released" if result.released[i] else "reservation" if result.corrected[i] else "free"]
         cases.append({"cav": int(scene.ids[row]), "box": bool(result.committed[i]),
                       "speed": round(float(scene.speed[row]), 2), "blockers": sorted(set(found))})
     return cases

@@ -9,7 +9,7 @@ import pytest
 
 from sb3_magaddpg.envs.config import DRIVER_STYLES
 from sb3_magaddpg.safety.conflict import conflict_points, route_positions, separations
-from sb3_magaddpg.safety.inspector import InspectorConfig, default_horizon, inspect, reserved_limit
+from sb3_magaddpg.safety.inspector import InspectorConfig, default_horizon, inspect, reserved_limit, stop_limit
 from sb3_magaddpg.safety.prediction import plan_travel, predict_traffic
 from sb3_magaddpg.safety.scene import CAV, HV, STATIC, Scene
 
@@ -356,3 +356,80 @@ def test_a_standing_hv_is_passed_closer_than_a_moving_one():
     assert paper.standing_margin == paper.margin
     with pytest.raises(ValueError, match="standing_margin"):
         InspectorConfig(standing_margin=-0.1)
+
+
+def way_out_stop(scene: Scene, action: float, config: InspectorConfig = CONFIG) -> float:
+    """Where CAV 0's plan under ``action`` (one step, then full braking) comes to a stop [m]."""
+    travel = plan_travel(scene.speed[:1], config.to_acceleration(np.array([action]))[:, None], config.braking,
+                         config.speed_max, config.frame, config.frames, config.frames_per_step)
+    return float(travel[0, 0, -1])
+
+
+def test_stop_limit_is_one_sample_before_the_nearest_area_the_cav_can_still_stop_before():
+    inf = math.inf
+    assert stop_limit(np.array([inf, 20.0, 30.0]), own_stop=10.0, ds=1.0) == 19.0
+    assert stop_limit(np.array([inf, 20.0, 12.0]), own_stop=10.0, ds=1.0) == 11.0  # the nearer one
+    assert stop_limit(np.array([0.0, 20.0]), own_stop=10.0, ds=1.0) == 19.0  # inside the first: no limit there
+    assert stop_limit(np.array([8.0, 20.0]), own_stop=10.0, ds=1.0) == 19.0  # its braking passes the first
+    assert stop_limit(np.array([inf, inf]), own_stop=10.0) == inf and stop_limit(np.zeros(0), 1.0) == inf
+
+
+def committed_hv_scene(hv_entry: float, cav_speed: float = 10.0) -> Scene:
+    """CAV 0 driving east towards the road of an HV that stands waiting for it 6 m south of its path (as the
+    road's rule 1 has it when the CAV's nose is in the area and the HV cannot stop); the HV is committed to
+    their area ``hv_entry`` metres ahead of the CAV."""
+    return scene_of({"start": (-25, 0), "heading": EAST, "speed": cav_speed},
+                    {"start": (0, -9), "heading": NORTH, "speed": 0.0, "kind": HV},
+                    stop_gap=[math.inf, 1.0], stop_for=[-1, 0], stop_clear=[0.0, 1e3],
+                    hv_entries=[[math.inf, hv_entry]])
+
+
+def test_a_way_out_stops_before_the_area_of_an_hv_committed_to_it():
+    scene = committed_hv_scene(hv_entry=20.0)
+    # full throttle, then braking from 11.5 m/s, stops 27 m on: inside the area the HV holds
+    assert way_out_stop(scene, 1.0) > 20.0
+    result = inspect(np.array([1.0]), np.array([0]), scene)
+    assert result.corrected[0] and result.ci_before[0] == 0  # no conflict point: the HV's commitment corrected it
+    assert way_out_stop(scene, float(result.actions[0])) <= 19.0
+    # the rule off: the waiting HV is no conflict point, and the proposal passes
+    assert not inspect(np.array([1.0]), np.array([0]), scene, InspectorConfig(hv_commitment=False)).corrected[0]
+    assert not InspectorConfig.preset("paper").hv_commitment
+    with pytest.raises(ValueError, match="hv_commitment=True needs fallback=True"):
+        InspectorConfig(fallback=False, reservation=False)
+    with pytest.raises(ValueError, match=r"Scene.hv_entries must be \(N_cav=1, N=2\)"):
+        scene_of({"start": (0, 0), "heading": EAST, "speed": 0.0},
+                 {"start": (9, 9), "heading": EAST, "speed": 0.0, "kind": HV}, hv_entries=[[1.0]])
+
+
+def test_a_waiting_cav_goes_with_the_largest_safe_candidate():
+    free = scene_of({"start": (-25, 0), "heading": EAST, "speed": 0.0})
+    result = inspect(np.array([-1.0]), np.array([0]), free)
+    assert result.actions[0] == 1.0 and result.corrected[0] and result.released[0] and result.ci_after[0] == 0
+    # slow and staying slow: waiting too (2 m/s + 1.5 m/s^2 x 0.5 s < 3 m/s)
+    slow = scene_of({"start": (-25, 0), "heading": EAST, "speed": 2.0})
+    assert inspect(np.array([0.5]), np.array([0]), slow).released[0]
+    # not waiting: faster than release_speed, or speeding up past it
+    moving = scene_of({"start": (-25, 0), "heading": EAST, "speed": 8.0})
+    assert not inspect(np.array([-1.0]), np.array([0]), moving).corrected[0]
+    assert not inspect(np.array([1.0]), np.array([0]), slow).corrected[0]
+    # the rule off
+    off = inspect(np.array([-1.0]), np.array([0]), free, InspectorConfig(release_speed=0.0))
+    assert off.actions[0] == -1.0 and not off.released[0] and InspectorConfig.preset("paper").release_speed == 0.0
+    with pytest.raises(ValueError, match="release_speed must be >= 0"):
+        InspectorConfig(release_speed=-1.0)
+
+
+def test_a_waiting_cav_is_not_released_into_what_others_hold():
+    # standing 0.9 m before the area of a committed HV: every candidate but braking stops in it
+    held = committed_hv_scene(hv_entry=0.9, cav_speed=0.0)
+    result = inspect(np.array([-1.0]), np.array([0]), held)
+    assert result.actions[0] == -1.0 and not result.released[0]
+    # a few metres before it: it creeps, no further than one sample before the area
+    near = committed_hv_scene(hv_entry=4.0, cav_speed=0.0)
+    result = inspect(np.array([-1.0]), np.array([0]), near)
+    assert result.released[0] and way_out_stop(near, float(result.actions[0])) <= 3.0
+    # an HV about to cross just ahead of its front: no candidate that goes is safe
+    crossing = scene_of({"start": (0, 0), "heading": EAST, "speed": 0.0},
+                        {"start": (5, -12), "heading": NORTH, "speed": 9.0, "kind": HV})
+    result = inspect(np.array([-1.0]), np.array([0]), crossing)
+    assert not result.released[0] and result.actions[0] == -1.0

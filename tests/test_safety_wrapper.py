@@ -59,8 +59,8 @@ def test_lower_ranked_cav_is_corrected_and_nobody_crashes(prior, preset):
             break
         _, _, _, _, infos = env.step(full_throttle(env))
         assert not any(info["crashed"] for info in infos.values())
-        if first is None and any(info["safety"]["corrected"] for info in infos.values()):
-            first = infos
+        if first is None and any(infos[a]["safety"]["corrected"] for a in ("cav_0", "cav_1") if a in infos):
+            first = infos  # (the parked CAVs' braking is released: they wait with their way free)
     assert first is not None
     high, low = sorted(("cav_0", "cav_1"), key=lambda a: first[a]["safety"]["rank"])
     assert not first[high]["safety"]["corrected"] and first[high]["executed_action"][0] == 1.0
@@ -89,7 +89,7 @@ def test_no_conflict_no_change_and_executed_is_what_the_vehicle_did():
     env = make_parallel_env(traffic="cav_only", safety=True)
     env.reset(seed=0)
     for k in range(4):
-        place(env, k, 45.0, 2.0)
+        place(env, k, 45.0, 8.0)  # (not waiting: at 2 m/s the release rule would make them go)
     actions = {a: np.array([0.3 - 0.2 * k], np.float32) for k, a in enumerate(env.agents)}
     _, _, _, _, infos = env.step(actions)
     a_max = env.unwrapped.config["cav_max_acceleration"]
@@ -196,11 +196,11 @@ def test_the_correction_penalty_is_taken_off_the_corrected_cavs_reward():
             break
         _, reward_plain, _, _, infos_plain = plain.step(full_throttle(plain))
         _, reward_penalised, _, _, infos = penalised.step(full_throttle(penalised))
+        proposed = full_throttle(penalised)
         for agent, info in infos.items():
             assert info["executed_action"] == infos_plain[agent]["executed_action"]  # the same episode
-            expected = 2.0 * abs(1.0 - float(info["executed_action"][0])) if info["safety"]["corrected"] else 0.0
-            if agent in ("cav_2", "cav_3"):  # braking proposals are never corrected here
-                expected = 0.0
+            correction = abs(float(proposed.get(agent, [1.0])[0]) - float(info["executed_action"][0]))
+            expected = 2.0 * correction if info["safety"]["corrected"] else 0.0
             assert info["safety"]["penalty"] == pytest.approx(expected)
             assert reward_penalised[agent] == pytest.approx(reward_plain[agent] - expected)
             seen += expected > 0
@@ -271,6 +271,25 @@ def test_full_throttle_cav_only_traffic_does_not_gridlock_with_reservations(seed
         env.close()
     assert outcomes[False][0] < 4 and not outcomes[False][1]
     assert outcomes[True] == (4, False)
+
+
+def test_a_policy_that_always_brakes_is_released_in_rank_order_and_crosses():
+    # every CAV proposes full braking for good: without the release rule all four stand before the box until
+    # the time limit; with it the waiting CAVs go when it is safe, one after the other, and none crashes
+    outcomes = {}
+    for release_speed in (0.0, 3.0):
+        env = make_parallel_env(traffic="cav_only", safety=True, safety_prior="stand_in",
+                                safety_inspector_config={"release_speed": release_speed})
+        obs, _ = env.reset(seed=30_000_003)
+        arrived, crashed = set(), False
+        while env.agents:
+            obs, _, _, _, infos = env.step({agent: -np.ones(1, np.float32) for agent in obs})
+            arrived |= {agent for agent, info in infos.items() if info.get("arrived")}
+            crashed |= any(v.crashed for v in env.unwrapped.road.vehicles)
+        outcomes[release_speed] = (len(arrived), crashed)
+        env.close()
+    assert outcomes[0.0] == (0, False)
+    assert outcomes[3.0][0] >= 2 and not outcomes[3.0][1]
 
 
 def test_magaddpg_trains_by_the_pilots_defaults_and_algorithm_3_is_a_setting():

@@ -54,6 +54,8 @@ def sub_scene(scene: Scene, rows: np.ndarray) -> Scene:
             value = np.where(value[rows] >= 0, new_index[np.maximum(value[rows], 0)], -1)
         elif f.name == "cav_rows":
             value = new_index[value]
+        elif f.name == "hv_entries":  # (N_cav, N): a column per row
+            value = value[:, rows]
         elif isinstance(value, np.ndarray) and value.ndim and value.shape[0] == scene.n_vehicles and \
                 f.name not in ("distances", "cav_entries"):
             value = value[rows]

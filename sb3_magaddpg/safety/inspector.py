@@ -24,7 +24,15 @@ Algorithm 2, line by line, as :func:`inspect` runs it (docs/safety.md gives the 
   area of its path; a candidate is admissible only if its way out stops before the areas with the CAVs in the
   box (:func:`reserved_limit`), and a* is the admissible candidate of the largest SED (where no admissible
   candidate is safe, every candidate is admissible: safety before reservations). Without it, four
-  left-turners can each keep a way out and all stop inside each other's paths.
+  left-turners can each keep a way out and all stop inside each other's paths. The same holds for the HVs
+  (``hv_commitment``): a CAV's way out stops before its conflict area with an HV that is committed to it by the
+  road's rule (``Scene.hv_entries``). Without it, a CAV's creep put its nose into the area of an HV that could no
+  longer stop, and the road's rule 1 then held both inside, each with a metre of room (docs/safety.md);
+- beyond the paper, *release* (``release_speed``, the tie-break): a CAV that is waiting (slower than
+  ``release_speed`` now and at the end of the step under a*) goes, with the largest candidate that is safe and
+  admissible, if there is one that speeds it up and is larger than a*. Rank order breaks the tie: the CAVs
+  inspected after it see its plan, and its reservations. Without it, a policy that brakes with its way free
+  stands for good, and a symmetric standoff of deterministic actors never resolves.
 
 ``InspectorConfig.preset("paper", ...)`` is the paper's literal setting: T = 5 decision steps, the candidate held
 over the horizon, the prior's order as it is, the HVs at their predictions.
@@ -56,6 +64,7 @@ LowerRanked = Literal["yield", "proposed", "ignore"]
 CLEARING_TIME = 3.5  # [s] the longest a left-turning CAV occupies a crossing conflict area (3-4 s)
 PAPER_STEPS = 5  # the paper's T, in decision steps
 STANDING_MARGIN = 0.25  # [m] the margin against a vehicle predicted to stand (the covering circles' cushion only)
+RELEASE_SPEED = 3.0  # [m/s] a CAV slower than this, now and after its step, is waiting (the release rule)
 PRESETS = ("default", "paper")
 
 
@@ -92,6 +101,10 @@ class InspectorConfig:
         (their policy's action, then braking if ``fallback``) or ``"ignore"``
     :param reservation: a CAV's way out must stop before the conflict areas other CAVs have reserved
         (:func:`reserved_limit`; needs ``fallback``: a held candidate never stops)
+    :param hv_commitment: a CAV's way out must stop before its conflict areas with HVs committed to them
+        (``Scene.hv_entries``; needs ``fallback``)
+    :param release_speed: a CAV slower than this [m/s], now and at the end of its step under a*, goes with the
+        largest safe and admissible candidate (the release rule; 0 turns it off)
     """
 
     horizon: float = 8.0
@@ -107,6 +120,8 @@ class InspectorConfig:
     hv_braking: bool = True
     lower_ranked: LowerRanked = "yield"
     reservation: bool = True
+    hv_commitment: bool = True
+    release_speed: float = RELEASE_SPEED
 
     def __post_init__(self) -> None:
         if not (self.frame > 0 and self.dt >= self.frame and self.horizon >= self.dt):
@@ -119,9 +134,13 @@ class InspectorConfig:
                              "use 'yield', 'proposed' or 'ignore'")
         if not self.candidates or max(abs(c) for c in self.candidates) > 1.0:
             raise ValueError(f"InspectorConfig.candidates must be actions in [-1, 1], got {self.candidates}")
-        if self.reservation and not self.fallback:
-            raise ValueError("InspectorConfig: reservation=True needs fallback=True (the reservation rule is about "
-                             "where a plan's way out stops; a held candidate never stops)")
+        for rule in ("reservation", "hv_commitment"):
+            if getattr(self, rule) and not self.fallback:
+                raise ValueError(f"InspectorConfig: {rule}=True needs fallback=True (the rule is about where a "
+                                 "plan's way out stops; a held candidate never stops)")
+        if not self.release_speed >= 0:
+            raise ValueError(f"InspectorConfig.release_speed must be >= 0 [m/s] (0: no release), got "
+                             f"{self.release_speed}")
         if self.margin < 0 or self.standing_margin < 0:
             raise ValueError(f"InspectorConfig: margin and standing_margin must be >= 0, got {self.margin} and "
                              f"{self.standing_margin}")
@@ -140,7 +159,8 @@ class InspectorConfig:
         base = cls(**{k: v for k, v in values.items() if k != "horizon"})
         if name == "paper":
             base = replace(base, horizon=PAPER_STEPS * base.dt, fallback=False, committed_first=False,
-                           hv_braking=False, reservation=False, standing_margin=base.margin)
+                           hv_braking=False, reservation=False, hv_commitment=False, release_speed=0.0,
+                           standing_margin=base.margin)
         else:
             base = replace(base, horizon=default_horizon(base.speed_max, base.braking, base.dt))
         return replace(base, **values) if "horizon" in values else base
@@ -184,6 +204,7 @@ class InspectionResult:
     :param plans: (N_cav, T, 2) planned centre positions at the end of each decision step under a*
     :param blockers: per CAV, the scene rows of the vehicles its policy's action has conflict points with
         (empty where none, or where the CAV was not inspected: ``until``, ``received``)
+    :param released: (N_cav,) True where the release rule made a waiting CAV go (default: none)
     """
 
     actions: np.ndarray
@@ -194,6 +215,7 @@ class InspectionResult:
     ci_after: np.ndarray
     plans: np.ndarray
     blockers: list[np.ndarray] = field(default_factory=list)
+    released: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
 
 
 def committed_cavs(scene: Scene, braking: float) -> np.ndarray:
@@ -232,9 +254,21 @@ def reserved_limit(entries: np.ndarray, stops: np.ndarray, i: int, own_stop: flo
     :param ds: the sampling step of the routes the entries were found on [m]
     """
     in_box = ((np.asarray(stops)[:, None] > entries) | (entries <= 0.0)).any(axis=1)  # (a standing CAV inside)
-    holds = in_box & np.isfinite(entries[:, i]) & (entries[i] > 0.0) & (entries[i] + ds >= own_stop)
+    holds = in_box & np.isfinite(entries[:, i])
     holds[i] = False
-    return float(entries[i, holds].min() - ds) if holds.any() else math.inf
+    return stop_limit(np.where(holds, entries[i], math.inf), own_stop, ds)
+
+
+def stop_limit(entries: np.ndarray, own_stop: float, ds: float = 0.0) -> float:
+    """How far a CAV's way out may go [m] to stop before the conflict areas ``entries`` metres ahead of it.
+
+    One sample (``ds``) before the nearest area it can still stop before; an area it is inside (entry <= 0), or
+    whose entry its full braking (``own_stop``) passes by more than a sample, sets no limit (:func:`reserved_limit`
+    gives the reason for the slack). ``inf`` entries are no areas.
+    """
+    entries = np.asarray(entries, dtype=float)
+    ahead = np.isfinite(entries) & (entries > 0.0) & (entries + ds >= own_stop)
+    return float(entries[ahead].min() - ds) if ahead.any() else math.inf
 
 
 def conflict_distance(fallback_separation: np.ndarray, radius_sum: np.ndarray,
@@ -315,6 +349,7 @@ def inspect(actions: np.ndarray, order: np.ndarray, scene: Scene, config: Inspec
     decided = np.zeros(n_cav, dtype=bool)
     ci_before, ci_after = np.zeros(n_cav, dtype=int), np.zeros(n_cav, dtype=int)
     blockers = [np.zeros(0, dtype=int) for _ in range(n_cav)]
+    released = np.zeros(n_cav, dtype=bool)
     for i in order:  # line 1
         if received is not None and i in received:  # a higher-ranked CAV's final plan, received by V2V
             final[i], decided[i] = received[i], True
@@ -344,13 +379,15 @@ def inspect(actions: np.ndarray, order: np.ndarray, scene: Scene, config: Inspec
         blockers[i] = other_rows[points[0].any(axis=1)]
         ci_before[i] = ci_after[i] = ci[0]
         final[i] = own_travel[0]
-        admissible = np.ones(candidates.size, dtype=bool)
+        limit = math.inf  # the reservations: where the way out must stop, before the areas others hold
         if config.reservation and n_cav > 1:
             limit = reserved_limit(scene.cav_entries, final[:, -1], int(i), own_travel[1, -1], scene.ds)
-            admissible = own_travel[:, -1] <= limit
-            admissible[1] = True  # full braking, whatever the sampling slack
-        if not (admissible & (ci == 0)).any():  # a reservation never costs safety: then every safe candidate
-            admissible[:] = True
+        if config.hv_commitment:
+            limit = min(limit, stop_limit(scene.hv_entries[i, rows[counted]], own_travel[1, -1], scene.ds))
+        reserved = own_travel[:, -1] <= limit
+        reserved[1] = True  # full braking, whatever the sampling slack
+        # a reservation never costs safety: where no admissible candidate is safe, every candidate is admissible
+        admissible = reserved if (reserved & (ci == 0)).any() else np.ones(candidates.size, dtype=bool)
         if ci[0] > 0 or not admissible[0]:  # lines 11-13: a* = argmax SED among the admissible candidates
             if (ci[admissible] == 0).any():  # the safe candidate closest to a
                 sed = np.where(admissible, safety_enhancement_degree(ci[0], ci), -np.inf)
@@ -359,6 +396,14 @@ def inspect(actions: np.ndarray, order: np.ndarray, scene: Scene, config: Inspec
                 best = 1 + int(np.argmin(candidates[1:]))
             if best != 0:
                 executed[i], ci_after[i], final[i] = candidates[best], ci[best], own_travel[best]
+        # the release: a waiting CAV goes with the largest safe, admissible candidate, if that is more than a*
+        speed = scene.speed[cav_rows[i]]
+        after = speed + float(config.to_acceleration(np.clip(executed[i], -1.0, 1.0))) * config.dt
+        speeds_up = (candidates > executed[i]) & (config.to_acceleration(candidates) > 0)
+        go = np.flatnonzero(reserved & (ci == 0) & speeds_up)
+        if speed < config.release_speed and after < config.release_speed and go.size:
+            best = int(go[np.argmax(candidates[go])])
+            executed[i], ci_after[i], final[i], released[i] = candidates[best], ci[best], own_travel[best], True
         decided[i] = True
         if i == until:
             break
@@ -369,8 +414,9 @@ def inspect(actions: np.ndarray, order: np.ndarray, scene: Scene, config: Inspec
     ends = plan_travel(scene.speed[cav_rows], config.to_acceleration(np.clip(executed, -1, 1))[:, None],
                        config.braking, config.speed_max, config.frame, k, fps, config.fallback)[:, 0, fps - 1 :: fps]
     plans_xy = route_positions(scene, cav_rows, ends)  # (N_cav, T, 2) at the end of each decision step
-    return InspectionResult(executed, corrected, rank, committed, ci_before, ci_after, plans_xy, blockers)
+    return InspectionResult(executed, corrected, rank, committed, ci_before, ci_after, plans_xy, blockers, released)
 
 
-__all__ = ["CLEARING_TIME", "PAPER_STEPS", "PRESETS", "STANDING_MARGIN", "InspectionResult", "InspectorConfig",
-           "committed_cavs", "conflict_distance", "default_horizon", "inspect", "inspection_order", "reserved_limit"]
+__all__ = ["CLEARING_TIME", "PAPER_STEPS", "PRESETS", "RELEASE_SPEED", "STANDING_MARGIN", "InspectionResult",
+           "InspectorConfig", "committed_cavs", "conflict_distance", "default_horizon", "inspect", "inspection_order",
+           "reserved_limit", "stop_limit"]

@@ -55,6 +55,9 @@ class Scene:
     :param cav_entries: (N_cav, N_cav) distance of CAV i to its conflict area with CAV j [m] (0 inside, ``inf``
         none or one follows the other on a shared lane), footprints grown by :data:`ENTRY_MARGIN`; default from
         the paths (no follower exclusion)
+    :param hv_entries: (N_cav, N) distance of CAV i to its conflict area with row k where k is an HV *committed*
+        to that area by the road's rule (it can no longer stop before it, or is inside) and CAV i is not [m]
+        (``inf`` elsewhere; default ``inf``): the HV has the right of way there, and the CAV must not stand in it
     :param ids: (N,) vehicle identities (default ``arange(N)``)
     """
 
@@ -76,6 +79,7 @@ class Scene:
     stop_clear: np.ndarray | None = None
     cav_rows: np.ndarray | None = None
     cav_entries: np.ndarray | None = None
+    hv_entries: np.ndarray | None = None
     ids: np.ndarray | None = None
     ds: float = field(init=False)
     origin: int = field(init=False)
@@ -114,6 +118,10 @@ class Scene:
         self.ids = np.arange(n) if self.ids is None else np.asarray(self.ids).reshape(n)
         if self.cav_entries is None:
             self.cav_entries = cav_conflict_entries(self, np.zeros((self.n_cav, self.n_cav), dtype=bool))
+        self.hv_entries = np.full((self.n_cav, n), math.inf) if self.hv_entries is None else \
+            np.asarray(self.hv_entries, dtype=float)
+        if self.hv_entries.shape != (self.n_cav, n):
+            raise ValueError(f"Scene.hv_entries must be (N_cav={self.n_cav}, N={n}), got {self.hv_entries.shape}")
 
     @property
     def n_vehicles(self) -> int:
@@ -248,8 +256,27 @@ def gather_scene(env: Any, horizon: float, speed_max: float, ds: float = 1.0) ->
                   stop_gap=stop_gap, stop_for=stop_for, stop_clear=stop_clear, cav_rows=cav_rows,
                   cav_entries=np.zeros((len(cav_rows), len(cav_rows))), ids=[v.vehicle_id for v in sources])
     scene.cav_entries = cav_conflict_entries(scene, follows)
+    scene.hv_entries = committed_hv_entries(road, sources, kind, cav_rows)
     return scene
 
 
+def committed_hv_entries(road: Any, sources: list[Any], kind: np.ndarray, cav_rows: np.ndarray) -> np.ndarray:
+    """``Scene.hv_entries`` by the road's own reading of each (CAV, HV) pair (``road.pair_sides``).
+
+    :param road: the env's road (``IntersectionRoad``)
+    :param sources: the simulator vehicle of each scene row
+    :param kind: (N,) the rows' kinds
+    :param cav_rows: (N_cav,) the CAVs' rows
+    """
+    entries = np.full((len(cav_rows), len(sources)), math.inf)
+    paths: dict = {}
+    for i, c in enumerate(cav_rows):
+        for k in np.flatnonzero(kind == HV):
+            sides = road.pair_sides(sources[c], sources[k], paths)
+            if sides is not None and sides[1].committed and not sides[0].committed:
+                entries[i, k] = sides[0].entry
+    return entries
+
+
 __all__ = ["BEHIND", "CAV", "ENTRY_MARGIN", "ENTRY_WINDOW", "HV", "STATIC", "OnTargetLane", "Scene",
-           "cav_conflict_entries", "conflict_exit", "gather_scene"]
+           "cav_conflict_entries", "committed_hv_entries", "conflict_exit", "gather_scene"]

@@ -22,7 +22,10 @@ instead (``ray start --head`` on one host prints that address, ``ray start --add
 others), whose CPUs decide how many cells run at once.
 
 The driver skips the cells whose ``results/<cell>/summary.json`` exists (``--force`` evaluates them again), so a
-rerun of the same command resumes the grid. Inside a cell, a training that ran its whole budget (a model of
+rerun of the same command resumes the grid. ``--evaluate-only`` evaluates the filed cells again with their committed
+``models/<cell>.zip`` (after a change of the inspector or the evaluation): steps 3-4 without the training, the
+curves kept, and ``run.json`` keeps the training's record and adds the new evaluation's (``evaluated``: commit,
+commands, wall time). Inside a cell, a training that ran its whole budget (a model of
 ``num_timesteps >= budget``) goes straight to its evaluation, and one that was interrupted continues from the
 model and replay buffer it saved (``-i``, the rest of the budget). Ctrl-C (or SIGTERM) cancels the cells: the
 queued ones never start, a running training gets SIGTERM and saves its model and replay buffer (as
@@ -42,6 +45,7 @@ only where its saved model is.
         --tag pilots/fade --eval-seed 20000000 --hyperparams "inspector_schedule:'fade:0.2:0.6'"   # a pilot
     python experiments/grid.py --address 10.0.0.1:6379 ...   # on a running Ray cluster
     python experiments/grid.py --dry-run ...                 # print the commands only
+    python experiments/grid.py --algos magaddpg --evaluate-only  # the committed models evaluated again
 """
 
 from __future__ import annotations
@@ -92,6 +96,7 @@ class Cell:
     tag: str = ""  # a sub-folder of runs/grid/, results/ and models/ for cells outside the grid's tables (pilots)
     eval_seed: int | None = None  # the evaluation's first scenario seed (None: the unseen test scenarios)
     ablation: bool = False  # also the named ablation evaluation (ABLATIONS)
+    evaluate_only: bool = False  # the committed model evaluated again, no training (--evaluate-only)
 
     @property
     def name(self) -> str:
@@ -227,12 +232,14 @@ def run_cell(cell: Cell, episodes: int) -> dict:
     """Train, evaluate and file one cell; returns its ``run.json`` record."""
     cell.run_dir.mkdir(parents=True, exist_ok=True)
     log = cell.run_dir / "grid.log"
+    if cell.evaluate_only:
+        return reevaluate_cell(cell, episodes, log)
     record: dict = {"cell": cell.name, "commit": current_commit(), "budget": cell.budget, "config": cell.config,
                     "hyperparams": cell.hyperparams, "env_kwargs": cell.env_kwargs,
                     "started": time.strftime("%Y-%m-%d %H:%M:%S")}
     start = time.perf_counter()
     resume = interrupted_model(cell)
-    train, evaluate = cell.train_command(resume), cell.evaluate_command(episodes)
+    train = cell.train_command(resume)
     record["resumed_at_steps"] = None if resume is None else resume[1]
     if finished_model(cell) is None:
         run(train, log)
@@ -242,8 +249,20 @@ def run_cell(cell: Cell, episodes: int) -> dict:
 
     cell.model_path.parent.mkdir(parents=True, exist_ok=True)
     evaluation_copy(trained_model(cell), cell.model_path)
-    run(evaluate, log)
-    commands = [train, evaluate]
+    commands = [train, *evaluate_cell(cell, episodes, log)]
+    record["seconds"] = round(time.perf_counter() - start)
+    record["commands"] = [" ".join(["python", *c[1:]]) for c in commands]
+
+    file_evaluation(cell)
+    record["curve_rows"] = export_curves(cell.run_dir / "tb", cell.results_dir / "training_curves.csv.gz")
+    (cell.results_dir / "run.json").write_text(json.dumps(record, indent=2) + "\n")
+    return record
+
+
+def evaluate_cell(cell: Cell, episodes: int, log: Path) -> list[list[str]]:
+    """Step 3: evaluate ``models/<cell>.zip`` and, where the cell has one, its named ablation; the commands."""
+    commands = [cell.evaluate_command(episodes)]
+    run(commands[0], log)
     ablation = cell.ablation_dir if cell.ablation else None
     if ablation is not None:  # the same model on the same scenarios, the inspector switched
         commands.append(cell.evaluate_command(episodes, ablation=True))
@@ -251,9 +270,11 @@ def run_cell(cell: Cell, episodes: int) -> dict:
         ablation.mkdir(parents=True, exist_ok=True)
         for name in ("summary.json", "episodes.csv"):
             shutil.copyfile(cell.run_dir / f"eval_{ABLATIONS[cell.algo][0]}" / name, ablation / name)
-    record["seconds"] = round(time.perf_counter() - start)
-    record["commands"] = [" ".join(["python", *c[1:]]) for c in commands]
+    return commands
 
+
+def file_evaluation(cell: Cell) -> None:
+    """Step 4's evaluation files: ``summary.json``, ``episodes.csv`` and, for seed 0, the trajectories."""
     cell.results_dir.mkdir(parents=True, exist_ok=True)
     for name in ("summary.json", "episodes.csv"):
         shutil.copyfile(cell.run_dir / "eval" / name, cell.results_dir / name)
@@ -261,8 +282,22 @@ def run_cell(cell: Cell, episodes: int) -> dict:
         with (cell.run_dir / "eval" / "trajectories.csv").open("rb") as src, \
                 gzip.open(cell.results_dir / "trajectories.csv.gz", "wb") as dst:
             shutil.copyfileobj(src, dst)
-    record["curve_rows"] = export_curves(cell.run_dir / "tb", cell.results_dir / "training_curves.csv.gz")
-    (cell.results_dir / "run.json").write_text(json.dumps(record, indent=2) + "\n")
+
+
+def reevaluate_cell(cell: Cell, episodes: int, log: Path) -> dict:
+    """``--evaluate-only``: the committed model evaluated and filed again; ``run.json`` gains ``evaluated``."""
+    record_path = cell.results_dir / "run.json"
+    if not cell.model_path.is_file() or not record_path.is_file():
+        raise FileNotFoundError(f"{cell.name}: --evaluate-only needs a filed cell ({cell.model_path} and "
+                                f"{record_path}); train it first")
+    record = json.loads(record_path.read_text())
+    start = time.perf_counter()
+    commands = evaluate_cell(cell, episodes, log)
+    file_evaluation(cell)
+    record["evaluated"] = {"commit": current_commit(), "started": time.strftime("%Y-%m-%d %H:%M:%S"),
+                           "seconds": round(time.perf_counter() - start),
+                           "commands": [" ".join(["python", *c[1:]]) for c in commands]}
+    record_path.write_text(json.dumps(record, indent=2) + "\n")
     return record
 
 
@@ -410,6 +445,9 @@ def main(argv: list[str] | None = None) -> int:
                                                           "runs/, models/, results/ are written (default: this one)")
     parser.add_argument("--force", action="store_true",
                         help="redo cells that have results (a training that ran its budget is kept: evaluated again)")
+    parser.add_argument("--evaluate-only", action="store_true",
+                        help="evaluate the filed cells again with their committed models/<cell>.zip (no training; "
+                             "run.json gains the new evaluation's record)")
     parser.add_argument("--dry-run", action="store_true", help="print the commands, run nothing")
     args = parser.parse_args(argv)
     if (args.jobs is not None and args.jobs < 1) or args.budget < 1 or args.episodes < 1 or args.cpus_per_cell <= 0:
@@ -427,14 +465,22 @@ def main(argv: list[str] | None = None) -> int:
                  for seed in args.seeds for scenario in args.scenarios for algo in args.algos]
     if args.tag and (Path(args.tag).is_absolute() or ".." in Path(args.tag).parts):
         parser.error(f"--tag {args.tag!r}: a relative sub-folder name (e.g. pilots/fade)")
-    cells = [replace(c, tag=args.tag, eval_seed=args.eval_seed, ablation=args.ablations, env_kwargs=args.env_kwargs)
-             for c in cells]
-    todo = [c for c in cells if args.force or not (root / c.results_dir / "summary.json").exists()]
+    cells = [replace(c, tag=args.tag, eval_seed=args.eval_seed, ablation=args.ablations, env_kwargs=args.env_kwargs,
+                     evaluate_only=args.evaluate_only) for c in cells]
+    filed = [(root / c.results_dir / "summary.json").exists() for c in cells]
+    if args.evaluate_only:  # the filed cells only, each evaluated again
+        todo = [c for c, done in zip(cells, filed, strict=True) if done]
+    else:
+        todo = [c for c, done in zip(cells, filed, strict=True) if args.force or not done]
     where = f"on the Ray cluster at {args.address}" if args.address else f"on a local Ray of {args.jobs or 2} CPUs"
-    print(f"{len(cells)} cells, {len(cells) - len(todo)} done already, {len(todo)} to run {where}", flush=True)
+    if args.evaluate_only:
+        print(f"{len(cells)} cells, {len(todo)} filed to evaluate again {where}", flush=True)
+    else:
+        print(f"{len(cells)} cells, {len(cells) - len(todo)} done already, {len(todo)} to run {where}", flush=True)
     if args.dry_run:
         for cell in todo:
-            commands = [cell.train_command(), cell.evaluate_command(args.episodes)]
+            commands = [] if cell.evaluate_only else [cell.train_command()]
+            commands.append(cell.evaluate_command(args.episodes))
             if cell.ablation and cell.algo in ABLATIONS:
                 commands.append(cell.evaluate_command(args.episodes, ablation=True))
             print(" && ".join(" ".join(c[1:]) for c in commands))

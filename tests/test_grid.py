@@ -171,6 +171,18 @@ def test_cells_run_on_ray_are_filed_and_a_second_run_skips_them(cluster: str, ro
     assert grid.main([*argv[:3], names[0], "--budget", "300", "--episodes", "2", "--force", "--no-ablations"]) == 0
     again = _calls(root)
     assert len(again) == len(calls) + 1 and again[-1][:3] == ["evaluate", "--model", f"models/{names[0]}.zip"]
+    # --evaluate-only: the filed cells' committed models evaluated again (with the ablation), no training; a cell
+    # not filed is left alone
+    before = json.loads((root / "results" / names[1] / "run.json").read_text())
+    assert grid.main(["--root", str(root), "--cells", names[1], "maddpg_cavonly_seed9", "--budget", "300",
+                      "--episodes", "2", "--evaluate-only"]) == 0
+    assert "2 cells, 1 filed to evaluate again" in capsys.readouterr().out
+    new_calls = _calls(root)[len(again):]
+    assert [c[:3] for c in new_calls] == [["evaluate", "--model", f"models/{names[1]}.zip"]] * 2
+    assert "--no-safety" in new_calls[1] and (root / "results" / f"{names[1]}_no_inspector" / "summary.json").exists()
+    record = json.loads((root / "results" / names[1] / "run.json").read_text())
+    assert {k: v for k, v in record.items() if k != "evaluated"} == before
+    assert record["evaluated"]["commit"] and len(record["evaluated"]["commands"]) == 2
 
 
 def test_a_failed_cell_is_reported_and_the_others_go_on(cluster: str, root: Path,

@@ -281,12 +281,14 @@ def test_a_policy_that_always_brakes_is_released_in_rank_order_and_crosses():
         env = make_parallel_env(traffic="cav_only", safety=True, safety_prior="stand_in",
                                 safety_inspector_config={"release_speed": release_speed})
         obs, _ = env.reset(seed=30_000_003)
-        arrived, crashed = set(), False
+        arrived, crashed, released = set(), False, 0
         while env.agents:
             obs, _, _, _, infos = env.step({agent: -np.ones(1, np.float32) for agent in obs})
             arrived |= {agent for agent, info in infos.items() if info.get("arrived")}
             crashed |= any(v.crashed for v in env.unwrapped.road.vehicles)
+            released += sum(info["safety"]["released"] for info in infos.values() if "safety" in info)
         outcomes[release_speed] = (len(arrived), crashed)
+        assert (released > 0) == (release_speed > 0)
         env.close()
     assert outcomes[0.0] == (0, False)
     assert outcomes[3.0][0] >= 2 and not outcomes[3.0][1]

@@ -136,7 +136,8 @@ class SafetyWrapper(BaseParallelWrapper):
 
         Per live agent, ``info["executed_action"]`` is the executed action and ``info["safety"]`` a dict:
         ``rank`` (the inspection order, 0 = first), ``committed`` (could no longer stop before a conflict area
-        with another CAV), ``corrected`` (bool), ``ci_before`` / ``ci_after`` (CI_i under the policy's / the
+        with another CAV), ``corrected`` (bool), ``released`` (the correction was the release rule's: it was
+        waiting with its way free), ``ci_before`` / ``ci_after`` (CI_i under the policy's / the
         executed action), ``proposed`` (the policy's action), ``prior`` (``"attention"`` or ``"stand_in"``, the
         one used) and the episode's running totals over all CAVs: ``episode_decisions`` (CAV-steps inspected),
         ``episode_conflicts`` (of them with ``ci_before > 0``), ``episode_corrections`` (corrected), ``guarded``
@@ -174,7 +175,9 @@ class SafetyWrapper(BaseParallelWrapper):
                     penalty = self.correction_penalty * abs(float(result.actions[k]) - proposal)
                     rewards[agent] = rewards[agent] - penalty
                 info["safety"] = {"rank": int(result.rank[k]), "committed": bool(result.committed[k]),
-                                  "corrected": bool(corrected[k]), "ci_before": int(result.ci_before[k]),
+                                  "corrected": bool(corrected[k]),
+                                  "released": bool(corrected[k] and result.released[k]),
+                                  "ci_before": int(result.ci_before[k]),
                                   "ci_after": int(ci_after), "proposed": np.asarray(actions[agent], np.float32)
                                   .reshape(1), "prior": used, "guarded": self.correcting,
                                   "penalty": penalty, **totals}

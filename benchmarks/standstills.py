@@ -6,6 +6,7 @@ Usage::
     python benchmarks/standstills.py --scenarios two_lane --episodes 50 --json out.json
     python benchmarks/standstills.py --model models/magaddpg_heterogeneous_seed0.zip   # a trained policy's
     python benchmarks/standstills.py --model models/magaddpg_heterogeneous_seed0.zip --trace 30000033:2
+    python benchmarks/standstills.py --inspector release_speed=0 hv_commitment=False   # a rule switched off
 
 ``--model`` proposes with a trained model instead (deterministic, one batched forward pass per step, the game
 prior on its attention as ``train_cli.py evaluate --safety`` runs it), on the same benchmark seeds.
@@ -36,7 +37,9 @@ CAV) or ``out``. The table counts the CAVs of each (box, blocker) kind; ``--json
 from __future__ import annotations
 
 import argparse
+import ast
 import collections
+import dataclasses
 import json
 import os
 import sys
@@ -53,6 +56,7 @@ from inspector import CODE, SCENARIOS, SEED, Proposals
 from sb3_magaddpg.evaluation.cli import policy_source
 from sb3_magaddpg.make_env import make_parallel_env
 from sb3_magaddpg.safety.conflict import circle_radius, separations
+from sb3_magaddpg.safety.inspector import InspectorConfig
 from sb3_magaddpg.safety.scene import CAV, HV, Scene
 from sb3_magaddpg.safety.wrapper import attach_attention_source
 
@@ -99,16 +103,21 @@ def classify(env: Any) -> list[dict[str, Any]]:
     return cases
 
 
-def setup(scenario: str, policy_name: str, model: str | None) -> tuple[Any, Any, str]:
-    """The guarded env of the scenario, the proposing policy (``model``'s if given) and its name."""
+def setup(scenario: str, policy_name: str, model: str | None,
+          inspector: dict[str, Any] | None = None) -> tuple[Any, Any, str]:
+    """The guarded env of the scenario, the proposing policy (``model``'s if given) and its name.
+
+    ``inspector``: ``InspectorConfig`` fields to override (named in the policy's name).
+    """
     traffic, lanes = SCENARIOS[scenario]
-    env = make_parallel_env(traffic=traffic, lanes=lanes, safety=True)
+    env = make_parallel_env(traffic=traffic, lanes=lanes, safety=True, safety_inspector_config=inspector or None)
+    settings = "".join(f", {key}={value}" for key, value in (inspector or {}).items())
     if model is None:
-        return env, Proposals(policy_name), policy_name
+        return env, Proposals(policy_name), policy_name + settings
     source = policy_source(model, None, True)
     if source.setup.prior == "attention":
         attach_attention_source(env, source.attention)
-    return env, source.policy, os.path.basename(model)
+    return env, source.policy, os.path.basename(model) + settings
 
 
 def start(env: Any, policy: Any, seed: int) -> dict[str, np.ndarray]:
@@ -119,9 +128,10 @@ def start(env: Any, policy: Any, seed: int) -> dict[str, np.ndarray]:
     return obs
 
 
-def run(scenario: str, policy_name: str, episodes: int, seed: int, model: str | None = None) -> dict[str, Any]:
+def run(scenario: str, policy_name: str, episodes: int, seed: int, model: str | None = None,
+        inspector: dict[str, Any] | None = None) -> dict[str, Any]:
     """Every episode of the scenario; the unsuccessful ones classified. With ``model``, its policy proposes."""
-    env, policy, policy_name = setup(scenario, policy_name, model)
+    env, policy, policy_name = setup(scenario, policy_name, model, inspector)
     failures, successes = [], 0
     for k in tqdm(range(episodes), desc=scenario, unit="episode", dynamic_ncols=True):
         obs = start(env, policy, seed + k)
@@ -145,11 +155,12 @@ def _side(side: Any) -> str:
     return f"entry {side.entry:.1f} m, {side.speed:.1f} m/s, {state}, room {side.room:.1f}"
 
 
-def trace(scenario: str, policy_name: str, seed: int, cav: int, model: str | None = None) -> str:
+def trace(scenario: str, policy_name: str, seed: int, cav: int, model: str | None = None,
+          inspector: dict[str, Any] | None = None) -> str:
     """One episode's timeline for CAV ``cav``: per decision step, its state and the inspector's decision, and per
     vehicle its action conflicts with, where that one is (at the decision) and how the road's yielding rule sees
     the pair (once the step has run: the rule is applied at every frame)."""
-    env, policy, _ = setup(scenario, policy_name, model)
+    env, policy, _ = setup(scenario, policy_name, model, inspector)
     obs = start(env, policy, seed)
     joint = env.unwrapped
     lines = []
@@ -203,16 +214,28 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--json", default=None, help="write every classified case to this file")
     parser.add_argument("--trace", metavar="SEED:CAV", default=None,
                         help="print one episode's timeline for one CAV (the first scenario) instead of the table")
+    parser.add_argument("--inspector", nargs="+", metavar="KEY=VALUE", default=[],
+                        help="InspectorConfig fields to override, e.g. release_speed=0 hv_commitment=False")
     args = parser.parse_args(argv)
     if args.model is not None and not os.path.isfile(args.model):
         parser.error(f"--model {args.model}: no such file")
+    inspector = {}
+    for item in args.inspector:
+        key, sep, value = item.partition("=")
+        if not sep or key not in {f.name for f in dataclasses.fields(InspectorConfig)}:
+            parser.error(f"--inspector {item!r}: expected KEY=VALUE with KEY an InspectorConfig field")
+        try:
+            inspector[key] = ast.literal_eval(value)
+        except (ValueError, SyntaxError):
+            parser.error(f"--inspector {item!r}: {value!r} is not a Python literal (a number, True, False, ...)")
     if args.trace is not None:
         seed, _, cav = args.trace.partition(":")
         if not (seed.isdigit() and cav.isdigit()):
             parser.error(f"--trace {args.trace}: expected SEED:CAV, e.g. 30000033:2")
-        print(trace(args.scenarios[0], args.policy, int(seed), int(cav), args.model))
+        print(trace(args.scenarios[0], args.policy, int(seed), int(cav), args.model, inspector))
         return
-    results = [run(scenario, args.policy, args.episodes, args.seed, args.model) for scenario in args.scenarios]
+    results = [run(scenario, args.policy, args.episodes, args.seed, args.model, inspector)
+               for scenario in args.scenarios]
     if args.json:
         with open(args.json, "w") as handle:
             json.dump(results, handle, indent=1)

@@ -28,6 +28,18 @@ def test_a_bad_trace_argument_is_named() -> None:
     assert result.returncode == 2 and "--trace 30000000: expected SEED:CAV" in result.stderr
 
 
+def test_inspector_overrides_are_named_and_bad_ones_refused() -> None:
+    command = [sys.executable, str(ROOT / "benchmarks" / "standstills.py"), "--episodes", "1", "--scenarios",
+               "cav_only", "--inspector", "release_speed=0", "hv_commitment=False"]
+    result = subprocess.run(command, capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "| cav_only | full, release_speed=0, hv_commitment=False | 1 |" in result.stdout
+    for bad, message in [("horizn=8", "'horizn=8': expected KEY=VALUE with KEY an InspectorConfig field"),
+                         ("release_speed=fast", "'fast' is not a Python literal")]:
+        result = subprocess.run([*command[:-2], bad], capture_output=True, text=True, cwd=ROOT, timeout=120)
+        assert result.returncode == 2 and message in result.stderr, result.stderr
+
+
 def test_the_table_counts_the_cavs_of_the_time_outs() -> None:
     sys.path.insert(0, str(ROOT / "benchmarks"))
     import standstills

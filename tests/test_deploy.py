@@ -71,7 +71,7 @@ def test_one_cavs_part_on_its_perceived_scene_equals_the_whole_inspection() -> N
     CAVs before it, decides what the in-process inspection of the whole road decides; every CAV computes the
     same order from the published attention rows."""
     rng = np.random.default_rng(0)
-    checked = 0
+    checked = committed_hvs = 0
     for seed, lanes in ((0, 1), (1, 2), (2, 3)):
         env = make_parallel_env(traffic="heterogeneous", lanes=lanes, seed=seed)
         env.reset(seed=seed)
@@ -81,6 +81,7 @@ def test_one_cavs_part_on_its_perceived_scene_equals_the_whole_inspection() -> N
             if not env.agents:
                 break
             scene = gather_scene(joint, config.horizon, config.speed_max)
+            committed_hvs += int(np.isfinite(scene.hv_entries).any())  # (their columns go with the rows sent)
             observations = joint.observe()
             agents = [joint.cav_ids.index(int(v)) for v in scene.ids[scene.cav_rows]]
             attention = rng.dirichlet(np.ones(15), size=len(agents))
@@ -104,7 +105,7 @@ def test_one_cavs_part_on_its_perceived_scene_equals_the_whole_inspection() -> N
                     checked += 1
                 executed.update({f"cav_{k}": np.array([whole.actions[n]], np.float32) for n, k in enumerate(agents)})
             env.step({a: executed[a] for a in env.agents})
-    assert checked > 100
+    assert checked > 100 and committed_hvs > 0
 
 
 def read_csv(path: Path) -> list[dict[str, str]]:

@@ -232,7 +232,8 @@ class RealTimeDecisions:
         joint = env.unwrapped
         deployment = self.deployment
         deployment.cycle += 1
-        scene = gather_scene(joint, self.config.horizon, self.config.speed_max)
+        scene = gather_scene(joint, self.config.horizon, self.config.speed_max,
+                             hv_commitments=self.config.hv_commitment)
         observations = joint.observe()
         order = [joint.cav_ids.index(int(vid)) for vid in scene.ids[scene.cav_rows]]  # agent of each scene CAV
         live = {int(a.split("_")[1]) for a in agents}

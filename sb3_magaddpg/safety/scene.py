@@ -192,7 +192,7 @@ class OnTargetLane:
         self.route, self.road, self.position = vehicle.route, vehicle.road, vehicle.position
 
 
-def gather_scene(env: Any, horizon: float, speed_max: float, ds: float = 1.0) -> Scene:
+def gather_scene(env: Any, horizon: float, speed_max: float, ds: float = 1.0, hv_commitments: bool = True) -> Scene:
     """The :class:`Scene` of the env's current state, with routes long enough for ``horizon`` seconds.
 
     Rows: the road's vehicles in order, then one more row for each HV changing lanes (:class:`OnTargetLane`).
@@ -201,6 +201,8 @@ def gather_scene(env: Any, horizon: float, speed_max: float, ds: float = 1.0) ->
     :param horizon: the inspector's prediction horizon [s]
     :param speed_max: the CAVs' speed limit [m/s]
     :param ds: sampling step along the routes [m]
+    :param hv_commitments: fill ``Scene.hv_entries`` (the road's reading of every (CAV, HV) pair); ``False`` leaves
+        them ``inf``, for an inspector without ``hv_commitment``
     """
     road = env.road
     vehicles = list(road.vehicles)
@@ -256,7 +258,8 @@ def gather_scene(env: Any, horizon: float, speed_max: float, ds: float = 1.0) ->
                   stop_gap=stop_gap, stop_for=stop_for, stop_clear=stop_clear, cav_rows=cav_rows,
                   cav_entries=np.zeros((len(cav_rows), len(cav_rows))), ids=[v.vehicle_id for v in sources])
     scene.cav_entries = cav_conflict_entries(scene, follows)
-    scene.hv_entries = committed_hv_entries(road, sources, kind, cav_rows)
+    if hv_commitments:
+        scene.hv_entries = committed_hv_entries(road, sources, kind, cav_rows)
     return scene
 
 

@@ -198,7 +198,8 @@ class SafetyWrapper(BaseParallelWrapper):
     def _inspect(self, live: list[str], proposed: list[float]) -> tuple[InspectionResult, str, list[str]]:
         """Algorithm 2 on the current state: the result (in the scene's CAV order), the prior used, the agents."""
         env = self.unwrapped
-        scene = self.last_scene = gather_scene(env, self.config.horizon, self.config.speed_max)
+        scene = self.last_scene = gather_scene(env, self.config.horizon, self.config.speed_max,
+                                               hv_commitments=self.config.hv_commitment)
         row_of_id = {int(scene.ids[row]): int(row) for row in scene.cav_rows}
         cav_id_of = {agent: int(env.cav_ids[self._agent_row[agent]]) for agent in live}
         agent_of_row = {row_of_id[vid]: agent for agent, vid in cav_id_of.items() if vid in row_of_id}

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from sb3_magaddpg.envs.routes import RoutePath, route_points, shares_lane_ahead
+from sb3_magaddpg.envs.routes import RoutePath, drives_on_from, route_points, shares_lane_ahead
 from sb3_magaddpg.make_env import make_parallel_env
 from sb3_magaddpg.safety.prediction import plan_travel, predict_traffic
 from sb3_magaddpg.safety.scene import CAV, HV, STATIC, conflict_exit, gather_scene
@@ -26,7 +26,7 @@ def states(steps: int, seed: int, action: float | None = None, **config):
 
 
 def test_the_scene_is_the_simulators_state():
-    seen_yield = seen_leader = seen_crossing = 0
+    seen_yield = seen_leader = seen_crossing = seen_parted = 0
     for env in states(120, seed=3, hv_arrival_rate=0.8):
         u = env.unwrapped
         vehicles = u.road.vehicles
@@ -44,9 +44,12 @@ def test_the_scene_is_the_simulators_state():
             assert (scene.leader[k] < 0) == (front is None or front not in vehicles)
             if scene.leader[k] >= 0:
                 assert vehicles[scene.leader[k]] is front and scene.leader_gap[k] == gap
-                assert scene.following[k] == shares_lane_ahead(v, front)  # False: the leader crosses its lane
+                # False: the leader crosses its lane; True too behind a leader that has left its lane for the junction
+                parted = drives_on_from(v, front) and not shares_lane_ahead(v, front)
+                assert scene.following[k] == (shares_lane_ahead(v, front) or parted)
                 seen_leader += 1
                 seen_crossing += int(not scene.following[k])
+                seen_parted += int(parted)
             if want == HV:
                 assert scene.idm[k].tolist() == [v.target_speed_of(v), v.COMFORT_ACC_MAX, -v.COMFORT_ACC_MIN,
                                                  v.TIME_WANTED, v.DISTANCE_WANTED]
@@ -55,7 +58,7 @@ def test_the_scene_is_the_simulators_state():
                     assert vehicles[scene.stop_for[k]] is v.yield_to and scene.stop_clear[k] >= 0
                     seen_yield += 1
         assert scene.cav_rows.tolist() == [k for k, v in enumerate(vehicles) if v.is_cav and not v.crashed]
-    assert seen_leader > 100 and seen_yield > 5 and seen_crossing > 10
+    assert seen_leader > 100 and seen_yield > 5 and seen_crossing > 10 and seen_parted > 0
 
 
 def test_the_hvs_move_as_predicted():

@@ -197,3 +197,12 @@ def route_priority(vehicle: Vehicle) -> int:
 def shares_lane_ahead(a: Vehicle, b: Vehicle) -> bool:
     """Whether one vehicle drives on a lane the other one will drive: one follows the other (car following)."""
     return b.lane_index in _route_ahead(a) or a.lane_index in _route_ahead(b)
+
+
+def drives_on_from(a: Vehicle, b: Vehicle) -> bool:
+    """Whether ``b`` drives on a lane that begins where ``a``'s lane ends: it has left ``a``'s lane ahead of it.
+
+    Two vehicles on one approach that part at the junction (one turns, one goes straight) share no lane ahead,
+    yet while ``b`` is still in front of ``a``, ``a`` follows it out of the lane ``b`` has just left.
+    """
+    return bool(a.lane_index) and bool(b.lane_index) and b.lane_index[0] == a.lane_index[1]

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from sb3_magaddpg.envs.conflicts import VEHICLE_LENGTH, VEHICLE_WIDTH, conflict_entries
-from sb3_magaddpg.envs.routes import RoutePath, route_points, shares_lane_ahead
+from sb3_magaddpg.envs.routes import RoutePath, drives_on_from, route_points, shares_lane_ahead
 
 CAV, HV, STATIC = 0, 1, 2  # Scene.kind: a CAV (plans from the inspector), an HV (IDM), a crashed vehicle
 BEHIND = 3.0  # [m] of route sampled behind each vehicle (its rear footprint circle; a whole number of samples)
@@ -45,8 +45,9 @@ class Scene:
     :param accel_bound: (N,) HV rows: the bound on every command, the braking limit [m/s^2]
     :param leader: (N,) row of the vehicle ahead along the route (the road's leader search), -1 none
     :param leader_gap: (N,) centre-to-centre gap to it along the road [m] (``inf`` none)
-    :param following: (N,) the row drives behind its leader on a lane of the leader's route (car following);
-        ``False`` where the leader only stands on its lane while crossing it (default: every row with a leader)
+    :param following: (N,) the row drives behind its leader on a lane of the leader's route, or on the lane the
+        leader has just left for the junction (car following); ``False`` where the leader only stands on its lane
+        while crossing it (default: every row with a leader)
     :param stop_gap: (N,) HV rows yielding: distance ahead of the virtual stopped car at their conflict area's
         entry [m] (``inf``: not yielding)
     :param stop_for: (N,) the row of the vehicle it yields to (-1 none)
@@ -230,7 +231,8 @@ def gather_scene(env: Any, horizon: float, speed_max: float, ds: float = 1.0, hv
         front, gap = road.front_vehicle(vehicle, mover.lane_index)
         if front is not None and id(front) in row_of:
             leader[k], leader_gap[k] = row_of[id(front)], gap
-            following[k] = shares_lane_ahead(mover, front)  # (else the leader crosses its lane in the box)
+            # (else the leader crosses its lane in the box)
+            following[k] = shares_lane_ahead(mover, front) or drives_on_from(mover, front)
         if kind[k] != HV:
             continue
         idm[k] = (vehicle.target_speed_of(vehicle), vehicle.COMFORT_ACC_MAX, -vehicle.COMFORT_ACC_MIN,

@@ -352,8 +352,8 @@ class IntersectionRoad(Road):
             path = paths[id(vehicle)] = route_path(vehicle, self.look_ahead(vehicle))
         return path
 
-    def _fill_paths(self, vehicles: list[Vehicle], paths: dict[int, RoutePath]) -> None:
-        """The route stretches of ``vehicles`` missing from ``paths``, sampled in one pass."""
+    def fill_paths(self, vehicles: list[Vehicle], paths: dict[int, RoutePath]) -> None:
+        """The route stretches of ``vehicles`` missing from ``paths`` (the cache of :meth:`pair_sides`), in one pass."""
         missing = list({id(v): v for v in vehicles if id(v) not in paths}.values())
         for vehicle, path in zip(missing, route_paths(missing, [self.look_ahead(v) for v in missing]), strict=True):
             paths[id(vehicle)] = path
@@ -417,7 +417,7 @@ class IntersectionRoad(Road):
         vehicles = self.vehicles
         paths = {} if paths is None else paths
         pairs = self.conflicting_pairs() if pairs is None else pairs
-        self._fill_paths([vehicles[k] for pair in pairs for k in pair], paths)
+        self.fill_paths([vehicles[k] for pair in pairs for k in pair], paths)
         decisions = []
         for i, j in pairs:
             decisions += self._pair_decisions(vehicles[i], vehicles[j], paths)
@@ -450,7 +450,7 @@ class IntersectionRoad(Road):
         last = [(vehicle, yielded[id(vehicle)]) for vehicle in vehicles  # last check's yields to vehicles still here
                 if id(yielded.get(id(vehicle))) in present and not vehicle.crashed]
         paths: dict[int, RoutePath] = {}  # each vehicle's route stretch, sampled once per check
-        self._fill_paths([vehicles[k] for pair in pairs for k in pair] + [v for pair in last for v in pair], paths)
+        self.fill_paths([vehicles[k] for pair in pairs for k in pair] + [v for pair in last for v in pair], paths)
         for yielding, other, entry in self.yield_decisions(pairs, paths=paths):
             if getattr(yielding, "YIELDS", False) and not yielding.crashed:
                 yielding.yield_before(entry, other)

@@ -274,9 +274,11 @@ def committed_hv_entries(road: Any, sources: list[Any], kind: np.ndarray, cav_ro
     :param cav_rows: (N_cav,) the CAVs' rows
     """
     entries = np.full((len(cav_rows), len(sources)), math.inf)
+    hvs = np.flatnonzero(kind == HV)
     paths: dict = {}
+    road.fill_paths([sources[k] for k in (*cav_rows, *hvs)], paths)  # every route stretch in one pass
     for i, c in enumerate(cav_rows):
-        for k in np.flatnonzero(kind == HV):
+        for k in hvs:
             sides = road.pair_sides(sources[c], sources[k], paths)
             if sides is not None and sides[1].committed and not sides[0].committed:
                 entries[i, k] = sides[0].entry

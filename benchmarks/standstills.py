@@ -16,7 +16,8 @@ the pair (``envs.traffic.IntersectionRoad.pair_sides``: entry, speed, inside / c
 
 The proposals and scenarios are ``benchmarks/inspector.py``'s (same seeds, ``30_000_000 + k``; ``--policy``
 ``full`` by default: every CAV proposes +1, so whatever keeps it from arriving is the inspector's doing or the
-traffic's). For each episode that ends without success (a time-out, or a collision: counted apart), every CAV
+traffic's). For each episode that ends without success (a time-out, or a collision: counted apart, and listed after the
+table with its type and the vehicle at fault by ``benchmarks/hv_collisions.py``'s rules), every CAV
 still on the road at its last decision is classified by what its proposal conflicts with
 (``InspectionResult.blockers``):
 
@@ -51,6 +52,7 @@ from tqdm import tqdm
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
+from hv_collisions import FrameMonitor
 from inspector import CODE, SCENARIOS, SEED, Proposals
 
 from sb3_magaddpg.evaluation.cli import policy_source
@@ -135,6 +137,7 @@ def run(scenario: str, policy_name: str, episodes: int, seed: int, model: str | 
     failures, successes = [], 0
     for k in tqdm(range(episodes), desc=scenario, unit="episode", dynamic_ncols=True):
         obs = start(env, policy, seed + k)
+        monitor = FrameMonitor(env.unwrapped.road, cav_pairs_only=True)
         success, crashed, last = False, False, []
         while env.agents:
             obs, _, _, _, infos = env.step(policy(obs, env))
@@ -145,7 +148,8 @@ def run(scenario: str, policy_name: str, episodes: int, seed: int, model: str | 
         if success:
             successes += 1
         else:
-            failures.append({"seed": seed + k, "collision": crashed, "cavs": last})
+            failures.append({"seed": seed + k, "collision": crashed, "cavs": last,
+                             "collisions": [c for c in monitor.collisions if c["kind"] != "HV-HV"]})
     return {"commit": CODE, "scenario": scenario, "policy": policy_name, "episodes": episodes, "seed": seed,
             "successes": successes, "failures": failures}
 
@@ -200,6 +204,15 @@ def table(results: list[dict[str, Any]]) -> str:
         rows = counts.most_common() or [(("-", "-"), 0)]
         for n, ((box, what), count) in enumerate(rows):
             lines.append((head if n == 0 else "| | | | | | |") + f" {box} | {what} | {count} |")
+    crashes = [(res["scenario"], f["seed"], c) for res in results for f in res["failures"]
+               for c in f.get("collisions", [])]
+    if crashes:
+        lines += ["", "| scenario | seed | frame | vehicles | kind | type | at fault |",
+                  "|---|---:|---:|---|---|---|---|"]
+        for scenario, seed, c in crashes:
+            fault = "unknown" if c["fault"] is None else f"{c['fault']} ({'CAV' if c['fault_is_cav'] else 'HV'})"
+            lines.append(f"| {scenario} | {seed} | {c['frame']} | {', '.join(map(str, c['ids']))} | {c['kind']} | "
+                         f"{c['type']} | {fault} |")
     commits = sorted({r["commit"] for r in results})
     return "\n".join(lines) + f"\n\nOn {', '.join(f'`{c}`' for c in commits)}.\n"
 

@@ -2,7 +2,7 @@
 
 Usage::
 
-    python benchmarks/deploy.py --model models/magaddpg_heterogeneous_seed0_100k.zip      # 100 episodes, 2 Hz
+    python benchmarks/deploy.py --model models/magaddpg_heterogeneous_seed0.zip   # 100 episodes, the trained 2 Hz
     python benchmarks/deploy.py --model ... --decision-rate 20 --episodes 10               # the 20 Hz stress case
     python benchmarks/deploy.py --table                                                    # the markdown only
 
@@ -127,15 +127,16 @@ def aggregate(work: Path, rate_key: str) -> dict[str, Any] | None:
 
 def table(results: dict[str, Any]) -> str:
     """The markdown of ``deploy.json``."""
-    lines = ["| decision rate | cycle | episodes | success in process | success deployed | difference | same outcome "
-             "| latency p50 / p99 / max [ms] | compute p50 / p99 [ms] | deadline misses / 1000 | V2V missing | "
-             "commit |", "|---|---:|---:|---:|---:|---:|---:|---|---|---:|---:|---|"]
+    lines = ["| model | decision rate | cycle | episodes | success in process | success deployed | difference "
+             "| same outcome | latency p50 / p99 / max [ms] | compute p50 / p99 [ms] | deadline misses / 1000 "
+             "| V2V missing | commit |", "|---|---|---:|---:|---:|---:|---:|---:|---|---|---:|---:|---|"]
     for _key, r in sorted(results.items()):
         if not isinstance(r, dict) or "per_cav" not in r:
             continue
         lat, comp = r["per_cav"]["all"]["latency_ms"], r["per_cav"]["all"]["compute_ms"]
-        lines.append(f"| {r['decision_rate_hz']} Hz | {r['cycle_ms']:.0f} ms | {r['episodes']} | "
-                     f"{r['success_in_process']:.3f} | {r['success_deployed']:.3f} | {r['difference_pp']:+.1f} pp | "
+        lines.append(f"| `{Path(r['model']).name}` | {r['decision_rate_hz']} Hz | {r['cycle_ms']:.0f} ms | "
+                     f"{r['episodes']} | {r['success_in_process']:.3f} | {r['success_deployed']:.3f} | "
+                     f"{r['difference_pp']:+.1f} pp | "
                      f"{r['same_outcome']:.3f} | {lat['p50']:.1f} / {lat['p99']:.1f} / {lat['max']:.1f} | "
                      f"{comp['p50']:.1f} / {comp['p99']:.1f} | {r['per_cav']['all']['deadline_misses_per_1000']:.2f}"
                      f" | {r['v2v_missing_share']:.4f} | {', '.join(f'`{c[:7]}`' for c in r['commits'])} |")
@@ -150,17 +151,17 @@ def table(results: dict[str, Any]) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--model", default=str(ROOT / "models" / "magaddpg_heterogeneous_seed0_100k.zip"))
+    parser.add_argument("--model", default=str(ROOT / "models" / "magaddpg_heterogeneous_seed0.zip"))
     parser.add_argument("--env", default=ENV)
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--chunk", type=int, default=10, help="episodes per chunk (the unit that resumes)")
     parser.add_argument("--seed", type=int, default=EVALUATION_SEED)
     parser.add_argument("--decision-rate", type=int, default=None, help="default: the trained rate")
-    parser.add_argument("--work", default=str(ROOT / "runs" / "deploy_benchmark"))
+    parser.add_argument("--work", default=None, help="the chunks' folder (default: runs/deploy_benchmark/<model>)")
     parser.add_argument("--in-process-only", action="store_true", help="run the in-process chunks only")
     parser.add_argument("--table", action="store_true", help="only rebuild deploy.json's figures and deploy.md")
     args = parser.parse_args()
-    work = Path(args.work)
+    work = Path(args.work) if args.work else ROOT / "runs" / "deploy_benchmark" / Path(args.model).stem
     rate_key = f"rate_{args.decision_rate or 'trained'}"
     if not args.table:
         from sb3_magaddpg.deploy.cli import export_model
@@ -168,6 +169,10 @@ def main() -> None:
         actor = work / "actor"
         if not (actor / "actor.json").exists():
             export_model(args.model, actor, args.env)
+        exported = json.loads((actor / "actor.json").read_text())["model"]
+        if Path(exported).name != Path(args.model).name:
+            raise SystemExit(f"{work} holds the chunks of {exported}, not of --model {args.model}: "
+                             "give another --work for another model")
         for first in range(args.seed, args.seed + args.episodes, args.chunk):
             count = min(args.chunk, args.seed + args.episodes - first)
             in_process = work / rate_key / "in_process" / str(first)

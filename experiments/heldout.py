@@ -85,9 +85,10 @@ def committed_cells(root: Path, algos: list[str]) -> list[str]:
 def evaluate(root: Path, source: list[str], scenario: str, folder: Path, seed: int, episodes: int) -> Path:
     """Run ``train_cli.py evaluate`` of ``source`` (``--model M`` or ``--policy P``) into ``folder``; its summary.
 
-    A folder that holds a summary already is not run again."""
+    A folder that holds a complete summary already is not run again; one that an interruption cut short
+    (``"interrupted": true``, fewer episodes) is run again from its first episode."""
     summary = folder / "summary.json"
-    if summary.is_file():
+    if summary.is_file() and not json.loads(summary.read_text()).get("interrupted", False):
         return summary
     command = [sys.executable, str(root / "train_cli.py"), "evaluate", *source, "--env", SCENARIO_IDS[scenario],
                "--episodes", str(episodes), "--seed", str(seed), "--out", str(folder), "--no-progress"]

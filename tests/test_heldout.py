@@ -69,6 +69,13 @@ def test_the_committed_grid_models_of_the_algorithm_are_checked(tmp_path: Path) 
     assert "fcfs" not in (root / "results" / "heldout" / "README.md").read_text()
     assert len((root / "calls.jsonl").read_text().splitlines()) == len(calls)
 
+    cut = root / "results" / "heldout" / "magaddpg_cavonly_seed0" / "summary.json"  # an evaluation cut short
+    cut.write_text(json.dumps({"episodes": 3, "success_rate": 1.0, "interrupted": True}))
+    heldout.main(["--root", str(root), "--episodes", "4", "--reference", "none"])
+    rerun = [json.loads(line) for line in (root / "calls.jsonl").read_text().splitlines()][len(calls):]
+    assert [c[c.index("--model") + 1].endswith("magaddpg_cavonly_seed0.zip") for c in rerun] == [True]
+    assert json.loads(cut.read_text())["episodes"] == 4
+
 
 def test_the_test_scenarios_and_missing_models_are_refused(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     root = a_root(tmp_path, {"magaddpg_cavonly_seed0": 0.75})

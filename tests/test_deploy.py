@@ -170,6 +170,13 @@ def test_a_slow_cav_brakes_and_a_lost_message_makes_the_cavs_that_miss_it_brake(
     messages = json.loads((deployed / "summary.json").read_text())["deployment"]["messages"]
     assert messages["plans_to_simulator"]["late"] >= 1 and messages["plans_to_simulator"]["lost"] >= 1
     assert messages["v2v_missing_at_deadline"]["intents_missing"] >= 3
+    # the counts are the episodes' own: each inspected CAV waited for the intents of the others of its cycle,
+    # and nothing of the warm-up cycles (discovery under way) is in them
+    cycles: dict[tuple[str, str], int] = {}
+    for row in read_csv(deployed / "decisions.csv"):
+        if row["status"] != "uninspected":
+            cycles[row["episode"], row["cycle"]] = cycles.get((row["episode"], row["cycle"]), 0) + 1
+    assert messages["v2v_missing_at_deadline"]["intents_expected"] == sum(m * (m - 1) for m in cycles.values())
 
 
 def alive(pid: int) -> bool:

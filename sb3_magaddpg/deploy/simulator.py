@@ -163,7 +163,9 @@ class RealTimeDecisions:
         self.episode = -1
         self.rows: list[dict[str, Any]] = []  # DECISION_COLUMNS, one per CAV and cycle
         self.plans_late = 0
-        self.counts: dict[int, dict[str, int]] = {}  # each CAV's last reported message counts
+        self.counts: dict[int, dict[str, int]] = {}  # each CAV's message counts since the warm-up, as last reported
+        self._warm_up_counts: dict[int, dict[str, int]] = {}  # what the warm-up's cycles added to them
+        self._warm_up_late = 0
         self._start = 0.0
         self._step = 0
 
@@ -184,6 +186,8 @@ class RealTimeDecisions:
             complete = set(plans) == {int(a.split("_")[1]) for a in agents}
             ok = all(p.meta["status"] in ("ok", "uninspected") for p in plans.values())
             answered = answered + 1 if complete and ok else 0
+            self._warm_up_counts.update({k: message_counts(p.meta) for k, p in plans.items()})
+        self._warm_up_late = self.plans_late  # messages missed while discovery was under way are not the run's
 
     def __call__(self, obs: dict[str, np.ndarray], env: Any) -> dict[str, np.ndarray]:
         """One paced cycle: publish the perceptions, wait for the plans until the deadline, brake the late."""
@@ -211,8 +215,8 @@ class RealTimeDecisions:
             else:
                 meta = plan.meta
                 actions[agent] = np.array([meta["action"]], dtype=np.float32)
-                self.counts[k] = {key: int(meta[key]) for key in ("intents_expected", "intents_missing",
-                                                                  "plans_expected", "plans_missing", "stale")}
+                before = self._warm_up_counts.get(k, {})
+                self.counts[k] = {key: value - before.get(key, 0) for key, value in message_counts(meta).items()}
                 row.update(status=meta["status"], rank=meta["rank"], corrected=meta["corrected"],
                            proposal=meta["proposal"], executed=meta["action"],
                            latency_ms=1e3 * (plan.received - published), compute_ms=1e3 * meta["compute_s"])
@@ -246,8 +250,14 @@ class RealTimeDecisions:
                                arrays)
         published = time.monotonic()
         plans = deployment.plans.gather(deployment.cycle, live, deadline)
-        self.plans_late = deployment.plans.stale
+        self.plans_late = deployment.plans.stale - self._warm_up_late
         return plans, published
+
+
+def message_counts(meta: dict[str, Any]) -> dict[str, int]:
+    """A CAV's message counts (intents and plans it waited for and missed, packets taken late) from its plan."""
+    return {key: int(meta[key]) for key in ("intents_expected", "intents_missing", "plans_expected",
+                                            "plans_missing", "stale")}
 
 
 __all__ = ["BOOTSTRAP", "DECISION_COLUMNS", "DecisionInfo", "Deployment", "DeploymentError", "RealTimeDecisions"]

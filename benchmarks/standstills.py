@@ -55,6 +55,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from hv_collisions import FrameMonitor
 from inspector import CODE, SCENARIOS, SEED, Proposals
 
+import sb3_magaddpg.safety.wrapper as wrapper_module
 from sb3_magaddpg.evaluation.cli import policy_source
 from sb3_magaddpg.make_env import make_parallel_env
 from sb3_magaddpg.safety.conflict import circle_radius, separations
@@ -166,28 +167,55 @@ def trace(scenario: str, policy_name: str, seed: int, cav: int, model: str | Non
     the pair (once the step has run: the rule is applied at every frame)."""
     env, policy, _ = setup(scenario, policy_name, model, inspector)
     obs = start(env, policy, seed)
-    joint = env.unwrapped
     lines = []
-    while env.agents:
-        obs, *_ = env.step(policy(obs, env))
-        scene, result = env.last_scene, env.last_result
-        ids = [] if scene is None or result is None else [int(scene.ids[row]) for row in scene.cav_rows]
-        if cav not in ids:
-            continue
-        i = ids.index(cav)
-        row = int(scene.cav_rows[i])
-        x, y = scene.positions()[row]
-        lines.append(f"t={joint.time:5.1f} s  CAV {cav} at ({x:.1f}, {y:.1f}) {scene.speed[row]:.1f} m/s, action "
-                     f"{result.actions[i]:+.2f}{' (corrected)' if result.corrected[i] else ''}, rank {result.rank[i]}"
-                     f"{', in the box' if result.committed[i] else ''}")
-        vehicles = {v.vehicle_id: v for v in joint.road.vehicles}
-        for m in result.blockers[i]:
-            other = int(scene.ids[m])
-            sides = joint.road.pair_sides(vehicles[cav], vehicles[other]) if other in vehicles else None
-            rule = "" if sides is None else \
-                f"; the road after the step: CAV {_side(sides[0])} | other {_side(sides[1])}"
-            lines.append(f"        {blocker(scene, row, int(m), env.config.margin)} (vehicle {other}){rule}")
+    calls: list[tuple[tuple, dict]] = []  # the arguments of the wrapper's last inspection
+    inspect = wrapper_module.inspect
+
+    def recorded(*args: Any, **kwargs: Any) -> Any:
+        calls[:] = [(args, kwargs)]
+        return inspect(*args, **kwargs)
+
+    wrapper_module.inspect = recorded
+    try:
+        while env.agents:
+            obs, *_ = env.step(policy(obs, env))
+            lines += decision_lines(env, cav, calls[0] if calls else None, inspect)
+    finally:
+        wrapper_module.inspect = inspect
     return "\n".join(lines)
+
+
+def decision_lines(env: Any, cav: int, call: tuple[tuple, dict] | None, inspect: Any) -> list[str]:
+    """The trace of one decision step (:func:`trace`); for a waiting CAV the release did not move, also what
+    full throttle would have met (the same inspection with its proposal replaced by +1)."""
+    joint, lines = env.unwrapped, []
+    scene, result = env.last_scene, env.last_result
+    ids = [] if scene is None or result is None else [int(scene.ids[row]) for row in scene.cav_rows]
+    if cav not in ids:
+        return lines
+    i = ids.index(cav)
+    row = int(scene.cav_rows[i])
+    x, y = scene.positions()[row]
+    lines.append(f"t={joint.time:5.1f} s  CAV {cav} at ({x:.1f}, {y:.1f}) {scene.speed[row]:.1f} m/s, action "
+                 f"{result.actions[i]:+.2f}{' (corrected)' if result.corrected[i] else ''}, rank {result.rank[i]}"
+                 f"{', in the box' if result.committed[i] else ''}")
+    vehicles = {v.vehicle_id: v for v in joint.road.vehicles}
+    for m in result.blockers[i]:
+        other = int(scene.ids[m])
+        sides = joint.road.pair_sides(vehicles[cav], vehicles[other]) if other in vehicles else None
+        rule = "" if sides is None else \
+            f"; the road after the step: CAV {_side(sides[0])} | other {_side(sides[1])}"
+        lines.append(f"        {blocker(scene, row, int(m), env.config.margin)} (vehicle {other}){rule}")
+    waiting = scene.speed[row] < env.config.release_speed and not result.released[i]
+    if waiting and call is not None and result.actions[i] < 1.0:
+        (actions, order, *rest), kwargs = call
+        throttle = np.array(actions, dtype=float)
+        throttle[i] = 1.0
+        full = inspect(throttle, order, *rest, **kwargs)
+        met = [blocker(scene, row, int(m), env.config.margin) for m in full.blockers[i]]
+        held = "held by a reservation" if full.corrected[i] and not met else "free" if not met else ""
+        lines.append(f"        full throttle: {held or ', '.join(met)}")
+    return lines
 
 
 def table(results: list[dict[str, Any]]) -> str:

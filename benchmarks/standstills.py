@@ -10,9 +10,11 @@ Usage::
 
 ``--model`` proposes with a trained model instead (deterministic, one batched forward pass per step, the game
 prior on its attention as ``train_cli.py evaluate --safety`` runs it), on the same benchmark seeds.
-``--trace SEED:CAV`` replays one episode and prints, per decision step, that CAV's state and the inspector's
-action, and for each vehicle the action conflicts with, its class above and how the road's yielding rule sees
-the pair (``envs.traffic.IntersectionRoad.pair_sides``: entry, speed, inside / committed, rule 1's room).
+``--trace SEED:CAV`` replays one episode and prints, per decision step, that CAV's state, its distance to each
+conflict area with another CAV (``Scene.cav_entries``) and the inspector's action, and for each vehicle the
+action conflicts with, its class above and how the road's yielding rule sees the pair
+(``envs.traffic.IntersectionRoad.pair_sides``: entry, speed, inside / committed, rule 1's room); for a waiting CAV
+the release did not move, what full throttle would have met (the same inspection, its proposal +1).
 
 The proposals and scenarios are ``benchmarks/inspector.py``'s (same seeds, ``30_000_000 + k``; ``--policy``
 ``full`` by default: every CAV proposes +1, so whatever keeps it from arriving is the inspector's doing or the
@@ -196,9 +198,11 @@ def decision_lines(env: Any, cav: int, call: tuple[tuple, dict] | None, inspect:
     i = ids.index(cav)
     row = int(scene.cav_rows[i])
     x, y = scene.positions()[row]
+    areas = [f"CAV {ids[j]} {'inside' if e <= 0 else f'{e:.0f} m'}" for j, e in enumerate(scene.cav_entries[i])
+             if np.isfinite(e)]
     lines.append(f"t={joint.time:5.1f} s  CAV {cav} at ({x:.1f}, {y:.1f}) {scene.speed[row]:.1f} m/s, action "
                  f"{result.actions[i]:+.2f}{' (corrected)' if result.corrected[i] else ''}, rank {result.rank[i]}"
-                 f"{', in the box' if result.committed[i] else ''}")
+                 f"{', in the box' if result.committed[i] else ''}; areas with {', '.join(areas) or 'no CAV'}")
     vehicles = {v.vehicle_id: v for v in joint.road.vehicles}
     for m in result.blockers[i]:
         other = int(scene.ids[m])

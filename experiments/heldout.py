@@ -17,7 +17,7 @@ learned nothing on either, so a difference in its success is the scenarios' own,
 Each evaluation goes to ``<out>/<cell>/`` (``summary.json``, ``episodes.csv``; its trajectories are deleted),
 the reference's to ``<out>/<reference>_<scenario>_test`` and ``..._heldout``; one whose summary is there
 already is not run again, so an interrupted check resumes. The table is written to ``<out>/README.md`` and the
-figures to ``<out>/heldout.json``, with the commit they ran on.
+figures to ``<out>/heldout.json``, with the commit the evaluations ran on (their summaries').
 """
 
 from __future__ import annotations
@@ -177,7 +177,9 @@ def main(argv: list[str] | None = None) -> int:
             (test, n), (held, _) = (success(summaries[f"{args.reference}_{scenario}_{block}"])
                                     for block in ("test", "heldout"))
             references.append(Check(f"{args.reference}, {scenario}", test, held, n))
-    commit = current_commit()
+    # the code the evaluations ran (``root``'s checkout, which need not be the one this script imports)
+    commit = ", ".join(sorted({str(json.loads(path.read_text()).get("commit") or current_commit())
+                               for path in summaries.values()}))
     command = ("python experiments/heldout.py " + " ".join(argv if argv is not None else sys.argv[1:])).strip()
     text = markdown(checks, references, args.seed, commit, command)
     (out / "README.md").write_text(text)

@@ -76,6 +76,12 @@ def test_the_committed_grid_models_of_the_algorithm_are_checked(tmp_path: Path) 
     assert [c[c.index("--model") + 1].endswith("magaddpg_cavonly_seed0.zip") for c in rerun] == [True]
     assert json.loads(cut.read_text())["episodes"] == 4
 
+    for folder in (root / "results" / "heldout").glob("magaddpg_*"):  # the commit is the evaluations' own
+        summary = json.loads((folder / "summary.json").read_text())
+        (folder / "summary.json").write_text(json.dumps({**summary, "commit": "1234abc"}))
+    heldout.main(["--root", str(root), "--episodes", "4", "--reference", "none"])
+    assert json.loads((root / "results" / "heldout" / "heldout.json").read_text())["commit"] == "1234abc"
+
 
 def test_the_test_scenarios_and_missing_models_are_refused(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     root = a_root(tmp_path, {"magaddpg_cavonly_seed0": 0.75})

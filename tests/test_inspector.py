@@ -343,6 +343,25 @@ def test_a_cav_standing_inside_an_area_is_in_the_box():
     assert reserved_limit(entries, np.array([0.0, 13.0]), 0, own_stop=0.0, ds=1.0) == inf  # inside: no limit
 
 
+def test_wait_outside_keeps_a_cav_out_of_the_box_while_one_in_it_crosses_its_path():
+    """The ring of 30000131: CAV 3 is in the box; CAV 2's first area is with CAV 1 (outside), its second with 3."""
+    inf = math.inf
+    entries = np.array([[inf, 18.0, inf, 10.0],  # each CAV's distance to its area with each other CAV
+                        [10.0, inf, 18.0, inf],
+                        [inf, 7.0, inf, 15.0],
+                        [20.0, inf, 0.0, inf]])  # CAV 3 is inside its area with CAV 2
+    stops = np.array([9.0, 9.0, 0.0, 5.0])
+    assert reserved_limit(entries, stops, 2, own_stop=3.0, ds=1.0) == 14.0  # before its area with CAV 3 only
+    assert reserved_limit(entries, stops, 2, own_stop=3.0, ds=1.0, wait_outside=True) == 6.0  # before its first
+    # CAV 1 shares no area with CAV 3 (opposite left turns) and may enter; CAV 3 itself is not held
+    assert reserved_limit(entries, stops, 1, own_stop=3.0, ds=1.0, wait_outside=True) == inf
+    assert reserved_limit(entries, stops, 3, own_stop=0.0, ds=1.0, wait_outside=True) == inf
+    # a CAV already in the box (inside its first area) is held before its area with the CAV in the box only
+    inside = entries.copy()
+    inside[2, 1] = 0.0
+    assert reserved_limit(inside, stops, 2, own_stop=1.0, ds=1.0, wait_outside=True) == 14.0
+
+
 def test_a_standing_hv_is_passed_closer_than_a_moving_one():
     """``standing_margin``: an HV at rest over the whole horizon (here waiting for the CAV) has no motion to
     mispredict; its front circle is 3.65 m from the CAV's path: beyond 3.20 + 0.25, within 3.20 + 0.5."""

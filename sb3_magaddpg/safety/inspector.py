@@ -105,6 +105,9 @@ class InspectorConfig:
         (``Scene.hv_entries``; needs ``fallback``)
     :param release_speed: a CAV slower than this [m/s], now and at the end of its step under a*, goes with the
         largest safe and admissible candidate (the release rule; 0 turns it off)
+    :param wait_outside: with ``reservation``, a CAV outside the box whose path has an area with a CAV in it
+        waits before its first area (:func:`reserved_limit`). Off: tried on the standstill benchmark and not
+        adopted (docs/safety.md, "What is left in the box")
     """
 
     horizon: float = 8.0
@@ -122,6 +125,7 @@ class InspectorConfig:
     reservation: bool = True
     hv_commitment: bool = True
     release_speed: float = RELEASE_SPEED
+    wait_outside: bool = False
 
     def __post_init__(self) -> None:
         if not (self.frame > 0 and self.dt >= self.frame and self.horizon >= self.dt):
@@ -231,7 +235,8 @@ def inspection_order(order: np.ndarray, committed: np.ndarray) -> np.ndarray:
     return np.concatenate([order[committed[order]], order[~committed[order]]])
 
 
-def reserved_limit(entries: np.ndarray, stops: np.ndarray, i: int, own_stop: float, ds: float = 0.0) -> float:
+def reserved_limit(entries: np.ndarray, stops: np.ndarray, i: int, own_stop: float, ds: float = 0.0,
+                   wait_outside: bool = False) -> float:
     """How far CAV i's way out may go [m]: to its first conflict area with a CAV already in the box.
 
     CAV j is *in the box* when it is inside a conflict area with any CAV (``entries[j, k] <= 0``) or its plan,
@@ -252,11 +257,20 @@ def reserved_limit(entries: np.ndarray, stops: np.ndarray, i: int, own_stop: flo
     :param i: the CAV being inspected
     :param own_stop: where i's full braking stops [m along its route]
     :param ds: the sampling step of the routes the entries were found on [m]
+    :param wait_outside: a CAV not in the box yet whose path has an area with a CAV in the box stops before its
+        *first* area (the nearest it can still stop before), not only before its area with that CAV: it enters
+        the box only when no CAV in it can be waiting on its path. Without it, a CAV could enter its first area
+        (with a CAV outside the box), stand there before its area with the CAV in the box, and close a ring of
+        CAVs each standing in the next one's path (docs/safety.md, 30000131)
     """
     in_box = ((np.asarray(stops)[:, None] > entries) | (entries <= 0.0)).any(axis=1)  # (a standing CAV inside)
     holds = in_box & np.isfinite(entries[:, i])
     holds[i] = False
-    return stop_limit(np.where(holds, entries[i], math.inf), own_stop, ds)
+    own = entries[i]
+    outside = not ((own <= 0.0) | (np.isfinite(own) & (own + ds < own_stop))).any()
+    if wait_outside and outside and holds.any():
+        return stop_limit(own, own_stop, ds)
+    return stop_limit(np.where(holds, own, math.inf), own_stop, ds)
 
 
 def stop_limit(entries: np.ndarray, own_stop: float, ds: float = 0.0) -> float:
@@ -381,7 +395,8 @@ def inspect(actions: np.ndarray, order: np.ndarray, scene: Scene, config: Inspec
         final[i] = own_travel[0]
         limit = math.inf  # the reservations: where the way out must stop, before the areas others hold
         if config.reservation and n_cav > 1:
-            limit = reserved_limit(scene.cav_entries, final[:, -1], int(i), own_travel[1, -1], scene.ds)
+            limit = reserved_limit(scene.cav_entries, final[:, -1], int(i), own_travel[1, -1], scene.ds,
+                                   config.wait_outside)
         if config.hv_commitment:
             limit = min(limit, stop_limit(scene.hv_entries[i, rows[counted]], own_travel[1, -1], scene.ds))
         reserved = own_travel[:, -1] <= limit

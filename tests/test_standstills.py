@@ -16,9 +16,15 @@ def test_the_trace_of_a_cav_behind_a_standing_vehicle() -> None:
     assert result.returncode == 0, result.stderr[-3000:]
     steps = [line for line in result.stdout.splitlines() if line.startswith("t=")]
     assert steps and all("CAV 0 at (" in line and "m/s, action " in line for line in steps)
+    assert all("; areas with " in line for line in steps)
+    assert any("; areas with CAV " in line for line in steps)  # CAV 0's left turn crosses the others' paths
     assert any("(corrected)" in line for line in steps)
-    blockers = [line for line in result.stdout.splitlines() if line.startswith("        ")]
-    assert all("(vehicle " in line for line in blockers)
+    details = [line for line in result.stdout.splitlines() if line.startswith("        ")]
+    blockers = [line for line in details if not line.startswith("        full throttle: ")]
+    assert blockers and all("(vehicle " in line for line in blockers)
+    throttle = [line.split(": ", 1)[1] for line in details if line.startswith("        full throttle: ")]
+    assert all(what in ("free", "held by a reservation") or what.split(" ")[0] in ("CAV", "HV", "crashed")
+               for what in throttle)
     assert all("; the road after the step: CAV entry " in line for line in blockers if "the road" in line)
 
 

@@ -267,9 +267,9 @@ def reserved_limit(entries: np.ndarray, stops: np.ndarray, i: int, own_stop: flo
     holds = in_box & np.isfinite(entries[:, i])
     holds[i] = False
     own = entries[i]
-    outside = not ((own <= 0.0) | (np.isfinite(own) & (own + ds < own_stop))).any()
-    if wait_outside and outside and holds.any():
-        return stop_limit(own, own_stop, ds)
+    if wait_outside and holds.any():  # i is outside: inside no area, and past none of their entries for good
+        if not ((own <= 0.0) | (np.isfinite(own) & (own + ds < own_stop))).any():
+            return stop_limit(own, own_stop, ds)
     return stop_limit(np.where(holds, own, math.inf), own_stop, ds)
 
 

@@ -267,9 +267,9 @@ def reserved_limit(entries: np.ndarray, stops: np.ndarray, i: int, own_stop: flo
     holds = in_box & np.isfinite(entries[:, i])
     holds[i] = False
     own = entries[i]
-    if wait_outside and holds.any():  # i is outside: inside no area, and past none of their entries for good
-        if not ((own <= 0.0) | (np.isfinite(own) & (own + ds < own_stop))).any():
-            return stop_limit(own, own_stop, ds)
+    # (short-circuit: i outside the box, inside no area and past none of their entries for good, is tested last)
+    if wait_outside and holds.any() and not ((own <= 0.0) | (np.isfinite(own) & (own + ds < own_stop))).any():
+        return stop_limit(own, own_stop, ds)
     return stop_limit(np.where(holds, own, math.inf), own_stop, ds)
 
 

@@ -335,6 +335,19 @@ def test_the_reserved_limit_keeps_one_route_sample_of_slack():
     assert reserved_limit(entries, stops, 0, own_stop=21.5, ds=1.0) == inf  # past it for good: in the box too
 
 
+def test_a_conflict_area_does_not_move_as_the_other_cav_drives_towards_it():
+    """CAV 0's entry to its area with CAV 1 is where their routes cross, wherever CAV 1 is on its way there.
+
+    (With the area looked for on a window of CAV 1's route, it began short of the crossing, grew towards CAV 0
+    as CAV 1 came nearer, and a CAV that had stopped one sample before it found itself inside: 30000131.)
+    """
+    entries = [scene_of({"start": (-20, 0), "heading": EAST, "speed": 5.0},
+                        {"start": (0, -far), "heading": NORTH, "speed": 5.0}).cav_entries[0, 1]
+               for far in (10.0, 38.0, 60.0, 90.0)]
+    assert np.isfinite(entries[0]) and entries == [entries[0]] * 4
+    assert 20.0 - 1.0 - 5.0 / 2 - 2.0 < entries[0] <= 20.0 - 1.0 - 5.0 / 2  # its front, grown, at CAV 1's side
+
+
 def test_a_cav_standing_inside_an_area_is_in_the_box():
     inf = math.inf
     entries = np.array([[inf, 0.0], [12.0, inf]])  # cav 0 stands inside its area with cav 1

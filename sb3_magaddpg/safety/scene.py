@@ -21,7 +21,6 @@ from sb3_magaddpg.envs.routes import RoutePath, drives_on_from, route_points, sh
 
 CAV, HV, STATIC = 0, 1, 2  # Scene.kind: a CAV (plans from the inspector), an HV (IDM), a crashed vehicle
 BEHIND = 3.0  # [m] of route sampled behind each vehicle (its rear footprint circle; a whole number of samples)
-ENTRY_WINDOW = 40.0  # [m] of route ahead in which the CAVs' conflict areas with each other are looked for
 # [m] grown on every side of a CAV's rectangle where the CAVs' conflict areas are looked for: the inspector's
 # footprint, two circles of radius sqrt((L/4)^2 + (W/2)^2) that reach 0.6 m beyond a 5 m x 2 m car's sides, and
 # half its 0.5 m margin. A CAV that stops before such an area is no conflict point for the others' plans.
@@ -138,8 +137,9 @@ class Scene:
         """(N, 2) where each vehicle stands: its route sample at distance 0."""
         return self.path_xy[:, self.origin]
 
-    def route_path(self, row: int, length: float = ENTRY_WINDOW) -> RoutePath:
-        """Row ``row``'s route over ``length`` metres ahead, as the road's conflict-area functions take it."""
+    def route_path(self, row: int, length: float = math.inf) -> RoutePath:
+        """Row ``row``'s route over ``length`` metres ahead (default: all of it), as the road's conflict-area
+        functions take it."""
         ahead = (self.distances >= 0.0) & (self.distances <= length + 1e-9)
         return RoutePath(self.path_xy[row, ahead], self.path_heading[row, ahead], self.distances[ahead])
 
@@ -148,7 +148,11 @@ def cav_conflict_entries(scene: Scene, follows: np.ndarray) -> np.ndarray:
     """(N_cav, N_cav) distance of CAV i along its route to its conflict area with CAV j [m].
 
     The road's definition (:func:`~sb3_magaddpg.envs.conflicts.conflict_entries`) with the footprints grown by
-    :data:`ENTRY_MARGIN`. ``follows[i, j]``: one drives on a lane the other will drive (car following, no
+    :data:`ENTRY_MARGIN`, over the whole route each scene row holds (what the horizon can reach). A shorter window
+    on the other CAV's route cut its area short, and the area then grew towards the CAV as the other drove on:
+    a CAV whose way out stopped one sample before the entry found the entry nearer than its braking at the next
+    decision and slid into the area at full braking (docs/safety.md, 30000131).
+    ``follows[i, j]``: one drives on a lane the other will drive (car following, no
     conflict area): ``inf``.
     """
     n_cav = scene.n_cav
@@ -285,5 +289,5 @@ def committed_hv_entries(road: Any, sources: list[Any], kind: np.ndarray, cav_ro
     return entries
 
 
-__all__ = ["BEHIND", "CAV", "ENTRY_MARGIN", "ENTRY_WINDOW", "HV", "STATIC", "OnTargetLane", "Scene",
+__all__ = ["BEHIND", "CAV", "ENTRY_MARGIN", "HV", "STATIC", "OnTargetLane", "Scene",
            "cav_conflict_entries", "committed_hv_entries", "conflict_exit", "gather_scene"]

@@ -8,8 +8,9 @@ import numpy as np
 
 from sb3_magaddpg.envs.routes import RoutePath, drives_on_from, route_points, shares_lane_ahead
 from sb3_magaddpg.make_env import make_parallel_env
+from sb3_magaddpg.safety.conflict import circle_radius
 from sb3_magaddpg.safety.prediction import plan_travel, predict_traffic
-from sb3_magaddpg.safety.scene import CAV, HV, STATIC, conflict_exit, gather_scene
+from sb3_magaddpg.safety.scene import CAV, HV, POSE_SPEED, STATIC, conflict_exit, gather_scene, posed_route
 
 HORIZON, SPEED_MAX = 8.0, 12.0
 
@@ -26,7 +27,7 @@ def states(steps: int, seed: int, action: float | None = None, **config):
 
 
 def test_the_scene_is_the_simulators_state():
-    seen_yield = seen_leader = seen_crossing = seen_parted = 0
+    seen_yield = seen_leader = seen_crossing = seen_parted = seen_standing = 0
     for env in states(120, seed=3, hv_arrival_rate=0.8):
         u = env.unwrapped
         vehicles = u.road.vehicles
@@ -39,7 +40,16 @@ def test_the_scene_is_the_simulators_state():
             if want == STATIC:
                 np.testing.assert_allclose(scene.path_xy[k, at_zero], v.position, atol=1e-9)
                 continue
-            np.testing.assert_allclose(scene.path_xy[k], route_points([v], scene.distances[None])[0][0])
+            # its route, posed where it really is when slow (posed_route), its lane's centre line from L / 2 + L on
+            centre, heading = (x[0] for x in route_points([v], scene.distances[None]))
+            posed = posed_route(centre, heading, scene.distances, v.position, v.heading, v.LENGTH, max(v.speed, 0))
+            np.testing.assert_allclose(scene.path_xy[k], posed[0])
+            np.testing.assert_allclose(scene.path_heading[k], posed[1])
+            far = scene.distances >= 1.5 * v.LENGTH
+            np.testing.assert_allclose(scene.path_xy[k, far], centre[far])
+            if v.speed <= 0.0:
+                np.testing.assert_allclose(scene.path_xy[k, at_zero], v.position, atol=1e-9)
+                seen_standing += 1
             front, gap = u.road.front_vehicle(v)
             assert (scene.leader[k] < 0) == (front is None or front not in vehicles)
             if scene.leader[k] >= 0:
@@ -58,7 +68,7 @@ def test_the_scene_is_the_simulators_state():
                     assert vehicles[scene.stop_for[k]] is v.yield_to and scene.stop_clear[k] >= 0
                     seen_yield += 1
         assert scene.cav_rows.tolist() == [k for k, v in enumerate(vehicles) if v.is_cav and not v.crashed]
-    assert seen_leader > 100 and seen_yield > 5 and seen_crossing > 10 and seen_parted > 0
+    assert seen_leader > 100 and seen_yield > 5 and seen_crossing > 10 and seen_parted > 0 and seen_standing > 0
 
 
 def test_the_hvs_move_as_predicted():
@@ -120,3 +130,32 @@ def test_a_vehicle_on_the_stretch_only_where_it_stands_leaves_it_one_sample_on()
     assert conflict_exit(other, _straight(-10.0, -10.0, math.pi / 2, 21)) == 0.0  # never
     assert other.at(2.5).distances.tolist() == [3.0] and other.at(100.0).distances.tolist() == [19.0]
     assert other.start().distances.tolist() == [0.0]
+
+
+def test_a_vehicle_stopped_turned_off_its_lane_is_covered_where_it_really_is():
+    """10000086: an HV stopped in the junction 0.33 rad off its lane's heading; its footprint circles, placed
+    on its route at +-L/4, must cover its real rectangle (on the centre line they missed a corner by 0.3 m)."""
+    length, width, turn = 5.0, 2.0, 0.33
+    distances = np.arange(-3.0, 20.0, 1.0)
+    lane = np.stack([distances, np.zeros_like(distances)], axis=1)  # the lane: east along y = 0
+    position = np.array([0.0, 0.3])  # 0.3 m off the centre line, turned left
+    points, headings = posed_route(lane, np.zeros_like(distances), distances, position, turn, length)
+    radius = float(circle_radius(length, width))
+    axis, side = np.array([math.cos(turn), math.sin(turn)]), np.array([-math.sin(turn), math.cos(turn)])
+    corners = [position + a * length / 2 * axis + b * width / 2 * side for a in (-1, 1) for b in (-1, 1)]
+
+    def circles(route: np.ndarray) -> list[np.ndarray]:
+        return [np.array([np.interp(q, distances, route[:, 0]), np.interp(q, distances, route[:, 1])])
+                for q in (-length / 4, length / 4)]
+
+    def covered(route: np.ndarray) -> bool:
+        return all(min(np.linalg.norm(c - o) for o in circles(route)) <= radius + 1e-9 for c in corners)
+
+    assert covered(points) and not covered(lane)
+    np.testing.assert_allclose(headings[np.abs(distances) <= length / 2], turn)
+    np.testing.assert_allclose(points[distances >= 1.5 * length], lane[distances >= 1.5 * length])
+    # a moving vehicle turns with its lane: the pose fades with the speed, none from POSE_SPEED on
+    half = posed_route(lane, np.zeros_like(distances), distances, position, turn, length, POSE_SPEED / 2)
+    np.testing.assert_allclose(half[0], (points + lane) / 2)
+    moving = posed_route(lane, np.zeros_like(distances), distances, position, turn, length, POSE_SPEED)
+    np.testing.assert_allclose(moving[0], lane)

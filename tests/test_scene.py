@@ -40,16 +40,17 @@ def test_the_scene_is_the_simulators_state():
             if want == STATIC:
                 np.testing.assert_allclose(scene.path_xy[k, at_zero], v.position, atol=1e-9)
                 continue
-            # its route, posed where it really is when slow (posed_route), its lane's centre line from L / 2 + L on
+            # its route: a CAV's on its lanes' centre line; an HV's posed where it really is when slow
+            # (posed_route), the centre line from L / 2 + L on
             centre, heading = (x[0] for x in route_points([v], scene.distances[None]))
-            posed = posed_route(centre, heading, scene.distances, v.position, v.heading, v.LENGTH, max(v.speed, 0))
-            np.testing.assert_allclose(scene.path_xy[k], posed[0])
-            np.testing.assert_allclose(scene.path_heading[k], posed[1])
-            far = scene.distances >= 1.5 * v.LENGTH
-            np.testing.assert_allclose(scene.path_xy[k, far], centre[far])
-            if v.speed <= 0.0:
-                np.testing.assert_allclose(scene.path_xy[k, at_zero], v.position, atol=1e-9)
-                seen_standing += 1
+            if want == HV:
+                centre, heading = posed_route(centre, heading, scene.distances, v.position, v.heading, v.LENGTH,
+                                              max(v.speed, 0.0))
+                if v.speed <= 0.0:
+                    np.testing.assert_allclose(centre[at_zero], v.position, atol=1e-9)
+                    seen_standing += 1
+            np.testing.assert_allclose(scene.path_xy[k], centre)
+            np.testing.assert_allclose(scene.path_heading[k], heading)
             front, gap = u.road.front_vehicle(v)
             assert (scene.leader[k] < 0) == (front is None or front not in vehicles)
             if scene.leader[k] >= 0:
@@ -132,7 +133,7 @@ def test_a_vehicle_on_the_stretch_only_where_it_stands_leaves_it_one_sample_on()
     assert other.start().distances.tolist() == [0.0]
 
 
-def test_a_vehicle_stopped_turned_off_its_lane_is_covered_where_it_really_is():
+def test_an_hv_stopped_turned_off_its_lane_is_covered_where_it_really_is():
     """10000086: an HV stopped in the junction 0.33 rad off its lane's heading; its footprint circles, placed
     on its route at +-L/4, must cover its real rectangle (on the centre line they missed a corner by 0.3 m)."""
     length, width, turn = 5.0, 2.0, 0.33

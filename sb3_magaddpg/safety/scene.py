@@ -19,7 +19,7 @@ import numpy as np
 from sb3_magaddpg.envs.conflicts import VEHICLE_LENGTH, VEHICLE_WIDTH, conflict_entries
 from sb3_magaddpg.envs.routes import RoutePath, drives_on_from, route_points, shares_lane_ahead
 
-POSE_SPEED = 2.0  # [m/s] from this speed on a vehicle's route is its lane's centre line (posed_route)
+POSE_SPEED = 2.0  # [m/s] from this speed on an HV's route is its lane's centre line (posed_route)
 CAV, HV, STATIC = 0, 1, 2  # Scene.kind: a CAV (plans from the inspector), an HV (IDM), a crashed vehicle
 BEHIND = 3.0  # [m] of route sampled behind each vehicle (its rear footprint circle; a whole number of samples)
 # [m] grown on every side of a CAV's rectangle where the CAVs' conflict areas are looked for: the inspector's
@@ -200,16 +200,17 @@ class OnTargetLane:
 
 def posed_route(points: np.ndarray, headings: np.ndarray, distances: np.ndarray, position: np.ndarray,
                 heading: float, length: float, speed: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-    """A slow vehicle's route from where it really is, turned as it really is, joining its lane's centre line.
+    """A slow HV's route from where it really is, turned as it really is, joining its lane's centre line.
 
-    The lane-following steering lags in the turns, and a vehicle that stops there keeps the heading it had: one
-    stopped in the junction was turned 0.33 rad off its lane (10000086, heterogeneous), so footprint circles on
-    the centre line missed its corner by 0.3 m and a CAV crept into it. At rest, over the vehicle's own footprint
-    (``|d| <= L/2``) the samples lie on the line through its position along its heading; over the next ``L``
-    metres they blend linearly into the centre line, which they follow from there on. The pose's weight falls
-    linearly with the speed, to none from :data:`POSE_SPEED` on: a moving vehicle turns with its lane, and a
-    straight line along its heading mispredicts it more than the centre line does (posed at every speed, two
-    CAVs turning at 3-4 m/s met in CAV-only traffic without reservations, 30000009).
+    The lane-following steering lags in the turns, and a vehicle that stops there keeps the heading it had: an
+    HV stopped in the junction was turned 0.33 rad off its lane (10000086, heterogeneous), so footprint circles
+    on the centre line missed its corner by 0.3 m and a CAV crept into it. At rest, over the vehicle's own
+    footprint (``|d| <= L/2``) the samples lie on the line through its position along its heading; over the next
+    ``L`` metres they blend linearly into the centre line, which they follow from there on. The pose's weight
+    falls linearly with the speed, to none from :data:`POSE_SPEED` on: a moving vehicle turns with its lane, and
+    a straight line along its heading mispredicts it more than the centre line does (posed at every speed, two
+    CAVs turning at 3-4 m/s met in CAV-only traffic without reservations, 30000009). :func:`gather_scene` poses
+    the HVs only: posing the CAVs as well cost CAV-only traffic time-outs (docs/safety.md).
 
     :param points: (P, 2) the route's centre-line points at ``distances``
     :param headings: (P,) the lane headings there [rad]
@@ -250,7 +251,9 @@ def gather_scene(env: Any, horizon: float, speed_max: float, ds: float = 1.0, hv
     fastest = max([speed_max, *speed.tolist(), *(getattr(v, "target_speed", 0.0) for v in vehicles)])
     distances = np.arange(-BEHIND, fastest * horizon + VEHICLE_LENGTH + ds, ds)
     path_xy, path_heading = route_points(movers, np.broadcast_to(distances, (n, distances.size)))
-    for k, vehicle in enumerate(vehicles):  # (the rows on a target lane stay on its centre line)
+    for k, vehicle in enumerate(vehicles):  # the HVs (the rows on a target lane stay on its centre line)
+        if vehicle.is_cav:
+            continue
         path_xy[k], path_heading[k] = posed_route(path_xy[k], path_heading[k], distances,
                                                   np.asarray(vehicle.position, dtype=float), float(vehicle.heading),
                                                   float(vehicle.LENGTH), speed[k])

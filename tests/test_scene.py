@@ -135,7 +135,7 @@ def test_a_vehicle_on_the_stretch_only_where_it_stands_leaves_it_one_sample_on()
 
 def test_an_hv_stopped_turned_off_its_lane_is_covered_where_it_really_is():
     """10000086: an HV stopped in the junction 0.33 rad off its lane's heading; its footprint circles, placed
-    on its route at +-L/4, must cover its real rectangle (on the centre line they missed a corner by 0.3 m)."""
+    on its route at +-L/4, must cover its real rectangle (on the centre line they do not)."""
     length, width, turn = 5.0, 2.0, 0.33
     distances = np.arange(-3.0, 20.0, 1.0)
     lane = np.stack([distances, np.zeros_like(distances)], axis=1)  # the lane: east along y = 0

@@ -152,9 +152,8 @@ def cav_conflict_entries(scene: Scene, follows: np.ndarray) -> np.ndarray:
     :data:`ENTRY_MARGIN`, over the whole route each scene row holds (what the horizon can reach). A shorter window
     on the other CAV's route cut its area short, and the area then grew towards the CAV as the other drove on:
     a CAV whose way out stopped one sample before the entry found the entry nearer than its braking at the next
-    decision and slid into the area at full braking (docs/safety.md, 30000131).
-    ``follows[i, j]``: one drives on a lane the other will drive (car following, no
-    conflict area): ``inf``.
+    decision and slid into the area at full braking (docs/safety.md, 30000131). ``follows[i, j]``: one drives
+    on a lane the other will drive (car following, no conflict area): ``inf``.
     """
     n_cav = scene.n_cav
     entries = np.full((n_cav, n_cav), math.inf)
@@ -199,32 +198,38 @@ class OnTargetLane:
 
 
 def posed_route(points: np.ndarray, headings: np.ndarray, distances: np.ndarray, position: np.ndarray,
-                heading: float, length: float, speed: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-    """A slow HV's route from where it really is, turned as it really is, joining its lane's centre line.
+                heading: np.ndarray | float, length: np.ndarray | float,
+                speed: np.ndarray | float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Slow HVs' routes from where they really are, turned as they really are, joining their lanes' centre lines.
 
     The lane-following steering lags in the turns, and a vehicle that stops there keeps the heading it had: an
-    HV stopped in the junction was turned 0.33 rad off its lane (10000086, heterogeneous), so footprint circles
-    on the centre line missed its corner by 0.3 m and a CAV crept into it. At rest, over the vehicle's own
-    footprint (``|d| <= L/2``) the samples lie on the line through its position along its heading; over the next
-    ``L`` metres they blend linearly into the centre line, which they follow from there on. The pose's weight
-    falls linearly with the speed, to none from :data:`POSE_SPEED` on: a moving vehicle turns with its lane, and
-    a straight line along its heading mispredicts it more than the centre line does (posed at every speed, two
-    CAVs turning at 3-4 m/s met in CAV-only traffic without reservations, 30000009). :func:`gather_scene` poses
-    the HVs only: posing the CAVs as well cost CAV-only traffic time-outs (docs/safety.md).
+    HV stopped in the junction was turned 0.33 rad off its lane (10000086, heterogeneous), so its footprint
+    circles on the centre line were still 0.28 m from the CAV's when the two rectangles touched, and the CAV
+    crept into it. At rest, over the vehicle's own footprint (``|d| <= L/2``) the samples lie on the line
+    through its position along its heading; over the next ``L`` metres they blend linearly into the centre
+    line, which they follow from there on. The pose's weight falls linearly with the speed, to none from
+    :data:`POSE_SPEED` on: a moving vehicle turns with its lane, and a straight line along its heading
+    mispredicts it more than the centre line does (posed at every speed, two CAVs turning at 3-4 m/s met in
+    CAV-only traffic without reservations, 30000009). :func:`gather_scene` poses the HVs only: posing the CAVs
+    as well cost CAV-only traffic time-outs (docs/safety.md).
 
-    :param points: (P, 2) the route's centre-line points at ``distances``
-    :param headings: (P,) the lane headings there [rad]
+    One vehicle, or R at once (the leading dimension below):
+
+    :param points: ([R,] P, 2) the routes' centre-line points at ``distances``
+    :param headings: ([R,] P) the lane headings there [rad]
     :param distances: (P,) the samples' distances from the vehicle [m]
-    :param position: (2,) where the vehicle is
-    :param heading: where it points [rad]
-    :param length: its length L [m]
-    :param speed: its speed [m/s]
+    :param position: ([R,] 2) where each vehicle is
+    :param heading: ([R]) where it points [rad]
+    :param length: ([R]) its length L [m]
+    :param speed: ([R]) its speed [m/s]
     """
-    weight = np.clip(1.0 - (distances - length / 2.0) / length, 0.0, 1.0) * max(0.0, 1.0 - speed / POSE_SPEED)
-    direction = np.array([math.cos(heading), math.sin(heading)])
-    line = position + distances[:, None] * direction
+    heading, length = np.asarray(heading, dtype=float)[..., None], np.asarray(length, dtype=float)[..., None]
+    at_rest = np.maximum(0.0, 1.0 - np.asarray(speed, dtype=float) / POSE_SPEED)[..., None]
+    weight = np.clip(1.0 - (distances - length / 2.0) / length, 0.0, 1.0) * at_rest  # ([R,] P)
+    direction = np.stack([np.cos(heading), np.sin(heading)], axis=-1)  # ([R,] 1, 2)
+    line = np.asarray(position, dtype=float)[..., None, :] + distances[:, None] * direction
     turn = np.angle(np.exp(1j * (heading - headings)))  # the heading error, wrapped to (-pi, pi]
-    return points + weight[:, None] * (line - points), headings + weight * turn
+    return points + weight[..., None] * (line - points), headings + weight * turn
 
 
 def gather_scene(env: Any, horizon: float, speed_max: float, ds: float = 1.0, hv_commitments: bool = True) -> Scene:
@@ -251,12 +256,13 @@ def gather_scene(env: Any, horizon: float, speed_max: float, ds: float = 1.0, hv
     fastest = max([speed_max, *speed.tolist(), *(getattr(v, "target_speed", 0.0) for v in vehicles)])
     distances = np.arange(-BEHIND, fastest * horizon + VEHICLE_LENGTH + ds, ds)
     path_xy, path_heading = route_points(movers, np.broadcast_to(distances, (n, distances.size)))
-    for k, vehicle in enumerate(vehicles):  # the HVs (the rows on a target lane stay on its centre line)
-        if vehicle.is_cav:
-            continue
-        path_xy[k], path_heading[k] = posed_route(path_xy[k], path_heading[k], distances,
-                                                  np.asarray(vehicle.position, dtype=float), float(vehicle.heading),
-                                                  float(vehicle.LENGTH), speed[k])
+    # the HVs where they really are when slow (the rows on a target lane stay on its centre line; crashed
+    # vehicles get their own heading below)
+    hvs = np.array([k for k, v in enumerate(vehicles) if not v.is_cav and not v.crashed], dtype=int)
+    if hvs.size:
+        path_xy[hvs], path_heading[hvs] = posed_route(
+            path_xy[hvs], path_heading[hvs], distances, np.array([vehicles[k].position for k in hvs], dtype=float),
+            np.array([vehicles[k].heading for k in hvs]), np.array([vehicles[k].LENGTH for k in hvs]), speed[hvs])
     kind = np.array([STATIC if v.crashed else CAV if v.is_cav else HV for v in sources], dtype=int)
     idm = np.zeros((n, 5))
     delta, accel_bound = np.full(n, 4.0), np.full(n, 6.0)

@@ -11,6 +11,7 @@ import pytest
 from stable_baselines3 import DDPG, PPO
 
 from sb3_magaddpg import MADDPG, MAGADDPG, AttentionMADDPG
+from sb3_magaddpg.maddpg import archive
 from sb3_magaddpg.maddpg.archive import atomic_file, check_archive, evaluation_copy, saved_algorithm
 from tests.test_maddpg import ALGOS, small
 
@@ -25,6 +26,19 @@ def test_atomic_file_keeps_the_old_content_when_the_write_is_interrupted(tmp_pat
     assert target.read_bytes() == b"complete"
     assert [p.name for p in tmp_path.iterdir()] == ["buffer.pkl"]  # no temporary file left
     assert target.stat().st_mode & 0o777 != 0o600  # an ordinary file, not mkstemp's private mode
+
+
+def test_a_signal_as_the_temporary_file_is_created_leaves_no_file(tmp_path: Path,
+                                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    # the second Ctrl-C of tests/test_cli.py can arrive just as the file is created, before any write
+    def open_then_interrupted(path, mode, *args, **kwargs):
+        open(path, mode, *args, **kwargs).close()
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(archive, "open", open_then_interrupted, raising=False)
+    with pytest.raises(KeyboardInterrupt), atomic_file(tmp_path / "buffer.pkl", "pkl"):
+        pass
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_interrupted_buffer_save_leaves_the_previous_buffer(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

@@ -23,7 +23,7 @@ import io
 import json
 import os
 import pickletools
-import tempfile
+import secrets
 import zipfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -51,19 +51,19 @@ def atomic_file(path: str | os.PathLike[str], suffix: str) -> Iterator[IO[bytes]
     """
     target = with_suffix(path, suffix)
     target.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
+    # the name is chosen before the file exists, so a signal at any point after ``try`` (even as the file
+    # is being created) finds it to remove; ``"xb"`` never opens a file that is already there
+    temporary = target.parent / f".{target.name}.{secrets.token_hex(8)}.tmp"
     try:
-        with os.fdopen(handle, "wb") as file:
+        with open(temporary, "xb") as file:  # mode 0666 less the umask: an ordinary file once renamed
             yield file
             file.flush()
             os.fsync(file.fileno())
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(temporary, 0o666 & ~umask)  # mkstemp creates 0600; a saved model is an ordinary file
         os.replace(temporary, target)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(temporary)
+    except BaseException as error:
+        if not (isinstance(error, FileExistsError) and error.filename == str(temporary)):  # not another's file
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(temporary)
         raise
 
 

@@ -155,6 +155,27 @@ def test_an_hv_whose_leader_is_the_crossing_cav_is_not_a_follower():
     assert not inspect(np.array([1.0]), np.array([0]), following).corrected[0]
 
 
+def test_the_whole_queue_behind_a_braking_cav_is_left_to_brake_behind_it():
+    # HV 1 follows the CAV, HV 2 (aggressive: short headway) follows HV 1; a crashed car ahead makes the CAV
+    # brake fully. The HVs are predicted behind the CAV's proposal (+1), so HV 2, behind HV 1, reached the
+    # braking CAV at the end of the 8 s: HV 2 is in the CAV's queue, and its rear is the queue's to keep
+    # (30000084: the phantom conflict made full braking unsafe, which lifted the reservations: the CAV entered
+    # the box and stood in another's path)
+    scene = scene_of({"start": (0, 0), "heading": EAST, "speed": 7.35},
+                     {"start": (-24, 0), "heading": EAST, "speed": 7.6, "kind": HV},
+                     {"start": (-45, 0), "heading": EAST, "speed": 7.6, "kind": HV},
+                     {"start": (16, 0), "heading": EAST, "speed": 0.0, "kind": STATIC},
+                     leader=[3, 0, 1, -1], leader_gap=[16.0, 24.0, 21.0, math.inf],
+                     following=[True, True, True, False])
+    style = DRIVER_STYLES["aggressive"]
+    scene.idm[2] = [9.0, style["max_acceleration"], style["max_deceleration"], style["time_headway"],
+                    style["jam_distance"] + 5.0]
+    assert scene.queued_behind(0).tolist() == [False, True, True, False]
+    assert scene.queued_behind(1).tolist() == [False, False, True, False]
+    result = inspect(np.array([1.0]), np.array([0]), scene)
+    assert result.actions[0] == -1.0 and result.ci_after[0] == 0  # before: HV 2 in conflict with full braking
+
+
 def test_a_crashed_vehicle_stays_where_it_is():
     scene = scene_of({"start": (-40, 0), "heading": EAST, "speed": 10.0},
                      {"start": (-15, 0), "heading": EAST, "speed": 8.0, "kind": STATIC})

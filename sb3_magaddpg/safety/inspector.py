@@ -10,7 +10,7 @@ Algorithm 2, line by line, as :func:`inspect` runs it (docs/safety.md gives the 
   out the CAV keeps; the candidate set always holds full braking;
 - lines 8-9, *predict the other vehicles*: the HVs as the simulator moves them (IDM behind their leaders, yielding
   where the road's rule makes them yield), each HV anywhere between that prediction and braking at its limit
-  from now on (``hv_braking``: it may slow down at any time), crashed vehicles static, the vehicles following
+  from now on (``hv_braking``: it may slow down at any time), crashed vehicles static, the queue following
   CAV i on its lanes left out (they brake behind it); the CAVs
   ranked higher by their final plans (V2V), the CAVs ranked lower by their full braking
   (``lower_ranked="yield"``: under the level-k prior they give way);
@@ -368,10 +368,11 @@ def inspect(actions: np.ndarray, order: np.ndarray, scene: Scene, config: Inspec
         if received is not None and i in received:  # a higher-ranked CAV's final plan, received by V2V
             final[i], decided[i] = received[i], True
             continue
-        # the HVs it perceives and the vehicle ahead of it; those following it on its lanes brake behind it
-        # (their IDM): the rear is theirs to keep
+        # the HVs it perceives and the vehicle ahead of it; the queue following it on its lanes brakes behind it
+        # (their IDM): the rear is theirs to keep. The whole queue: the HVs further back are predicted behind
+        # the ones ahead of them, which follow CAV i's proposal, and would drive into a CAV that brakes instead
         ahead = rows == scene.leader[cav_rows[i]]
-        counted = (seen[i] | ahead) & ~((scene.leader[rows] == cav_rows[i]) & scene.following[rows])
+        counted = (seen[i] | ahead) & ~scene.queued_behind(cav_rows[i])[rows]
         cavs = [j for j in range(n_cav) if j != i and (decided[j] or config.lower_ranked != "ignore")]
         other_rows = np.concatenate([rows[counted], cav_rows[cavs]])
         low = np.concatenate([lower[rows[counted]], final[cavs]])

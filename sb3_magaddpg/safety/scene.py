@@ -138,6 +138,20 @@ class Scene:
         """(N, 2) where each vehicle stands: its route sample at distance 0."""
         return self.path_xy[:, self.origin]
 
+    def queued_behind(self, row: int) -> np.ndarray:
+        """(N,) bool: the rows queued behind ``row``, following it (``following``) or following one that does, and
+        so on down the queue; ``row`` itself is not."""
+        behind = np.zeros(self.n_vehicles, dtype=bool)
+        front = np.zeros(self.n_vehicles, dtype=bool)
+        front[row] = True
+        while True:
+            joined = self.following & (self.leader >= 0) & front[self.leader] & ~behind
+            joined[row] = False  # (a ring of leaders back to row)
+            if not joined.any():
+                return behind
+            behind |= joined
+            front = joined
+
     def route_path(self, row: int, length: float = math.inf) -> RoutePath:
         """Row ``row``'s route over ``length`` metres ahead (default: all of it), as the road's conflict-area
         functions take it."""

@@ -108,6 +108,7 @@ def test_record_checks_its_out_first(tmp_path: Path) -> None:
     ("evaluate", ["--seed", "-1"], "-1"),
     ("evaluate", ["--episodes", "0"], "0"),
     ("evaluate", ["--env", "sb3_magaddpg/Intersection-Nowhere-v2"], "Intersection-Nowhere-v2"),
+    ("evaluate", ["--num-threads", "0"], "0"),
     ("record", ["--seed", "-1"], "-1"),
     ("record", ["--env", "Nowhere"], "Nowhere"),
 ])

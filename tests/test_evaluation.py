@@ -4,6 +4,7 @@ import json
 
 import numpy as np
 import pytest
+import torch
 
 from sb3_magaddpg.evaluation import EpisodeRecord, post_encroachment_time, random_policy, run_evaluation, summarize
 from sb3_magaddpg.evaluation.metrics import write_outputs
@@ -95,10 +96,12 @@ def test_evaluate_cli_rejects_a_corrupt_checkpoint(tmp_path):
 def test_evaluate_cli_with_a_reference_policy(tmp_path):
     from train_cli import main
 
+    torch.set_num_threads(2)
     main(["evaluate", "--policy", "random", "--env", "sb3_magaddpg/Intersection-CAVOnly-v2", "--episodes", "2",
           "--seed", "50", "--out", str(tmp_path), "--no-progress"])
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["seeds"] == [50, 51] and summary["env_config"]["traffic"] == "cav_only"
+    assert torch.get_num_threads() == 1  # --num-threads' default
 
 
 def test_training_refuses_evaluation_seeds():

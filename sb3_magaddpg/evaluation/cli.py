@@ -18,6 +18,8 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, NamedTuple, NoReturn
 
+import torch
+
 from sb3_magaddpg.envs import SCENARIOS, scenario_config
 from sb3_magaddpg.evaluation.models import SafetySetup, algorithm_of, load_model, safety_setup
 from sb3_magaddpg.evaluation.references import fcfs_policy, idm_policy
@@ -96,26 +98,35 @@ def add_source_arguments(parser: argparse.ArgumentParser) -> None:
                         help="run behind the game prior and safety inspector (the default for a MA-GA-DDPG model)")
     switch.add_argument("--no-safety", dest="safety", action="store_false",
                         help="run without them (for MA-GA-DDPG: the ablation without its prior and inspector)")
+    parser.add_argument("--num-threads", type=int, default=1,
+                        help="torch threads of the policy (default 1: its networks are small, and with more, two "
+                             "evaluations side by side on two cores took 5x as long: benchmarks/evaluation_threads.py)")
 
 
 def check_common_arguments(args: argparse.Namespace) -> None:
-    """One-line ``ValueError`` naming a bad ``--seed``, ``--env`` or ``--policy`` (before anything runs)."""
+    """One-line ``ValueError`` naming a bad ``--seed``, ``--num-threads``, ``--env`` or ``--policy`` (before anything
+    runs)."""
     if args.seed < 0:
         raise ValueError(f"--seed must be a non-negative integer, got {args.seed}")
     if args.env not in SCENARIOS:
         raise ValueError(f"unknown scenario --env {args.env!r}; known: {', '.join(SCENARIOS)}")
+    if args.num_threads < 1:
+        raise ValueError(f"--num-threads must be at least 1, got {args.num_threads}")
     if args.policy is not None and args.policy not in REFERENCE_POLICIES:
         raise ValueError(f"unknown reference --policy {args.policy!r}; known: {', '.join(REFERENCE_POLICIES)}")
 
 
-def policy_source(model_path: str | None, reference: str | None, safety: bool | None, seed: int = 0) -> PolicySource:
+def policy_source(model_path: str | None, reference: str | None, safety: bool | None, seed: int = 0,
+                  threads: int = 1) -> PolicySource:
     """The policy of ``--model`` (loaded as the class that saved it) or of ``--policy``, and its safety setup.
 
     :param model_path: a model archive, or ``None`` for a reference
     :param reference: a reference policy name (used when ``model_path`` is ``None``)
     :param safety: ``--safety`` (True), ``--no-safety`` (False) or neither (None: on for MA-GA-DDPG only)
     :param seed: seeds the random reference
+    :param threads: the torch threads of this process (``torch.set_num_threads``), from here on
     """
+    torch.set_num_threads(threads)
     if model_path is not None:
         model = load_model(model_path)
         algorithm = algorithm_of(model)
@@ -165,7 +176,7 @@ def evaluate(argv: list[str]) -> dict[str, Any]:
     if args.episodes < 1:
         raise ValueError(f"--episodes must be at least 1, got {args.episodes}")
     check_out_dir(args.out)
-    source = policy_source(args.model, args.policy, args.safety, args.seed)
+    source = policy_source(args.model, args.policy, args.safety, args.seed, args.num_threads)
     env_config = make_parallel_env(**scenario_config(args.env)).unwrapped.config
     extra = {"env_id": args.env, "env_config": env_config, "model": args.model or f"policy:{args.policy}",
              **source.summary(), "trajectory_frequency_hz": env_config["simulation_frequency"],

@@ -318,7 +318,7 @@ def record(argv: list[str]) -> Path:
     if not args.view > 0.0:
         raise ValueError(f"--view must be a positive number of metres, got {args.view}")
     check_video_output(args.out)
-    source = policy_source(args.model, args.policy, args.safety, args.seed)
+    source = policy_source(args.model, args.policy, args.safety, args.seed, args.num_threads)
     attention = source.attention
 
     def attach(env: Any) -> None:

@@ -99,8 +99,8 @@ def add_source_arguments(parser: argparse.ArgumentParser) -> None:
     switch.add_argument("--no-safety", dest="safety", action="store_false",
                         help="run without them (for MA-GA-DDPG: the ablation without its prior and inspector)")
     parser.add_argument("--num-threads", type=int, default=1,
-                        help="torch threads of the policy (default 1: its networks are small, and with more, two "
-                             "evaluations side by side on two cores took 5x as long: benchmarks/evaluation_threads.py)")
+                        help="torch threads of the policy (default 1: its networks are small, and more threads "
+                             "contend when evaluations run side by side: benchmarks/evaluation_threads.py)")
 
 
 def check_common_arguments(args: argparse.Namespace) -> None:

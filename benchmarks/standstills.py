@@ -13,8 +13,10 @@ prior on its attention as ``train_cli.py evaluate --safety`` runs it), on the sa
 ``--trace SEED:CAV`` replays one episode and prints, per decision step, that CAV's state, its distance to each
 conflict area with another CAV (``Scene.cav_entries``) and the inspector's action, and for each vehicle the
 action conflicts with, its class above and how the road's yielding rule sees the pair
-(``envs.traffic.IntersectionRoad.pair_sides``: entry, speed, inside / committed, rule 1's room); for a waiting CAV
-the release did not move, what full throttle would have met (the same inspection, its proposal +1).
+(``envs.traffic.IntersectionRoad.pair_sides``: entry, speed, inside / committed, rule 1's room) and, for a
+standing one, how close its footprint circles and the real rectangles come along the CAV's next 25 and 12 m
+(``circle_gap``, ``rectangle_gap``); for a waiting
+CAV the release did not move, what full throttle would have met (the same inspection, its proposal +1).
 
 The proposals and scenarios are ``benchmarks/inspector.py``'s (same seeds, ``30_000_000 + k``; ``--policy``
 ``full`` by default: every CAV proposes +1, so whatever keeps it from arriving is the inspector's doing or the
@@ -58,19 +60,22 @@ from hv_collisions import FrameMonitor
 from inspector import CODE, SCENARIOS, SEED, Proposals
 
 import sb3_magaddpg.safety.wrapper as wrapper_module
+from sb3_magaddpg.envs.geometry import rectangle_corners
 from sb3_magaddpg.evaluation.cli import policy_source
 from sb3_magaddpg.make_env import make_parallel_env
 from sb3_magaddpg.safety.conflict import circle_radius, separations
 from sb3_magaddpg.safety.inspector import InspectorConfig
-from sb3_magaddpg.safety.scene import CAV, HV, Scene
+from sb3_magaddpg.safety.scene import CAV, HV, Scene, posed_route
 from sb3_magaddpg.safety.wrapper import attach_attention_source
 
 LOOK = 25.0  # [m] of the CAV's route searched for the blocker's footprint at rest
 STANDING = 0.1  # [m/s]
+GAP_LOOK = 12.0  # [m] of the CAV's route along which the trace measures the rectangles' gap to a blocker
 
 
-def where(scene: Scene, row: int, other: int, margin: float) -> str:
-    """``in path``, ``in margin`` or ``clear``: ``other`` at rest against ``row`` driving its next ``LOOK`` m."""
+def circle_gap(scene: Scene, row: int, other: int) -> tuple[float, float]:
+    """The closest the footprint circles' centres come [m], ``other`` at rest against ``row`` driving its next
+    ``LOOK`` m, and that distance when the circles touch (``r_a + r_b``)."""
     samples = int(LOOK / scene.ds) + 1
     travel = np.linspace(0.0, LOOK, samples)[None, :]
     rest = np.zeros((1, samples))
@@ -80,7 +85,47 @@ def where(scene: Scene, row: int, other: int, margin: float) -> str:
                       np.array([100.0]), scene.distances[0], scene.ds, samples)[0, 0].min()
     touching = float(circle_radius(scene.length[row], scene.width[row]) +
                      circle_radius(scene.length[other], scene.width[other]))
+    return float(gap), touching
+
+
+def where(scene: Scene, row: int, other: int, margin: float) -> str:
+    """``in path``, ``in margin`` or ``clear``: ``other`` at rest against ``row`` driving its next ``LOOK`` m."""
+    gap, touching = circle_gap(scene, row, other)
     return "in path" if gap < touching else ("in margin" if gap < touching + margin else "clear")
+
+
+def _rectangle_gap(a: np.ndarray, b: np.ndarray) -> float:
+    """The distance between two convex polygons (corners (4, 2)); 0 where they overlap (separating axes)."""
+    for poly in (a, b):
+        edges = np.roll(poly, -1, axis=0) - poly
+        normals = np.stack([-edges[:, 1], edges[:, 0]], axis=1)
+        pa, pb = a @ normals.T, b @ normals.T
+        if ((pa.max(axis=0) < pb.min(axis=0)) | (pb.max(axis=0) < pa.min(axis=0))).any():
+            break
+    else:
+        return 0.0
+
+    def to_edges(points: np.ndarray, poly: np.ndarray) -> float:
+        start, end = poly, np.roll(poly, -1, axis=0)
+        along = end - start
+        t = np.clip(np.einsum("pej,ej->pe", points[:, None] - start[None], along) / (along ** 2).sum(axis=1), 0, 1)
+        nearest = start[None] + t[..., None] * along[None]
+        return float(np.linalg.norm(points[:, None] - nearest, axis=-1).min())
+
+    return min(to_edges(a, b), to_edges(b, a))
+
+
+def rectangle_gap(scene: Scene, row: int, vehicle: Any, other: Any) -> float:
+    """The closest the real rectangles come [m]: ``other`` as it stands, ``vehicle`` (the CAV of ``row``) at
+    every route sample of its next :data:`GAP_LOOK` m, its route posed at its real position and heading
+    (``scene.posed_route`` at rest), not the centre line the inspector plans on. The vehicles as they are when
+    it is called (the trace: after the step, as the road's rule), the route as ``scene`` sampled it."""
+    ahead = (scene.distances >= 0.0) & (scene.distances <= GAP_LOOK)
+    points, headings = posed_route(scene.path_xy[row, ahead], scene.path_heading[row, ahead], scene.distances[ahead],
+                                   np.asarray(vehicle.position, dtype=float), float(vehicle.heading), vehicle.LENGTH)
+    standing = np.array(rectangle_corners(*other.position, other.heading, other.LENGTH, other.WIDTH))
+    return min(_rectangle_gap(np.array(rectangle_corners(*xy, h, vehicle.LENGTH, vehicle.WIDTH)), standing)
+               for xy, h in zip(points, headings, strict=True))
 
 
 def blocker(scene: Scene, row: int, other: int, margin: float) -> str:
@@ -209,7 +254,12 @@ def decision_lines(env: Any, cav: int, call: tuple[tuple, dict] | None, inspect:
         sides = joint.road.pair_sides(vehicles[cav], vehicles[other]) if other in vehicles else None
         rule = "" if sides is None else \
             f"; the road after the step: CAV {_side(sides[0])} | other {_side(sides[1])}"
-        lines.append(f"        {blocker(scene, row, int(m), env.config.margin)} (vehicle {other}){rule}")
+        gap = ""
+        if other in vehicles and scene.speed[m] <= STANDING:
+            centres, touching = circle_gap(scene, row, int(m))
+            gap = (f"; circles {centres:.2f} m (touching {touching:.2f}), rectangles "
+                   f"{rectangle_gap(scene, row, vehicles[cav], vehicles[other]):.2f} m apart")
+        lines.append(f"        {blocker(scene, row, int(m), env.config.margin)} (vehicle {other}){gap}{rule}")
     waiting = scene.speed[row] < env.config.release_speed and not result.released[i]
     if waiting and call is not None and result.actions[i] < 1.0:
         (actions, order, *rest), kwargs = call

@@ -252,6 +252,9 @@ def _resolve_config(args: list[str]) -> None:
 def prepare_arguments(argv: list[str]) -> list[str]:
     """Check the command line and fill in our defaults; the arguments to hand to rl-zoo3's ``train``.
 
+    Our defaults, for our algorithms: ``--env`` the heterogeneous scenario, ``--num-threads 1`` (two trainings side
+    by side on two cores with torch's default took 2-3x as long: ``benchmarks/threads.py``), the progress bar.
+
     :param argv: the command-line arguments of ``train``
     :raises ValueError: a bad ``-n``, ``-i``, ``--seed`` or ``--conf-file``, naming the value
     """
@@ -267,6 +270,8 @@ def prepare_arguments(argv: list[str]) -> list[str]:
     algo = args[algo_index]
     if algo in ALGORITHMS and _value_index(args, "--env") is None:
         args += ["--env", DEFAULT_ENV]
+    if algo in ALGORITHMS and _value_index(args, "--num-threads") is None:  # (rl-zoo3: torch's default)
+        args += ["--num-threads", "1"]  # small networks: more threads only contend (benchmarks/threads.py)
     _check_timesteps(args)
     _check_trained_agent(args, algo)
     _check_training_seed(args)

@@ -71,7 +71,10 @@ def test_without_algo_and_env_it_trains_magaddpg_on_heterogeneous_traffic(tmp_pa
     args = prepare_arguments([])
     assert args[args.index("--algo") + 1] == "magaddpg" and args[args.index("--env") + 1] == DEFAULT_ENV
     assert "--progress" in args and "--seed" in args
+    assert args[args.index("--num-threads") + 1] == "1"
+    assert prepare_arguments(["--num-threads", "2"]).count("--num-threads") == 1
     assert "--env" not in prepare_arguments(["--algo", "ppo"])  # rl-zoo3's own algorithms keep its defaults
+    assert "--num-threads" not in prepare_arguments(["--algo", "ppo"])
     result = run(cli("-n", "32", "--seed", "1", "-f", str(tmp_path / "logs"), *fast()), tmp_path)
     assert result.returncode == 0, result.stderr[-3000:]
     run_name = DEFAULT_ENV.replace("/", "-")

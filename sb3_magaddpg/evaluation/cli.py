@@ -100,7 +100,7 @@ def add_source_arguments(parser: argparse.ArgumentParser) -> None:
                         help="run without them (for MA-GA-DDPG: the ablation without its prior and inspector)")
     parser.add_argument("--num-threads", type=int, default=1,
                         help="torch threads of the policy (default 1: its networks are small, and more threads "
-                             "contend when evaluations run side by side: benchmarks/evaluation_threads.py)")
+                             "contend when evaluations run side by side: benchmarks/threads.py)")
 
 
 def check_common_arguments(args: argparse.Namespace) -> None:

@@ -60,7 +60,7 @@ from hv_collisions import FrameMonitor
 from inspector import CODE, SCENARIOS, SEED, Proposals
 
 import sb3_magaddpg.safety.wrapper as wrapper_module
-from sb3_magaddpg.envs.geometry import rectangle_corners
+from sb3_magaddpg.envs.geometry import polygons_intersecting, rectangle_corners
 from sb3_magaddpg.evaluation.cli import policy_source
 from sb3_magaddpg.make_env import make_parallel_env
 from sb3_magaddpg.safety.conflict import circle_radius, separations
@@ -95,14 +95,8 @@ def where(scene: Scene, row: int, other: int, margin: float) -> str:
 
 
 def _rectangle_gap(a: np.ndarray, b: np.ndarray) -> float:
-    """The distance between two convex polygons (corners (4, 2)); 0 where they overlap (separating axes)."""
-    for poly in (a, b):
-        edges = np.roll(poly, -1, axis=0) - poly
-        normals = np.stack([-edges[:, 1], edges[:, 0]], axis=1)
-        pa, pb = a @ normals.T, b @ normals.T
-        if ((pa.max(axis=0) < pb.min(axis=0)) | (pb.max(axis=0) < pa.min(axis=0))).any():
-            break
-    else:
+    """The distance between two convex polygons (corners (4, 2)); 0 where they overlap."""
+    if polygons_intersecting([tuple(p) for p in a], [tuple(p) for p in b], (0.0, 0.0), (0.0, 0.0))[0]:
         return 0.0
 
     def to_edges(points: np.ndarray, poly: np.ndarray) -> float:

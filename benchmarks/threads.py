@@ -27,17 +27,12 @@ from pathlib import Path
 
 import torch
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from sb3_magaddpg.evaluation.cli import current_commit
+
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
-
-
-def commit() -> str:
-    """The checkout's short commit (``+dirty`` with uncommitted changes to tracked files)."""
-    sha = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True,
-                         check=True).stdout.strip()
-    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT, capture_output=True,
-                           text=True, check=True).stdout.strip()
-    return sha + ("+dirty" if dirty else "")
 
 
 def command(args: argparse.Namespace, threads: int, out: Path, k: int) -> list[str]:
@@ -94,10 +89,10 @@ def main(argv: list[str] | None = None) -> None:
     one = {row["side_by_side"]: row["seconds"] for row in rows if row["threads"] == 1}
     what = f"{args.algo}, {args.steps} agent transitions per training" if args.train else \
         f"{args.episodes} episodes of {Path(args.model).name}"
-    result = {"commit": commit(), "what": what, "env": args.env, "cpus": os.cpu_count(), "rows": rows}
+    result = {"commit": current_commit(), "what": what, "env": args.env, "cpus": os.cpu_count(), "rows": rows}
     (RESULTS / f"threads_{'train' if args.train else 'evaluate'}.json").write_text(json.dumps(result, indent=1) + "\n",
                                                                                  encoding="utf-8")
-    print(f"\n{what}, {os.cpu_count()} CPUs, on `{result['commit']}`\n")
+    print(f"\n{what}, {os.cpu_count()} CPUs, on `{result['commit'][:7]}`\n")
     print("| runs at once | --num-threads | seconds | / one thread's |\n|---:|---:|---:|---:|")
     for row in rows:
         ratio = row["seconds"] / one[row["side_by_side"]] if row["side_by_side"] in one else float("nan")

@@ -70,6 +70,17 @@ def test_reference_names_parse_in_any_case() -> None:
     assert parse_reference_name("fcfs_het") is None
     assert parse_reference_name("random_cavonly") is None
     assert parse_reference_name("fcfs_cavonly_seed0") is None
+    assert parse_reference_name("full_TwoLane") == ("full", "twolane")
+
+
+def test_full_throttle_is_a_column_only_behind_the_inspector(tmp_path: Path) -> None:
+    write_run(tmp_path, "full_Heterogeneous", success_rate=0.86, safety=True)
+    runs = collect_runs(tmp_path)
+    assert runs[("full", "heterogeneous")][0].seed is None
+    assert "Full throttle behind the inspector, n=1" in markdown_table(runs, "success_rate", resamples=100)
+    write_run(tmp_path, "full_CAVOnly", success_rate=0.1, safety=False)
+    with pytest.raises(ValueError, match="full_CAVOnly ran 'full' without the inspector"):
+        collect_runs(tmp_path)
 
 
 # --- tables ----------------------------------------------------------------------------------------------

@@ -2,10 +2,19 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
-from sb3_magaddpg.evaluation import fcfs_policy, idm_policy, random_policy, run_evaluation, summarize
+from sb3_magaddpg.evaluation import (
+    fcfs_policy,
+    full_throttle_policy,
+    idm_policy,
+    random_policy,
+    run_evaluation,
+    summarize,
+)
 from sb3_magaddpg.evaluation.references import box_paths, box_phase, conflict_matrix
 from sb3_magaddpg.make_env import make_parallel_env
 
@@ -17,7 +26,7 @@ def _success(policy, episodes: int = 10) -> float:
     return summary["success_rate"]
 
 
-@pytest.mark.parametrize("make", [idm_policy, fcfs_policy])
+@pytest.mark.parametrize("make", [idm_policy, fcfs_policy, full_throttle_policy])
 def test_actions_are_valid_in_mixed_traffic(make) -> None:
     env = make_parallel_env(traffic="heterogeneous", lanes=2, seed=3)
     obs, _ = env.reset(seed=3)
@@ -31,6 +40,17 @@ def test_actions_are_valid_in_mixed_traffic(make) -> None:
             assert value.shape == (1,) and value.dtype == np.float32
             assert np.isfinite(value).all() and -1.0 <= value[0] <= 1.0
         obs, *_ = env.step(actions)
+
+
+def test_full_throttle_runs_behind_the_inspector_which_slows_it(tmp_path) -> None:
+    from train_cli import main
+
+    main(["evaluate", "--policy", "full", "--safety", "--env", CAV_ONLY, "--episodes", "2", "--out", str(tmp_path),
+          "--no-progress"])
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["algorithm"] == "policy:full" and summary["safety"] is True
+    assert summary["corrections_per_episode"] > 0  # every slowing down is the inspector's
+    assert summary["collision_rate"] == 0.0
 
 
 def test_fcfs_succeeds_in_cav_only_traffic() -> None:

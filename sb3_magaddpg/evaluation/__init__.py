@@ -6,6 +6,7 @@ from sb3_magaddpg.evaluation.references import fcfs_policy, idm_policy
 from sb3_magaddpg.evaluation.rollout import (
     EVALUATION_SEED,
     EpisodeRecord,
+    full_throttle_policy,
     model_policy,
     random_policy,
     run_episode,
@@ -17,6 +18,7 @@ __all__ = [
     "EpisodeRecord",
     "episode_pets",
     "fcfs_policy",
+    "full_throttle_policy",
     "idm_policy",
     "model_policy",
     "post_encroachment_time",

@@ -1,8 +1,9 @@
 """``python train_cli.py aggregate ...``: the experiment grid's summaries over training seeds, as markdown tables.
 
 It reads the grid's folders ``results/<algo>_<scenario>_seed<k>/`` and their ablations, one column per
-algorithm (or ablation), and the rule-based references ``results/fcfs_<scenario>/``, ``results/idm_<scenario>/``
-as extra columns with one run each (deterministic policies: no seed interval); other folders are ignored
+algorithm (or ablation), and the references ``results/fcfs_<scenario>/``, ``results/idm_<scenario>/`` and
+``results/full_<scenario>/`` (full throttle behind the inspector) as extra columns with one run each
+(deterministic policies: no seed interval); other folders are ignored
 (:mod:`~sb3_magaddpg.evaluation.runs`).
 
 A cell is the interquartile mean (IQM) over seeds of one metric with its 95 % stratified bootstrap interval

@@ -23,7 +23,14 @@ import torch
 from sb3_magaddpg.envs import SCENARIOS, scenario_config
 from sb3_magaddpg.evaluation.models import SafetySetup, algorithm_of, load_model, safety_setup
 from sb3_magaddpg.evaluation.references import fcfs_policy, idm_policy
-from sb3_magaddpg.evaluation.rollout import EVALUATION_SEED, Policy, model_policy, random_policy, run_evaluation
+from sb3_magaddpg.evaluation.rollout import (
+    EVALUATION_SEED,
+    Policy,
+    full_throttle_policy,
+    model_policy,
+    random_policy,
+    run_evaluation,
+)
 from sb3_magaddpg.evaluation.writer import EvaluationWriter, check_out_dir
 from sb3_magaddpg.make_env import make_parallel_env
 
@@ -31,11 +38,12 @@ REFERENCE_POLICIES: dict[str, Callable[[int], Policy]] = {
     "random": random_policy,
     "idm": lambda seed: idm_policy(),
     "fcfs": lambda seed: fcfs_policy(),
+    "full": lambda seed: full_throttle_policy(),
 }
 
 
 def reference_policy(name: str, seed: int = 0) -> Policy:
-    """A reference policy by name (``random``, ``idm``, ``fcfs``); ``seed`` seeds the random one."""
+    """A reference policy by name (``random``, ``idm``, ``fcfs``, ``full``); ``seed`` seeds the random one."""
     if name not in REFERENCE_POLICIES:
         raise ValueError(f"unknown reference policy {name!r}; known: {', '.join(REFERENCE_POLICIES)}")
     return REFERENCE_POLICIES[name](seed)

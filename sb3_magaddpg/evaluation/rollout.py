@@ -178,6 +178,20 @@ def model_policy(model: Any, deterministic: bool = True) -> Policy:
     return act
 
 
+def full_throttle_policy() -> Policy:
+    """Every CAV proposes +1 (full acceleration) at every decision.
+
+    Run behind the inspector (``train_cli.py evaluate --policy full --safety``) it measures what the inspector
+    alone lets through: every slowing down is its correction, none a policy's choice. The reference a trained
+    policy behind the same inspector has to beat.
+    """
+
+    def act(obs: dict[str, np.ndarray], env: Any) -> dict[str, np.ndarray]:
+        return {a: np.ones(1, dtype=np.float32) for a in obs}
+
+    return act
+
+
 def random_policy(seed: int = 0) -> Policy:
     """Uniform random actions (a reference and a smoke test)."""
     rng = np.random.default_rng(seed)

@@ -2,8 +2,9 @@
 
 The grid names its evaluation folders ``results/<algo>_<scenario>_seed<k>/`` (``algo`` in :data:`ALGOS`,
 ``scenario`` in :data:`SCENARIOS`), its ablations ``..._seed<k>_<variant>`` (:data:`VARIANTS`); each holds the
-``summary.json`` of ``train_cli.py evaluate``. The rule-based references are ``results/fcfs_<scenario>/`` and
-``results/idm_<scenario>/`` (any case, e.g. ``fcfs_CAVOnly``). Other folders (pilots, older runs) are not
+``summary.json`` of ``train_cli.py evaluate``. The references are ``results/fcfs_<scenario>/``,
+``results/idm_<scenario>/`` (rule-based) and ``results/full_<scenario>/`` (full throttle behind the inspector)
+(any case, e.g. ``fcfs_CAVOnly``). Other folders (pilots, older runs) are not
 runs of the grid. Read by ``train_cli.py aggregate`` (:mod:`~sb3_magaddpg.evaluation.aggregate`),
 ``experiments/grid.py`` and ``notebooks/analysis.ipynb``.
 """
@@ -19,7 +20,9 @@ from pathlib import Path
 from typing import Any
 
 ALGOS: dict[str, str] = {"maddpg": "MADDPG", "attention_maddpg": "Attention-MADDPG", "magaddpg": "MA-GA-DDPG"}
-REFERENCES: dict[str, str] = {"fcfs": "FCFS (rule-based)", "idm": "IDM (rule-based)"}
+REFERENCES: dict[str, str] = {"fcfs": "FCFS (rule-based)", "idm": "IDM (rule-based)",
+                              "full": "Full throttle behind the inspector"}
+GUARDED_REFERENCES = ("full",)  # references that mean something only behind the inspector (``--safety``)
 SCENARIOS: dict[str, str] = {
     "cavonly": "CAV only",
     "homogeneous": "Homogeneous HVs",
@@ -104,7 +107,8 @@ def column_name(column: str) -> str:
 
 
 def parse_reference_name(name: str) -> tuple[str, str] | None:
-    """``(policy, scenario)`` of a reference folder ``fcfs_<scenario>`` / ``idm_<scenario>`` (any case), or ``None``."""
+    """``(policy, scenario)`` of a reference folder ``<policy>_<scenario>`` (``policy`` in :data:`REFERENCES`, any
+    case), or ``None``."""
     match = REFERENCE_NAME.match(name)
     return None if match is None else (match.group(1).lower(), match.group(2).lower())
 
@@ -149,7 +153,11 @@ def collect_runs(results: str | Path, pattern: str = "*",
         if grid is not None and any(run.seed == seed for run in runs):
             raise ValueError(f"two run folders for {column} / {scenario} / seed {seed}: "
                              f"{next(run.path for run in runs if run.seed == seed)} and {folder}")
-        runs.append(Run(folder, column, scenario, seed, read_summary(folder / "summary.json")))
+        summary = read_summary(folder / "summary.json")
+        if column in GUARDED_REFERENCES and summary.get("safety") is not True:
+            raise ValueError(f"{folder} ran {column!r} without the inspector; its column is the policy behind it: "
+                             f"evaluate it with --safety")
+        runs.append(Run(folder, column, scenario, seed, summary))
     for runs in table.values():
         runs.sort(key=lambda run: (run.seed if run.seed is not None else -1, run.path.name))
     return table

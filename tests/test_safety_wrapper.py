@@ -300,7 +300,7 @@ def test_magaddpg_trains_by_the_pilots_defaults_and_algorithm_3_is_a_setting():
     venv = make_vec_env("sb3_magaddpg/Intersection-CAVOnly-v2", n_envs=1, seed=0, safety=True)
     model = MAGADDPG("MlpPolicy", venv, learning_starts=50, buffer_size=2_000, seed=0)
     (wrapper,) = safety_wrappers(venv)
-    assert str(model.inspector_schedule) == "fade:0.2:0.6" and wrapper.correction_penalty == 0.25
+    assert str(model.inspector_schedule) == "fade:0.2:0.6" and wrapper.correction_penalty == 0.5
     literal = MAGADDPG("MlpPolicy", venv, buffer_size=2_000, inspector_schedule="always", correction_penalty=0.0)
     assert str(literal.inspector_schedule) == "always" and wrapper.correction_penalty == 0.0
     MAGADDPG("MlpPolicy", venv, buffer_size=2_000, correction_penalty=None)  # the env's own setting stays

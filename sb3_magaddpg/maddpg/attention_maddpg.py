@@ -19,7 +19,7 @@ from sb3_magaddpg.safety.schedule import InspectorSchedule
 SelfAttentionMADDPG = TypeVar("SelfAttentionMADDPG", bound="AttentionMADDPG")
 # how MA-GA-DDPG trains with its inspector, chosen on pilots (docs/algorithms.md, "Pilots")
 DEFAULT_INSPECTOR_SCHEDULE = "fade:0.2:0.6"
-DEFAULT_CORRECTION_PENALTY = 0.25
+DEFAULT_CORRECTION_PENALTY = 0.5
 AttentionFn = Callable[[np.ndarray], np.ndarray]
 
 
@@ -118,8 +118,8 @@ class MAGADDPG(AttentionMADDPG):
     A corrected CAV's training reward loses ``correction_penalty * |a - a*|``
     (:class:`~sb3_magaddpg.safety.wrapper.SafetyWrapper`'s ``correction_penalty``, set on the training env's
     wrappers; ``None`` leaves theirs). The defaults, fading the inspector out over 20-60 % of the budget with a
-    penalty of 0.25, come from pilots of three seeds (docs/algorithms.md, "Pilots"); Algorithm 3 as written is
-    ``inspector_schedule="always", correction_penalty=0.0``.
+    penalty of 0.5, come from pilots of three seeds (docs/algorithms.md, "Pilots" and "The penalty's weight");
+    Algorithm 3 as written is ``inspector_schedule="always", correction_penalty=0.0``.
 
     :param safety_wrapper: an extra attention consumer to attach, or ``None``
     :param inspector_schedule: when the training episodes are guarded

@@ -1,4 +1,4 @@
-"""The analysis notebook, run from ``notebooks/`` as Jupyter and ``nbconvert --execute`` run it: on a small grid
+"""The analysis notebook, run from ``notebooks/`` as Jupyter and ``jupyter execute`` run it: on a small grid
 built here (two algorithms, a reference, a pilot folder to leave out), and on the repository's own ``results/``."""
 
 from __future__ import annotations

@@ -82,8 +82,11 @@ def committed_cells(root: Path, algos: list[str]) -> list[str]:
     return cells
 
 
-def evaluate(root: Path, source: list[str], scenario: str, folder: Path, seed: int, episodes: int) -> Path:
+def evaluate(root: Path, source: list[str], scenario: str, folder: Path, seed: int, episodes: int,
+             options: tuple[str, ...] = ()) -> Path:
     """Run ``train_cli.py evaluate`` of ``source`` (``--model M`` or ``--policy P``) into ``folder``; its summary.
+
+    ``options``: more arguments of ``evaluate`` (``--safety``, ``--duration 60``).
 
     A folder that holds a complete summary already is not run again; one that an interruption cut short
     (``"interrupted": true``, fewer episodes) is run again from its first episode."""
@@ -91,7 +94,7 @@ def evaluate(root: Path, source: list[str], scenario: str, folder: Path, seed: i
     if summary.is_file() and not json.loads(summary.read_text()).get("interrupted", False):
         return summary
     command = [sys.executable, str(root / "train_cli.py"), "evaluate", *source, "--env", SCENARIO_IDS[scenario],
-               "--episodes", str(episodes), "--seed", str(seed), "--out", str(folder), "--no-progress"]
+               "--episodes", str(episodes), "--seed", str(seed), "--out", str(folder), "--no-progress", *options]
     result = subprocess.run(command, cwd=root, capture_output=True, text=True)
     if result.returncode != 0:
         raise RuntimeError(f"{folder.name}: evaluate failed ({result.returncode}): {result.stderr.strip()[-2000:]}")

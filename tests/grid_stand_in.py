@@ -5,7 +5,9 @@ Copied as ``train_cli.py`` into a test's ``--root``. Training counts its steps (
 the working folder), writes a TensorBoard scalar and saves ``<-f>/<algo>/<env>_<i>/<env>.zip`` holding
 ``num_timesteps`` the way rl-zoo3 does; on SIGTERM it saves the model and ``replay_buffer.pkl`` and exits 143 as
 ``train_cli.py`` does; ``-i`` continues a saved model. ``evaluate`` writes ``summary.json``, ``episodes.csv`` and
-``trajectories.csv``. Every call is appended to ``calls.jsonl`` in the working folder.
+``trajectories.csv`` (five episodes, ending at 11, 24.5 and 38 s with success, at 44 s in a crash, and at the time
+limit, ``--duration`` or 30 s, with a CAV still on the road). Every call is appended to ``calls.jsonl`` in the
+working folder.
 """
 
 from __future__ import annotations
@@ -82,7 +84,9 @@ def evaluate(args: list[str]) -> int:
                "safety": "--safety" in args, "first_seed": option(args, "--seed"),
                "model_steps": None if option(args, "--model") is None else steps_of(str(option(args, "--model")))}
     (out / "summary.json").write_text(json.dumps(summary))
-    (out / "episodes.csv").write_text("episode,success\n0,True\n")
+    limit = option(args, "--duration") or "30"
+    (out / "episodes.csv").write_text("episode,success,duration_s,cavs_crashed\n0,True,11.0,0\n1,True,24.5,0\n"
+                                      f"2,True,38.0,0\n3,False,44.0,1\n4,False,{limit},0\n")
     (out / "trajectories.csv").write_text("episode,time_s,vehicle_id\n0,0.0,0\n")
     return 0
 

@@ -64,6 +64,16 @@ def test_a_magaddpg_model_is_evaluated_with_its_prior_and_inspector(magaddpg_zip
     assert decisions.get("attention", 0) > 0 and decisions.get("stand_in", 0) == 0  # the live actor's attention
 
 
+def test_duration_sets_the_time_limit_of_the_episodes(tmp_path: Path) -> None:
+    result = _cli("evaluate", "--policy", "full", "--safety", "--env", CAV_ONLY, "--episodes", "1", "--duration", "2",
+                  "--out", str(tmp_path / "short"), "--no-progress")
+    assert result.returncode == 0, result.stderr
+    summary = json.loads((tmp_path / "short" / "summary.json").read_text())
+    assert summary["env_config"]["duration"] == 2.0 and summary["success_rate"] == 0.0  # no CAV crosses in 2 s
+    with (tmp_path / "short" / "episodes.csv").open() as handle:
+        assert [float(row["duration_s"]) for row in csv.DictReader(handle)] == [2.0]
+
+
 def test_no_safety_is_the_ablation(magaddpg_zip: Path, tmp_path: Path) -> None:
     result = _cli("evaluate", "--model", str(magaddpg_zip), "--env", CAV_ONLY, "--episodes", "1", "--seed", "7",
                   "--no-safety", "--out", str(tmp_path / "ablation"), "--no-progress")
@@ -109,6 +119,7 @@ def test_record_checks_its_out_first(tmp_path: Path) -> None:
     ("evaluate", ["--episodes", "0"], "0"),
     ("evaluate", ["--env", "sb3_magaddpg/Intersection-Nowhere-v2"], "Intersection-Nowhere-v2"),
     ("evaluate", ["--num-threads", "0"], "0"),
+    ("evaluate", ["--duration", "0"], "0"),
     ("record", ["--seed", "-1"], "-1"),
     ("record", ["--env", "Nowhere"], "Nowhere"),
 ])

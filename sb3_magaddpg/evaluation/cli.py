@@ -177,15 +177,21 @@ def evaluate(argv: list[str]) -> dict[str, Any]:
     parser.add_argument("--seed", type=int, default=EVALUATION_SEED,
                         help=f"first scenario seed (then seed+1, ...); default {EVALUATION_SEED}, "
                              "never used in training")
+    parser.add_argument("--duration", type=float, default=None,
+                        help="the episode's time limit [s] (default: the scenario's, 30 s); a longer one measures "
+                             "how late the CAVs that time out arrive (experiments/time_limit.py)")
     parser.add_argument("--out", required=True, help="output folder (created; files in it are replaced)")
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
     check_common_arguments(args)
     if args.episodes < 1:
         raise ValueError(f"--episodes must be at least 1, got {args.episodes}")
+    if args.duration is not None and not args.duration > 0:
+        raise ValueError(f"--duration must be a positive time limit [s], got {args.duration}")
+    overrides = {} if args.duration is None else {"duration": args.duration}
+    env_config = make_parallel_env(**{**scenario_config(args.env), **overrides}).unwrapped.config  # (validates them)
     check_out_dir(args.out)
     source = policy_source(args.model, args.policy, args.safety, args.seed, args.num_threads)
-    env_config = make_parallel_env(**scenario_config(args.env)).unwrapped.config
     extra = {"env_id": args.env, "env_config": env_config, "model": args.model or f"policy:{args.policy}",
              **source.summary(), "trajectory_frequency_hz": env_config["simulation_frequency"],
              "first_seed": args.seed, "commit": current_commit()}
@@ -194,7 +200,7 @@ def evaluate(argv: list[str]) -> dict[str, Any]:
             run_evaluation(source.policy, args.env, episodes=args.episodes, seed=args.seed,
                            safety=source.setup.safety, progress=not args.no_progress,
                            attention_source=source.attention if source.setup.prior == "attention" else None,
-                           on_episode=writer.add)
+                           on_episode=writer.add, **overrides)
         except KeyboardInterrupt as error:
             writer.write_summary({**extra, "episodes_requested": args.episodes}, interrupted=True)
             print(f"interrupted: {len(writer.records)} of {args.episodes} episodes written to {args.out}",

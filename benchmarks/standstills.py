@@ -7,6 +7,9 @@ Usage::
     python benchmarks/standstills.py --model models/magaddpg_heterogeneous_seed0.zip   # a trained policy's
     python benchmarks/standstills.py --model models/magaddpg_heterogeneous_seed0.zip --trace 30000033:2
     python benchmarks/standstills.py --inspector release_speed=0 hv_commitment=False   # a rule switched off
+    python benchmarks/standstills.py --model models/magaddpg_twolane_seed0.zip --scenarios two_lane \
+        --never results/time_limit/magaddpg_twolane_seed0/episodes.csv    # the episodes that never finished
+    python benchmarks/standstills.py --tables a.json b.json          # saved runs' table, merged per scenario
 
 ``--model`` proposes with a trained model instead (deterministic, one batched forward pass per step, the game
 prior on its attention as ``train_cli.py evaluate --safety`` runs it), on the same benchmark seeds.
@@ -44,6 +47,7 @@ from __future__ import annotations
 import argparse
 import ast
 import collections
+import csv
 import dataclasses
 import json
 import os
@@ -172,13 +176,13 @@ def start(env: Any, policy: Any, seed: int) -> dict[str, np.ndarray]:
     return obs
 
 
-def run(scenario: str, policy_name: str, episodes: int, seed: int, model: str | None = None,
+def run(scenario: str, policy_name: str, seeds: list[int], model: str | None = None,
         inspector: dict[str, Any] | None = None) -> dict[str, Any]:
-    """Every episode of the scenario; the unsuccessful ones classified. With ``model``, its policy proposes."""
+    """The episodes of ``seeds``; the unsuccessful ones classified. With ``model``, its policy proposes."""
     env, policy, policy_name = setup(scenario, policy_name, model, inspector)
     failures, successes = [], 0
-    for k in tqdm(range(episodes), desc=scenario, unit="episode", dynamic_ncols=True):
-        obs = start(env, policy, seed + k)
+    for seed in tqdm(seeds, desc=scenario, unit="episode", dynamic_ncols=True):
+        obs = start(env, policy, seed)
         monitor = FrameMonitor(env.unwrapped.road, cav_pairs_only=True)
         success, crashed, last = False, False, []
         while env.agents:
@@ -190,10 +194,23 @@ def run(scenario: str, policy_name: str, episodes: int, seed: int, model: str | 
         if success:
             successes += 1
         else:
-            failures.append({"seed": seed + k, "collision": crashed, "cavs": last,
+            failures.append({"seed": seed, "collision": crashed, "cavs": last,
                              "collisions": [c for c in monitor.collisions if c["kind"] != "HV-HV"]})
-    return {"commit": CODE, "scenario": scenario, "policy": policy_name, "episodes": episodes, "seed": seed,
-            "successes": successes, "failures": failures}
+    contiguous = seeds == list(range(seeds[0], seeds[0] + len(seeds)))
+    return {"commit": CODE, "scenario": scenario, "policy": policy_name, "episodes": len(seeds), "seed": seeds[0],
+            **({} if contiguous else {"seeds": seeds}), "successes": successes, "failures": failures}
+
+
+def never_finished(path: str) -> list[int]:
+    """The seeds of an ``episodes.csv`` whose episodes ended without success and without a crash.
+
+    Of an evaluation run to a longer time limit (``experiments/time_limit.py``), the episodes that never finished:
+    a standstill that did not resolve."""
+    with open(path) as handle:
+        rows = list(csv.DictReader(handle))
+    if rows and not {"seed", "success", "cavs_crashed"} <= set(rows[0]):
+        raise ValueError(f"{path}: not an episodes.csv of train_cli.py evaluate (needs seed, success, cavs_crashed)")
+    return [int(row["seed"]) for row in rows if row["success"] != "True" and int(row["cavs_crashed"]) == 0]
 
 
 def _side(side: Any) -> str:
@@ -266,6 +283,22 @@ def decision_lines(env: Any, cav: int, call: tuple[tuple, dict] | None, inspect:
     return lines
 
 
+def merged(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The results of several runs (``--json`` files) as one per scenario: episodes, successes and failures summed,
+    the policies named together (e.g. the seeds of one algorithm)."""
+    by_scenario: dict[str, dict[str, Any]] = {}
+    for res in results:
+        into = by_scenario.setdefault(res["scenario"], {"scenario": res["scenario"], "policies": [], "commits": set(),
+                                                        "episodes": 0, "successes": 0, "failures": []})
+        into["policies"].append(res["policy"])
+        into["commits"].add(res["commit"])
+        into["episodes"] += res["episodes"]
+        into["successes"] += res["successes"]
+        into["failures"] += res["failures"]
+    return [{**r, "policy": f"{len(r['policies'])} runs", "commit": ", ".join(sorted(r.pop("commits")))}
+            for r in by_scenario.values()]
+
+
 def table(results: list[dict[str, Any]]) -> str:
     """Markdown: per scenario, the time-outs and the counts of (box, blocker) among their CAVs."""
     lines = ["| scenario | policy | episodes | success | collisions | time-outs | CAV in | blocked by | CAVs |",
@@ -289,7 +322,7 @@ def table(results: list[dict[str, Any]]) -> str:
             fault = "unknown" if c["fault"] is None else f"{c['fault']} ({'CAV' if c['fault_is_cav'] else 'HV'})"
             lines.append(f"| {scenario} | {seed} | {c['frame']} | {', '.join(map(str, c['ids']))} | {c['kind']} | "
                          f"{c['type']} | {fault} |")
-    commits = sorted({r["commit"] for r in results})
+    commits = sorted({c for r in results for c in r["commit"].split(", ")})  # (merged runs name theirs together)
     return "\n".join(lines) + f"\n\nOn {', '.join(f'`{c}`' for c in commits)}.\n"
 
 
@@ -299,13 +332,27 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--policy", default="full", choices=["full", "random", "pm1"])
     parser.add_argument("--episodes", type=int, default=200)
     parser.add_argument("--seed", type=int, default=SEED)
+    parser.add_argument("--never", metavar="EPISODES_CSV", default=None,
+                        help="instead of --seed/--episodes: the episodes of this episodes.csv that never finished "
+                             "(no success, no crash; e.g. results/time_limit/<cell>/episodes.csv, run to 60 s)")
     parser.add_argument("--model", default=None, help="a trained model's archive proposes instead of --policy")
     parser.add_argument("--json", default=None, help="write every classified case to this file")
     parser.add_argument("--trace", metavar="SEED:CAV", default=None,
                         help="print one episode's timeline for one CAV (the first scenario) instead of the table")
+    parser.add_argument("--tables", nargs="+", metavar="JSON", default=None,
+                        help="print the table of these --json files, merged per scenario, and run nothing")
     parser.add_argument("--inspector", nargs="+", metavar="KEY=VALUE", default=[],
                         help="InspectorConfig fields to override, e.g. release_speed=0 hv_commitment=False")
     args = parser.parse_args(argv)
+    if args.tables is not None:
+        loaded = []
+        for path in args.tables:
+            if not os.path.isfile(path):
+                parser.error(f"--tables {path}: no such file")
+            with open(path) as handle:
+                loaded += json.load(handle)
+        print(table(merged(loaded)))
+        return
     if args.model is not None and not os.path.isfile(args.model):
         parser.error(f"--model {args.model}: no such file")
     inspector = {}
@@ -323,8 +370,15 @@ def main(argv: list[str] | None = None) -> None:
             parser.error(f"--trace {args.trace}: expected SEED:CAV, e.g. 30000033:2")
         print(trace(args.scenarios[0], args.policy, int(seed), int(cav), args.model, inspector))
         return
-    results = [run(scenario, args.policy, args.episodes, args.seed, args.model, inspector)
-               for scenario in args.scenarios]
+    if args.never is not None:
+        if not os.path.isfile(args.never):
+            parser.error(f"--never {args.never}: no such file")
+        seeds = never_finished(args.never)
+        if not seeds:
+            parser.error(f"--never {args.never}: every episode there finished or crashed")
+    else:
+        seeds = list(range(args.seed, args.seed + args.episodes))
+    results = [run(scenario, args.policy, seeds, args.model, inspector) for scenario in args.scenarios]
     if args.json:
         with open(args.json, "w") as handle:
             json.dump(results, handle, indent=1)

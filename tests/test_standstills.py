@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -58,3 +59,35 @@ def test_the_table_counts_the_cavs_of_the_time_outs() -> None:
     lines = standstills.table(results).splitlines()
     assert lines[2] == "| heterogeneous | full | 4 | 0.500 | 1 | 1 | box | CAV standing in path | 1 |"
     assert lines[3] == "| | | | | | | out | reservation | 1 |" and lines[-1] == "On `abc`."
+
+
+def test_runs_merge_per_scenario_and_never_finished_episodes_are_read(tmp_path: Path) -> None:
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    import standstills
+
+    def one(policy: str, scenario: str, commit: str, blocker: str) -> dict:
+        return {"commit": commit, "scenario": scenario, "policy": policy, "episodes": 2, "successes": 1,
+                "failures": [{"seed": 5, "collision": False,
+                              "cavs": [{"cav": 0, "box": False, "speed": 0.0, "blockers": [blocker]}]}]}
+
+    runs = [one("seed0.zip", "two_lane", "abc", "reservation"), one("seed1.zip", "two_lane", "def", "reservation"),
+            one("seed0.zip", "three_lane", "abc", "free")]
+    lines = standstills.table(standstills.merged(runs)).splitlines()
+    assert lines[2] == "| two_lane | 2 runs | 4 | 0.500 | 0 | 2 | out | reservation | 2 |"
+    assert lines[3] == "| three_lane | 1 runs | 2 | 0.500 | 0 | 1 | out | free | 1 |"
+    assert lines[-1] == "On `abc`, `def`."
+    saved = tmp_path / "runs.json"
+    saved.write_text(json.dumps(runs))
+    result = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "standstills.py"), "--tables", str(saved)],
+                            capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert result.returncode == 0 and lines[2] in result.stdout, result.stderr
+
+    episodes = tmp_path / "episodes.csv"
+    episodes.write_text("episode,seed,success,duration_s,cavs_crashed\n0,10,True,12.0,0\n1,11,False,60.0,0\n"
+                        "2,12,False,41.5,1\n3,13,False,60.0,0\n")
+    assert standstills.never_finished(str(episodes)) == [11, 13]  # not the success, not the crash
+    done = tmp_path / "done.csv"
+    done.write_text("episode,seed,success,duration_s,cavs_crashed\n0,10,True,12.0,0\n")
+    result = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "standstills.py"), "--never", str(done)],
+                            capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert result.returncode == 2 and "every episode there finished or crashed" in result.stderr, result.stderr

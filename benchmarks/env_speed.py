@@ -12,6 +12,13 @@ Usage::
 
     python benchmarks/env_speed.py            # 5 rounds x 6 s per env, growth table
     python benchmarks/env_speed.py --quick    # 3 rounds x 2 s, short growth table
+    python benchmarks/env_speed.py --baseline 256b0fb [--steps 3000] [--lanes 2] [--vehicles 20]
+
+``--baseline COMMIT`` compares our env with itself at an earlier commit instead, in one process (the commit's
+package imported beside the checkout's, ``compare_wrapper.import_commit``): both envs are driven through the same
+episodes (same seeds, the same random actions), every step timed in each, the order of the two flipping every
+step; their vehicles must stay equal to the bit. Printed: the median step time of each, the median of the
+per-step ratios and the ratio of the total times (after ``--warmup`` untimed steps: the compiled kernels).
 """
 
 from __future__ import annotations
@@ -121,6 +128,46 @@ def commit() -> str:
         return "unknown"
 
 
+def against_commit(commit: str, steps: int, warmup: int, seed: int, **config: Any) -> dict[str, float]:
+    """Our env at ``commit`` and in this checkout stepped side by side (see the module doc); the timings' summary."""
+    import pathlib
+    import tempfile
+
+    from compare_wrapper import import_commit
+
+    with tempfile.TemporaryDirectory() as tmp:
+        old = import_commit(commit, pathlib.Path(tmp))
+        envs = [module.make_parallel_env("heterogeneous", **config).unwrapped for module in (old, sys.modules[
+            make_parallel_env.__module__])]
+        rng = np.random.default_rng(seed)
+        episode = seed
+        for env in envs:
+            env.reset(seed=episode)
+        times: list[list[float]] = [[], []]
+        for n in range(warmup + steps):
+            action = rng.uniform(-1.0, 1.0, size=(4, 1))
+            done = []
+            for k in ((0, 1) if n % 2 else (1, 0)):
+                start = time.perf_counter()
+                _, _, terminated, truncated, _ = envs[k].step(action)
+                elapsed = time.perf_counter() - start
+                if n >= warmup:
+                    times[k].append(elapsed)
+                done.append(terminated or truncated)
+            states = [[(v.vehicle_id, *v.position.tolist(), v.heading, v.speed, v.lane_index)
+                       for v in env.road.vehicles] for env in envs]
+            if states[0] != states[1] or done[0] != done[1]:
+                raise RuntimeError(f"env_speed: the two envs left each other's trajectory at step {n}")
+            if done[0]:
+                episode += 1
+                for env in envs:
+                    env.reset(seed=episode)
+    then, now = np.array(times[0]), np.array(times[1])
+    return {"then_ms": 1e3 * float(np.median(then)), "now_ms": 1e3 * float(np.median(now)),
+            "median_ratio": float(np.median(then / now)), "total_ratio": float(then.sum() / now.sum()),
+            "episodes": episode - seed + 1}
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="short run (3 rounds x 2 s, growth 5/10/20/40 short)")
@@ -128,7 +175,21 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--budget", type=float, default=None, help="seconds of step time per env and round")
     parser.add_argument("--no-growth", action="store_true")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--baseline", metavar="COMMIT", help="compare with our env at this commit instead of stock")
+    parser.add_argument("--steps", type=int, default=3000, help="--baseline: timed steps")
+    parser.add_argument("--warmup", type=int, default=200, help="--baseline: untimed steps first")
+    parser.add_argument("--lanes", type=int, default=1, help="--baseline: lanes per direction")
+    parser.add_argument("--vehicles", type=int, default=None,
+                        help="--baseline: about this many vehicles on the road (growth_config)")
     args = parser.parse_args(argv)
+    if args.baseline:
+        config = {"lanes": args.lanes, **(growth_config(args.vehicles) if args.vehicles else {})}
+        r = against_commit(args.baseline, args.steps, args.warmup, args.seed, **config)
+        print(f"commit {commit()} against {args.baseline}, {args.steps} steps ({r['episodes']} episodes, the same"
+              f" states), {config}: {args.baseline} {r['then_ms']:.3f} ms/step, this checkout {r['now_ms']:.3f}"
+              f" ms/step (medians); speed-up: median of the per-step ratios {r['median_ratio']:.2f}x, of the totals"
+              f" {r['total_ratio']:.2f}x")
+        return
     rounds = args.rounds or (3 if args.quick else 5)
     budget = args.budget or (2.0 if args.quick else 6.0)
     print(f"commit {commit()}  python {platform.python_version()}  rounds {rounds} x {budget:.1f} s per env")

@@ -2,10 +2,10 @@
 
 highway-env's lanes convert numpy 2-vectors one point at a time; these functions compute the same numbers
 as the lanes' own methods (``local_coordinates``, ``heading_at``, ``position``, ``distance_with_heading``)
-on floats, with each lane's geometry cached on it. ``frame_xy`` (a lane's coordinates of a point) and
-``rectangles_overlap`` (the footprint test) are compiled: Python calls them through ``local_xy`` and
-``rotated_rectangles_overlap`` (many pairs at once), the compiled searches (``leaders.py``, the conflict areas
-of ``conflicts.py``) directly.
+on floats, with each lane's geometry cached on it. ``frame_xy`` (a lane's coordinates of a point), the lane
+choice ``closest_lane`` and ``rectangles_overlap`` (the footprint test) are compiled: Python calls them through
+``local_xy``, ``closest_lane`` and ``rotated_rectangles_overlap`` (many pairs at once), the compiled searches
+(``leaders.py``, the conflict areas of ``conflicts.py``, the steering of ``vehicles.py``) directly.
 """
 
 from __future__ import annotations
@@ -90,6 +90,7 @@ def frame_xy(kind: int, a: float, b: float, c: float, d: float, e: float, x: flo
     return d * (phi - e) * c, d * (c - math.sqrt(dx * dx + dy * dy))
 
 
+@njit(cache=True)
 def wrap_to_pi(angle: float) -> float:
     """``highway_env.utils.wrap_to_pi`` on a float."""
     return ((angle + math.pi) % (2 * math.pi)) - math.pi
@@ -104,34 +105,51 @@ def local_xy(lane: AbstractLane, x: float, y: float) -> tuple[float, float]:
     return frame_xy(f[0], f[1], f[2], f[3], f[4], f[5], x, y)
 
 
-def heading_at(lane: AbstractLane, s: float) -> float:
-    """``lane.heading_at(s)`` as a float."""
-    f = getattr(lane, "_scalar_frame", None) or lane_frame(lane)
-    if f[0] == STRAIGHT:
-        return f[5]
-    if f[0] == CIRCULAR:
-        return f[4] * s / f[3] + f[5] + math.pi / 2 * f[4]
-    return float(lane.heading_at(s))
+def frame_array(lane: AbstractLane) -> np.ndarray:
+    """The lane's :func:`lane_frame` as a float array (7,), the argument of the compiled lane functions; cached.
 
-
-def lane_fit(lane: AbstractLane, x: float, y: float, heading: float) -> tuple[float, float]:
-    """``lane.distance_with_heading((x, y), heading)`` (heading weight 1) and the longitudinal coordinate s.
-
-    s is ``local_xy(lane, x, y)[0]`` (the same floats): the current lane's choice yields it for free.
+    :raises ValueError: the lane is neither straight nor circular
     """
-    f = getattr(lane, "_scalar_frame", None) or lane_frame(lane)
-    if f[0] == OTHER:
-        point = np.array([x, y])
-        return float(lane.distance_with_heading(point, heading)), float(lane.local_coordinates(point)[0])
-    s, r = frame_xy(f[0], f[1], f[2], f[3], f[4], f[5], x, y)
-    lane_heading = f[5] if f[0] == STRAIGHT else f[4] * s / f[3] + f[5] + math.pi / 2 * f[4]
-    length = f[6]
-    return abs(r) + max(s - length, 0.0) + max(-s, 0.0) + abs(wrap_to_pi(heading - lane_heading)), s
+    array = lane.__dict__.get("_frame_array")
+    if array is None:
+        frame = lane_frame(lane)
+        if frame[0] == OTHER:
+            raise ValueError(f"compiled lane functions need straight or circular lanes, got {type(lane).__name__}")
+        array = lane._frame_array = np.array(frame, dtype=float)
+    return array
 
 
-def distance_with_heading(lane: AbstractLane, x: float, y: float, heading: float) -> float:
-    """``lane.distance_with_heading((x, y), heading)`` (heading weight 1) as a float."""
-    return lane_fit(lane, x, y, heading)[0]
+@njit(cache=True)
+def frame_heading(frame: np.ndarray, s: float) -> float:
+    """``lane.heading_at(s)`` of the straight or circular lane with the :func:`frame_array` ``frame``."""
+    if frame[0] == STRAIGHT:
+        return frame[5]
+    return frame[4] * s / frame[3] + frame[5] + math.pi / 2 * frame[4]
+
+
+@njit(cache=True)
+def _max(a: float, b: float) -> float:
+    """Python's ``max(a, b)`` (``b`` only when it is greater) in compiled code."""
+    return b if b > a else a
+
+
+@njit(cache=True)
+def closest_lane(frames: np.ndarray, x: float, y: float, heading: float) -> tuple[int, float]:
+    """The lane among ``frames`` (C, 7) (:func:`frame_array` rows) closest to the pose, and the pose's s on it.
+
+    highway-env's ``get_closest_lane_index`` criterion, ``lane.distance_with_heading((x, y), heading)`` (heading
+    weight 1): ``|r|`` plus how far s lies outside ``[0, length]`` plus the heading error; the first of equal
+    distances wins. s is the lane's ``local_coordinates((x, y))[0]``, the same float as :func:`local_xy`'s.
+    ``(-1, 0.0)`` when no distance is below ``inf``.
+    """
+    best, best_distance, best_s = -1, math.inf, 0.0
+    for k in range(frames.shape[0]):
+        f = frames[k]
+        s, r = frame_xy(int(f[0]), f[1], f[2], f[3], f[4], f[5], x, y)
+        distance = abs(r) + _max(s - f[6], 0.0) + _max(-s, 0.0) + abs(wrap_to_pi(heading - frame_heading(f, s)))
+        if distance < best_distance:
+            best, best_distance, best_s = k, distance, s
+    return best, best_s
 
 
 def rectangle_corners(x: float, y: float, heading: float, length: float, width: float) -> list[tuple[float, float]]:

@@ -17,11 +17,14 @@ from highway_env.road.road import LaneIndex, Road
 from highway_env.vehicle.behavior import IDMVehicle
 from highway_env.vehicle.controller import ControlledVehicle
 from highway_env.vehicle.kinematics import Vehicle
+from numba import njit
 
 from sb3_magaddpg.envs.config import DRIVER_STYLES
 from sb3_magaddpg.envs.geometry import (
-    heading_at,
-    lane_fit,
+    closest_lane,
+    frame_array,
+    frame_heading,
+    frame_xy,
     local_xy,
     polygons_intersecting,
     rectangle_corners,
@@ -43,9 +46,10 @@ class RouteTrackingMixin:
     vehicle_id: int = -1
     lane_position: tuple | None = None
     _candidates_key: tuple | None = None
-    _candidates: list = []
+    _candidates: tuple[list, np.ndarray] = ([], np.zeros((0, 7)))
 
-    def _lane_candidates(self) -> list:
+    def _lane_candidates(self) -> tuple[list, np.ndarray]:
+        """The candidate lanes ``[(index, lane)]`` and their :func:`~sb3_magaddpg.envs.geometry.frame_array` rows."""
         key = (self.lane_index, self.target_lane_index, len(self.route or ()))
         if key != self._candidates_key:
             graph = self.road.network.graph
@@ -58,7 +62,8 @@ class RouteTrackingMixin:
                     break
             if self.target_lane_index[:2] != (_from, _to) and self.target_lane_index not in candidates:
                 candidates.append(self.target_lane_index)
-            self._candidates = [(index, graph[index[0]][index[1]][index[2]]) for index in candidates]
+            lanes = [(index, graph[index[0]][index[1]][index[2]]) for index in candidates]
+            self._candidates = (lanes, np.array([frame_array(lane) for _, lane in lanes]).reshape(-1, 7))
             self._candidates_key = key
         return self._candidates
 
@@ -66,14 +71,14 @@ class RouteTrackingMixin:
         road = self.road
         if not road:
             return
-        x, y, heading = float(self.position[0]), float(self.position[1]), self.heading
-        best, best_lane, best_distance, best_s = self.lane_index, self.lane, math.inf, None
-        for index, lane in self._lane_candidates():
-            distance, s = lane_fit(lane, x, y, heading)
-            if distance < best_distance:
-                best, best_lane, best_distance, best_s = index, lane, distance, s
-        self.lane_index, self.lane = best, best_lane
-        self.lane_position = (best_lane, x, y, best_s)  # s on the lane at (x, y), read by lane_coordinate
+        x, y = self.position.tolist()
+        lanes, frames = self._lane_candidates()
+        k, s = closest_lane(frames, x, y, self.heading)
+        if k >= 0:
+            self.lane_index, self.lane = lanes[k]
+            self.lane_position = (self.lane, x, y, s)  # s on the lane at (x, y), read by lane_coordinate
+        else:
+            self.lane_position = (self.lane, x, y, None)
         if road.record_history:
             self.history.appendleft(self.create_from(self))
 
@@ -129,17 +134,11 @@ class RouteTrackingMixin:
                 index, route=self.route, position=self.position, np_random=self.road.np_random)
 
     def steering_control(self, target_lane_index: LaneIndex) -> float:
-        """``ControlledVehicle.steering_control`` (paper eqs. 1-2) on floats."""
+        """``ControlledVehicle.steering_control`` (paper eqs. 1-2), compiled (:func:`lane_steering`)."""
         lane = self.road.network.graph[target_lane_index[0]][target_lane_index[1]][target_lane_index[2]]
-        s, r = local_xy(lane, float(self.position[0]), float(self.position[1]))
-        future_heading = heading_at(lane, s + self.speed * self.TAU_PURSUIT)
-        speed = not_zero(self.speed)
-        heading_command = math.asin(_clip(-self.KP_LATERAL * r / speed, -1.0, 1.0))
-        heading_ref = future_heading + _clip(heading_command, -math.pi / 4, math.pi / 4)
-        heading_rate = self.KP_HEADING * wrap_to_pi(heading_ref - self.heading)
-        slip_angle = math.asin(_clip(self.LENGTH / 2 / speed * heading_rate, -1.0, 1.0))
-        steering = math.atan(2 * math.tan(slip_angle))
-        return _clip(steering, -self.MAX_STEERING_ANGLE, self.MAX_STEERING_ANGLE)
+        x, y = self.position.tolist()
+        return lane_steering(frame_array(lane), x, y, self.speed, self.heading, self.TAU_PURSUIT, self.KP_LATERAL,
+                             self.KP_HEADING, self.LENGTH, self.MAX_STEERING_ANGLE)
 
     def lane_coordinate(self) -> float:
         """The longitudinal coordinate on the current lane, ``local_xy(self.lane, *position)[0]``.
@@ -184,11 +183,30 @@ def _clip(x: float, low: float, high: float) -> float:
     return low if x < low else high if x > high else x
 
 
-def not_zero(x: float, eps: float = 1e-2) -> float:
-    """``highway_env.utils.not_zero``."""
-    if abs(x) > eps:
-        return x
-    return eps if x >= 0 else -eps
+@njit(cache=True)
+def lane_steering(frame: np.ndarray, x: float, y: float, speed: float, heading: float, tau_pursuit: float,
+                  kp_lateral: float, kp_heading: float, length: float, max_steering: float) -> float:
+    """``ControlledVehicle.steering_control`` (paper eqs. 1-2) towards the lane with the frame row ``frame``.
+
+    The pure-pursuit heading at ``tau_pursuit`` seconds ahead on the lane, corrected by the lateral offset, turned
+    into a heading rate and a steering angle, clipped to ``[-max_steering, max_steering]``.
+    """
+    s, r = frame_xy(int(frame[0]), frame[1], frame[2], frame[3], frame[4], frame[5], x, y)
+    future_heading = frame_heading(frame, s + speed * tau_pursuit)
+    if not abs(speed) > 1e-2:  # highway_env.utils.not_zero
+        speed = 1e-2 if speed >= 0 else -1e-2
+    heading_command = math.asin(_bounded(-kp_lateral * r / speed, -1.0, 1.0))
+    heading_ref = future_heading + _bounded(heading_command, -math.pi / 4, math.pi / 4)
+    heading_rate = kp_heading * wrap_to_pi(heading_ref - heading)
+    slip_angle = math.asin(_bounded(length / 2 / speed * heading_rate, -1.0, 1.0))
+    steering = math.atan(2 * math.tan(slip_angle))
+    return _bounded(steering, -max_steering, max_steering)
+
+
+@njit(cache=True)
+def _bounded(x: float, low: float, high: float) -> float:
+    """:func:`_clip` in compiled code."""
+    return low if x < low else high if x > high else x
 
 
 class CAVehicle(RouteTrackingMixin, ControlledVehicle):
@@ -213,9 +231,8 @@ class CAVehicle(RouteTrackingMixin, ControlledVehicle):
         if action is not None:
             self.acceleration_command = float(action)
         self.follow_road()
-        steering = _clip(self.steering_control(self.target_lane_index), -self.MAX_STEERING_ANGLE,
-                         self.MAX_STEERING_ANGLE)
-        self.action = {"steering": steering, "acceleration": self.acceleration_command}
+        self.action = {"steering": self.steering_control(self.target_lane_index),
+                       "acceleration": self.acceleration_command}
 
     def step(self, dt: float) -> None:
         self._dt = dt
@@ -284,8 +301,7 @@ class HumanVehicle(RouteTrackingMixin, IDMVehicle):
         self.follow_road()
         if self.enable_lane_change:
             self.change_lane_policy()
-        steering = _clip(self.steering_control(self.target_lane_index), -self.MAX_STEERING_ANGLE,
-                         self.MAX_STEERING_ANGLE)
+        steering = self.steering_control(self.target_lane_index)  # clipped to the steering limit
         acceleration = self._lane_acceleration(self.lane_index)
         if self.lane_index != self.target_lane_index:  # changing lane: respect both lanes
             acceleration = min(acceleration, self._lane_acceleration(self.target_lane_index))

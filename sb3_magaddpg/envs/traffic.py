@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 from highway_env.road.road import LaneIndex, Road, RoadNetwork
 from highway_env.vehicle.kinematics import Vehicle
+from numba import njit
 
 from sb3_magaddpg.envs.conflicts import (
     FOOTPRINT_MARGIN,
@@ -64,6 +65,22 @@ def _pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
     if pairs is None:
         pairs = _PAIRS[n] = np.triu_indices(n, k=1)
     return pairs
+
+
+@njit(cache=True)
+def _close_pairs(positions: np.ndarray, diagonals: np.ndarray, speeds: np.ndarray, dt: float) -> np.ndarray:
+    """The pairs (i < j, in order) whose centres are at most ``(d_i + d_j) / 2 + |v_i| dt + 1e-9`` apart (P, 2)."""
+    n = positions.shape[0]
+    pairs = np.empty((max(n * (n - 1) // 2, 0), 2), dtype=np.int64)
+    count = 0
+    for i in range(n - 1):
+        reach = diagonals[i] / 2 + abs(speeds[i]) * dt + 1e-9
+        for j in range(i + 1, n):
+            if math.hypot(positions[j, 0] - positions[i, 0], positions[j, 1] - positions[i, 1]) <= reach + \
+                    diagonals[j] / 2:
+                pairs[count, 0], pairs[count, 1] = i, j
+                count += 1
+    return pairs[:count]
 
 
 class IntersectionRoad(Road):
@@ -114,6 +131,13 @@ class IntersectionRoad(Road):
             self._index = {id(v): k for k, v in enumerate(self.vehicles)}
             self._neighbour_rows = {}
         return self._positions_list
+
+    def _position_array(self) -> np.ndarray:
+        """Every vehicle's position (N, 2), kept with the cached positions."""
+        positions = self._ensure_positions()
+        if self._positions is None:
+            self._positions = np.array(positions, dtype=float).reshape(-1, 2)
+        return self._positions
 
     def _chain(self, lane_index: LaneIndex, vehicle: Vehicle) -> tuple[tuple[int, ...], tuple[float, ...]]:
         """The lanes (rows of the network's lane table) searched for neighbours on ``lane_index``, and their offsets.
@@ -207,11 +231,9 @@ class IntersectionRoad(Road):
             else:
                 own_rows.append(k)
                 own_positions.append(positions[k])
-        if self._positions is None:
-            self._positions = np.array(positions, dtype=float).reshape(-1, 2)
         fronts, rears, gaps = chain_neighbours(
-            lane_table(self.network), self._positions, np.array(chains, dtype=np.int64), np.array(offsets, dtype=float),
-            np.array(own_rows, dtype=np.int64), np.array(own_positions, dtype=float))
+            lane_table(self.network), self._position_array(), np.array(chains, dtype=np.int64),
+            np.array(offsets, dtype=float), np.array(own_rows, dtype=np.int64), np.array(own_positions, dtype=float))
         return fronts.tolist(), rears.tolist(), gaps.tolist()
 
     def neighbour_vehicles(
@@ -256,23 +278,20 @@ class IntersectionRoad(Road):
         self._handle_collisions(dt)
 
     def _handle_collisions(self, dt: float) -> None:
-        """highway-env's pairwise ``handle_collisions`` (i < j), run only on pairs passing its own pre-check.
+        """highway-env's pairwise ``handle_collisions`` (i < j), run only on the pairs passing its own pre-check.
 
-        The pre-check: centres no farther apart than the two half diagonals plus the first vehicle's travel in
-        ``dt`` (1e-9 m of slack, so that no pair highway-env's ``_is_colliding`` would test is left out).
+        The pre-check (:func:`_close_pairs`, compiled): centres no farther apart than the two half diagonals plus
+        the first vehicle's travel in ``dt``, with 1e-9 m of slack, so that no pair highway-env's
+        ``_is_colliding`` would test is left out (a pair it would not test it leaves alone). The collisions move
+        no vehicle, so the pairs are all found first.
         """
         vehicles = self.vehicles
-        n = len(vehicles)
-        if n < 2:
+        if len(vehicles) < 2:
             return
-        points = self._ensure_positions()
-        half_diagonals = [v.diagonal / 2 for v in vehicles]
-        for i in range(n - 1):
-            (x, y), vehicle = points[i], vehicles[i]
-            reach = half_diagonals[i] + abs(vehicle.speed) * dt + 1e-9
-            for j in range(i + 1, n):
-                if math.hypot(points[j][0] - x, points[j][1] - y) <= reach + half_diagonals[j]:
-                    vehicle.handle_collisions(vehicles[j], dt)
+        pairs = _close_pairs(self._position_array(), np.array([v.diagonal for v in vehicles], dtype=float),
+                             np.array([v.speed for v in vehicles], dtype=float), dt)
+        for i, j in pairs.tolist():
+            vehicles[i].handle_collisions(vehicles[j], dt)
 
     # -- yielding ---------------------------------------------------------------------------------
     def predict_constant_speed(self, times: np.ndarray, speeds: dict[int, float] | None = None,

@@ -50,6 +50,7 @@ from sb3_magaddpg.envs.routes import (
     route_priority,
     shares_lane_ahead,
 )
+from sb3_magaddpg.envs.vehicles import advance
 
 YIELD_RULES = ("committed", "lane_priority")
 CHAIN_LENGTH = 3  # a neighbour search chains the lane and at most the route's next and previous lanes
@@ -272,9 +273,10 @@ class IntersectionRoad(Road):
         self.steps += 1
         if self.regulation_frequency and self.steps % max(1, int(1 / dt / self.regulation_frequency)) == 0:
             self.enforce_road_rules()
-        for vehicle in self.vehicles:
-            vehicle.step(dt)
+        positions = advance(self.vehicles, dt)
         self.invalidate()
+        self._positions_list, self._positions = positions.tolist(), positions
+        self._index = {id(v): k for k, v in enumerate(self.vehicles)}
         self._handle_collisions(dt)
 
     def _handle_collisions(self, dt: float) -> None:

@@ -36,11 +36,11 @@ from sb3_magaddpg.envs.idm import idm_acceleration, idm_desired_gap
 class RouteTrackingMixin:
     """Track the current lane along the route; highway-env's per-frame vehicle updates on plain floats.
 
-    ``step`` (bicycle model), ``clip_actions``, ``steering_control`` and ``follow_road`` compute exactly
-    highway-env's formulas (``Vehicle.step``, ``ControlledVehicle.steering_control``...) with ``math``
-    on floats instead of numpy on 2-vectors. The current lane is chosen among the lanes of the current
-    road and of the next road on the route (highway-env's ``get_closest_lane_index`` criterion,
-    ``distance_with_heading``) instead of among all lanes of the network.
+    ``step`` (the bicycle model and the action's limits, :func:`advance`), ``steering_control`` and
+    ``follow_road`` compute exactly highway-env's formulas (``Vehicle.step``, ``clip_actions``,
+    ``ControlledVehicle.steering_control``...) on floats instead of numpy on 2-vectors. The current lane is
+    chosen among the lanes of the current road and of the next road on the route (highway-env's
+    ``get_closest_lane_index`` criterion, ``distance_with_heading``) instead of among all lanes of the network.
     """
 
     vehicle_id: int = -1
@@ -84,45 +84,9 @@ class RouteTrackingMixin:
 
     distance_travelled: float = 0.0  # [m] along the route since the vehicle was placed
 
-    def _integrate(self, dt: float) -> None:
-        """``Vehicle.step``: the kinematic bicycle model (paper eq. 3) for one time step.
-
-        A crashed vehicle stays where it is: after the collision's separating impact it does not move again.
-        """
-        if self.crashed:
-            if self.impact is not None:
-                self.position += self.impact
-                self.impact = None
-            self.speed = 0.0
-            self.on_state_update()
-            return
-        self.clip_actions()
-        beta = math.atan(0.5 * math.tan(self.action["steering"]))
-        speed, heading = self.speed, self.heading
-        position = self.position
-        position[0] += speed * math.cos(heading + beta) * dt
-        position[1] += speed * math.sin(heading + beta) * dt
-        if self.impact is not None:
-            self.position += self.impact
-            self.crashed = True
-            self.impact = None
-        self.heading = heading + speed * math.sin(beta) / (self.LENGTH / 2) * dt
-        self.speed = speed + self.action["acceleration"] * dt
-        self.distance_travelled += speed * dt
-        self.on_state_update()
-
-    def clip_actions(self) -> None:
-        action = self.action
-        if self.crashed:
-            action["steering"] = 0
-            action["acceleration"] = -1.0 * self.speed
-        action["steering"] = float(action["steering"])
-        acceleration = float(action["acceleration"])
-        if self.speed > self.MAX_SPEED:
-            acceleration = min(acceleration, 1.0 * (self.MAX_SPEED - self.speed))
-        elif self.speed < self.MIN_SPEED:
-            acceleration = max(acceleration, 1.0 * (self.MIN_SPEED - self.speed))
-        action["acceleration"] = acceleration
+    def step(self, dt: float) -> None:
+        """``Vehicle.step`` for one time step (:func:`advance`, which the road calls for all its vehicles at once)."""
+        advance([self], dt)
 
     def follow_road(self) -> None:
         """At the end of the target lane, switch to the next one (highway-env's ``follow_road``)."""
@@ -209,6 +173,112 @@ def _bounded(x: float, low: float, high: float) -> float:
     return low if x < low else high if x > high else x
 
 
+def advance(vehicles: list[RouteTrackingMixin], dt: float) -> np.ndarray:
+    """``Vehicle.step`` of every vehicle for one time step of ``dt`` seconds, in one compiled call (:func:`_advance`).
+
+    highway-env's update of each vehicle: its action limited (``clip_actions``: a CAV's acceleration keeps its
+    speed in ``[0, max_speed]``, an HV does not reverse), the kinematic bicycle model (paper eq. 3), a
+    pending collision impact added to the position (the vehicle is crashed from then on; a crashed vehicle only
+    takes its impact and stands), then its lane chosen among its candidates (``on_state_update``). An HV's
+    lane-change timer advances by ``dt``.
+
+    :return: the vehicles' new positions (N, 2)
+    """
+    rows, frames, road = [], [], None
+    for vehicle in vehicles:
+        lanes, lane_frames = vehicle._lane_candidates()
+        frames.append(lane_frames)
+        action, impact = vehicle.action, vehicle.impact
+        x, y = vehicle.position.tolist()
+        ix, iy = (0.0, 0.0) if impact is None else impact.tolist()
+        cav = vehicle.is_cav
+        rows.append((x, y, vehicle.heading, vehicle.speed, action["steering"], action["acceleration"],
+                     vehicle.crashed, impact is not None, ix, iy, vehicle.MAX_SPEED, vehicle.MIN_SPEED, cav,
+                     vehicle.max_speed if cav else 0.0, vehicle.LENGTH, vehicle.distance_travelled, len(lane_frames)))
+        if not cav:
+            vehicle.timer += dt
+    state = np.array(rows, dtype=float).reshape(-1, len(_STATE))
+    out = _advance(state, np.concatenate(frames).reshape(-1, 7), dt)
+    for vehicle, (x, y, heading, speed, travelled, steering, acceleration, k, s) in zip(vehicles, out.tolist(),
+                                                                                        strict=True):
+        position = vehicle.position
+        position[0], position[1] = x, y
+        if vehicle.crashed:
+            vehicle.speed = 0.0
+        else:
+            vehicle.action["steering"], vehicle.action["acceleration"] = steering, acceleration
+            vehicle.heading, vehicle.speed, vehicle.distance_travelled = heading, speed, travelled
+            if vehicle.impact is not None:
+                vehicle.crashed = True
+        vehicle.impact = None
+        if k >= 0:
+            vehicle.lane_index, vehicle.lane = vehicle._candidates[0][int(k)]
+        vehicle.lane_position = (vehicle.lane, x, y, s if k >= 0 else None)  # s at (x, y), read by lane_coordinate
+        road = vehicle.road
+        if road and road.record_history:
+            vehicle.history.appendleft(vehicle.create_from(vehicle))
+    return out[:, :2]
+
+
+_STATE = ("x", "y", "heading", "speed", "steering", "acceleration", "crashed", "impact", "impact_x", "impact_y",
+          "max_speed", "min_speed", "cav", "cav_max_speed", "length", "travelled", "candidates")
+
+
+@njit(cache=True)
+def _advance(state: np.ndarray, frames: np.ndarray, dt: float) -> np.ndarray:
+    """:func:`advance` on the vehicles' rows of ``state`` (N, ``_STATE``) and their candidate lanes' frames.
+
+    :param frames: the candidate lanes' frame rows of every vehicle, one after the other (``state``'s last column
+        counts them)
+    :return: per vehicle (N, 9): the new x, y, heading, speed, distance travelled, the executed steering and
+        acceleration, the chosen candidate (-1: none, the lane stays) and the position's s on it
+    """
+    out = np.empty((state.shape[0], 9))
+    first = 0
+    for q in range(state.shape[0]):
+        (x, y, heading, speed, steering, acceleration, crashed, has_impact, ix, iy, max_speed, min_speed, cav,
+         cav_max_speed, length, travelled, count) = state[q]
+        if crashed:  # after the collision's separating impact a crashed vehicle does not move again
+            if has_impact:
+                x, y = x + ix, y + iy
+        else:  # clip_actions: highway-env's speed range, then a CAV's [0, max_speed], an HV's no reversing
+            if speed > max_speed:
+                acceleration = _smaller(acceleration, max_speed - speed)
+            elif speed < min_speed:
+                acceleration = _greater(acceleration, min_speed - speed)
+            if dt != 0.0:
+                if cav:
+                    acceleration = _bounded(acceleration, -speed / dt, (cav_max_speed - speed) / dt)
+                elif speed + acceleration * dt < 0.0:
+                    acceleration = -speed / dt
+            beta = math.atan(0.5 * math.tan(steering))  # Vehicle.step, the kinematic bicycle model
+            x = x + speed * math.cos(heading + beta) * dt
+            y = y + speed * math.sin(heading + beta) * dt
+            if has_impact:
+                x, y = x + ix, y + iy
+            heading = heading + speed * math.sin(beta) / (length / 2) * dt
+            travelled = travelled + speed * dt
+            speed = speed + acceleration * dt
+        n = int(count)
+        k, s = closest_lane(frames[first:first + n], x, y, heading)
+        first += n
+        out[q, 0], out[q, 1], out[q, 2], out[q, 3], out[q, 4] = x, y, heading, speed, travelled
+        out[q, 5], out[q, 6], out[q, 7], out[q, 8] = steering, acceleration, k, s
+    return out
+
+
+@njit(cache=True)
+def _smaller(a: float, b: float) -> float:
+    """Python's ``min(a, b)`` (``b`` only when it is smaller) in compiled code."""
+    return b if b < a else a
+
+
+@njit(cache=True)
+def _greater(a: float, b: float) -> float:
+    """Python's ``max(a, b)`` (``b`` only when it is greater) in compiled code."""
+    return b if b > a else a
+
+
 class CAVehicle(RouteTrackingMixin, ControlledVehicle):
     """A connected automated vehicle: the agent sets the longitudinal acceleration, steering follows the route.
 
@@ -233,17 +303,6 @@ class CAVehicle(RouteTrackingMixin, ControlledVehicle):
         self.follow_road()
         self.action = {"steering": self.steering_control(self.target_lane_index),
                        "acceleration": self.acceleration_command}
-
-    def step(self, dt: float) -> None:
-        self._dt = dt
-        self._integrate(dt)
-
-    def clip_actions(self) -> None:
-        super().clip_actions()
-        dt = getattr(self, "_dt", None)
-        if dt:
-            low, high = -self.speed / dt, (self.max_speed - self.speed) / dt
-            self.action["acceleration"] = float(_clip(self.action["acceleration"], low, high))
 
 
 class HumanVehicle(RouteTrackingMixin, IDMVehicle):
@@ -316,17 +375,6 @@ class HumanVehicle(RouteTrackingMixin, IDMVehicle):
         front, gap = self.road.front_vehicle(self, lane_index)
         rate = 0.0 if front is None else self.approach_rate(self, front)
         return self.idm_acceleration(self.speed, self.target_speed_of(self), gap, rate)
-
-    def step(self, dt: float) -> None:
-        self.timer += dt
-        self._dt = dt
-        self._integrate(dt)
-
-    def clip_actions(self) -> None:
-        super().clip_actions()
-        dt = getattr(self, "_dt", None)
-        if dt and self.speed + self.action["acceleration"] * dt < 0.0:  # no reversing
-            self.action["acceleration"] = -self.speed / dt
 
     def idm_acceleration(self, speed: float, target_speed: float, gap: float, approach_rate: float) -> float:
         """IDM (paper eq. 4) with this HV's parameters (:func:`sb3_magaddpg.envs.idm.idm_acceleration`).

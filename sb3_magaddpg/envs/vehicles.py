@@ -279,6 +279,40 @@ def _greater(a: float, b: float) -> float:
     return b if b > a else a
 
 
+@njit(cache=True)
+def approach_rate(speed: float, heading: float, front_speed: float, front_heading: float) -> float:
+    """The closing speed on a leader projected on the follower's heading (highway-env's ``desired_gap``)."""
+    c, s = math.cos(heading), math.sin(heading)
+    return (speed * c - front_speed * math.cos(front_heading)) * c + (speed * s - front_speed * math.sin(
+        front_heading)) * s
+
+
+@njit(cache=True)
+def hv_acceleration(speed: float, heading: float, target_speed: float, acc_max: float, comfort_braking: float,
+                    time_headway: float, distance_wanted: float, delta: float, acc_limit: float,
+                    gap: float, has_front: bool, front_speed: float, front_heading: float,
+                    changing: bool, target_gap: float, has_target_front: bool, target_front_speed: float,
+                    target_front_heading: float, yielding: bool, yield_gap: float) -> float:
+    """An HV's IDM command (paper eq. 4, :func:`~sb3_magaddpg.envs.idm.idm_acceleration`), within ``acc_limit``.
+
+    Behind the leader on its own lane (``gap``, ``inf`` without one); while ``changing`` lanes the smaller with the
+    leader on the target lane (``target_gap``); while ``yielding`` the smaller with a virtual stopped vehicle
+    ``yield_gap`` ahead (centre to centre). A leader's closing speed is :func:`approach_rate`, the stopped
+    vehicle's the HV's speed.
+    """
+    rate = approach_rate(speed, heading, front_speed, front_heading) if has_front else 0.0
+    acceleration = idm_acceleration(speed, target_speed, gap, rate, acc_max, comfort_braking, time_headway,
+                                    distance_wanted, delta)
+    if changing:  # changing lane: respect both lanes
+        rate = approach_rate(speed, heading, target_front_speed, target_front_heading) if has_target_front else 0.0
+        acceleration = _smaller(acceleration, idm_acceleration(speed, target_speed, target_gap, rate, acc_max,
+                                                               comfort_braking, time_headway, distance_wanted, delta))
+    if yielding:
+        acceleration = _smaller(acceleration, idm_acceleration(speed, target_speed, yield_gap, speed, acc_max,
+                                                               comfort_braking, time_headway, distance_wanted, delta))
+    return _bounded(acceleration, -acc_limit, acc_limit)
+
+
 class CAVehicle(RouteTrackingMixin, ControlledVehicle):
     """A connected automated vehicle: the agent sets the longitudinal acceleration, steering follows the route.
 
@@ -354,27 +388,31 @@ class HumanVehicle(RouteTrackingMixin, IDMVehicle):
         self.yield_stop = None
 
     def act(self, action: Any = None) -> None:
-        """``IDMVehicle.act``: MOBIL lane decision, lane-following steering, IDM acceleration."""
+        """``IDMVehicle.act``: MOBIL lane decision, lane-following steering, IDM acceleration.
+
+        The IDM follows the leader on the own lane, while changing lanes also the one on the target lane, and while
+        yielding a virtual stopped vehicle with its rear at the conflict area's entry (the smallest command wins),
+        all in one compiled call (:func:`hv_acceleration`).
+        """
         if self.crashed:
             return
         self.follow_road()
         if self.enable_lane_change:
             self.change_lane_policy()
         steering = self.steering_control(self.target_lane_index)  # clipped to the steering limit
-        acceleration = self._lane_acceleration(self.lane_index)
-        if self.lane_index != self.target_lane_index:  # changing lane: respect both lanes
-            acceleration = min(acceleration, self._lane_acceleration(self.target_lane_index))
-        if self.yield_stop is not None:  # a virtual stopped vehicle with its rear at the conflict area's entry
-            gap = self.yield_stop - self.distance_travelled + self.LENGTH
-            acceleration = min(acceleration, self.idm_acceleration(self.speed, self.target_speed_of(self), gap,
-                                                                   self.speed))
-        self.action = {"steering": steering, "acceleration": _clip(acceleration, -self.ACC_MAX, self.ACC_MAX)}
-
-    def _lane_acceleration(self, lane_index: LaneIndex) -> float:
-        """IDM behind the leader on ``lane_index`` (connected lanes included), highway-env's gap on the own lane."""
-        front, gap = self.road.front_vehicle(self, lane_index)
-        rate = 0.0 if front is None else self.approach_rate(self, front)
-        return self.idm_acceleration(self.speed, self.target_speed_of(self), gap, rate)
+        road, lane_index, target_lane_index = self.road, self.lane_index, self.target_lane_index
+        front, gap = road.front_vehicle(self, lane_index)
+        changing = lane_index != target_lane_index
+        target_front, target_gap = road.front_vehicle(self, target_lane_index) if changing else (None, math.inf)
+        yielding = self.yield_stop is not None
+        acceleration = hv_acceleration(
+            self.speed, self.heading, float(self.target_speed_of(self)), self.COMFORT_ACC_MAX, -self.COMFORT_ACC_MIN,
+            self.TIME_WANTED, self.DISTANCE_WANTED, float(self.DELTA), self.ACC_MAX,
+            gap, front is not None, *((front.speed, front.heading) if front is not None else (0.0, 0.0)),
+            changing, target_gap, target_front is not None,
+            *((target_front.speed, target_front.heading) if target_front is not None else (0.0, 0.0)),
+            yielding, self.yield_stop - self.distance_travelled + self.LENGTH if yielding else 0.0)
+        self.action = {"steering": steering, "acceleration": acceleration}
 
     def idm_acceleration(self, speed: float, target_speed: float, gap: float, approach_rate: float) -> float:
         """IDM (paper eq. 4) with this HV's parameters (:func:`sb3_magaddpg.envs.idm.idm_acceleration`).
@@ -405,9 +443,7 @@ class HumanVehicle(RouteTrackingMixin, IDMVehicle):
     @staticmethod
     def approach_rate(ego: Any, front: Any) -> float:
         """The closing speed projected on the ego's heading (highway-env's ``desired_gap(projected=True)``)."""
-        c, s = math.cos(ego.heading), math.sin(ego.heading)
-        vf, hf = front.speed, front.heading
-        return (ego.speed * c - vf * math.cos(hf)) * c + (ego.speed * s - vf * math.sin(hf)) * s
+        return approach_rate(ego.speed, ego.heading, front.speed, front.heading)
 
     def acceleration(self, ego_vehicle: Any, front_vehicle: Any = None, rear_vehicle: Any = None) -> float:
         """IDM acceleration of ``ego_vehicle`` behind ``front_vehicle`` with this HV's parameters (highway-env's API).

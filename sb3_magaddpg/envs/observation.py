@@ -1,4 +1,4 @@
-"""Per-CAV observation matrices (paper section III-B), built from arrays.
+"""Per-CAV observation matrices (paper section III-B), built from arrays in one compiled call.
 
 Row 0 is the ego CAV, rows 1-3 the other CAVs in a fixed order (the CAV of the next arm
 counter-clockwise first: they share their states by V2V, at any distance), then the HVs within the
@@ -24,6 +24,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from sb3_magaddpg.envs.config import OBSERVATION_FEATURES
 
@@ -54,58 +55,82 @@ def build_observations(state: VehicleArrays, cav_ids: list[int], cav_arms: list[
                        frame: str = "approach") -> Observations:
     """The observation of every CAV in ``cav_ids`` (ids of CAVs no longer on the road give all-zero matrices).
 
+    Compiled (:func:`_observe`, every CAV in one call).
+
     :param state: every vehicle on the road
     :param cav_ids: vehicle id of each agent's CAV, in agent order
     :param cav_arms: the arm (0 south, 1 west, 2 north, 3 east) each CAV comes from
-    :param rows: rows per matrix
+    :param rows: rows per matrix (at least one per CAV)
     :param perception_range: L [m]; HVs farther from the ego are not observed
     :param features_range: normalisation ranges of x, y, vx, vy
     :param frame: ``"approach"`` (rotate each CAV's view so its arm is south) or ``"world"``
     """
-    n_cav = len(cav_ids)
-    matrices = np.zeros((n_cav, rows, len(OBSERVATION_FEATURES)))
-    row_ids = np.full((n_cav, rows), -1, dtype=np.int64)
-    row_distances = np.full((n_cav, rows), np.inf)
-    ids, positions, velocities = state.ids.tolist(), state.positions.tolist(), state.velocities.tolist()
-    headings, priority_road = state.headings.tolist(), state.priority_road.tolist()
-    index = {vid: k for k, vid in enumerate(ids)}
-    hv_rows = [k for k, is_cav in enumerate(state.is_cav.tolist()) if not is_cav]
-    scale_x, scale_y, scale_vx, scale_vy = (features_range[key][1] for key in ("x", "y", "vx", "vy"))
-    for agent, ego_id in enumerate(cav_ids):
-        ego = index.get(ego_id)
-        if ego is None:
-            continue
-        ego_x, ego_y = positions[ego]
-        distances = [math.sqrt((x - ego_x) * (x - ego_x) + (y - ego_y) * (y - ego_y)) for x, y in positions]
-        # rows: the ego, the other CAVs from the next arm on, then the HVs within range, nearest first
-        hvs = sorted((distances[k], k) for k in hv_rows if distances[k] <= perception_range)[:rows - n_cav]
-        chosen = [index.get(cav_ids[(agent + k) % n_cav], -1) for k in range(n_cav)] + [k for _, k in hvs]
-        angle = -math.pi / 2 * cav_arms[agent] if frame == "approach" else 0.0
-        c, s = math.cos(angle), math.sin(angle)
-        ego_frame = (0.0, 0.0, 0.0, 0.0)
-        features, observed, gaps = [], [], []
-        for row, k in enumerate(chosen):
-            if k < 0:  # a CAV no longer on the road: an empty row
-                features.append((0.0,) * len(OBSERVATION_FEATURES))
-                observed.append(-1)
-                gaps.append(math.inf)
-                continue
-            (x, y), (vx, vy) = positions[k], velocities[k]
-            x, y, vx, vy = c * x - s * y, s * x + c * y, c * vx - s * vy, s * vx + c * vy
-            if row == 0:
-                ego_frame = (x, y, vx, vy)  # the ego row in the (rotated) junction frame, the others relative to it
-            else:
-                x, y, vx, vy = x - ego_frame[0], y - ego_frame[1], vx - ego_frame[2], vy - ego_frame[3]
-            heading = headings[k] + angle
-            features.append((1.0, _clip(x / scale_x), _clip(y / scale_y), _clip(vx / scale_vx), _clip(vy / scale_vy),
-                             math.cos(heading), math.sin(heading), priority_road[k]))
-            observed.append(ids[k])
-            gaps.append(distances[k])
-        matrices[agent, :len(chosen)] = features
-        row_ids[agent, :len(chosen)] = observed
-        row_distances[agent, :len(chosen)] = gaps
+    if rows < len(cav_ids):
+        raise ValueError(f"an observation needs a row per CAV: {rows} rows for {len(cav_ids)} CAVs")
+    index = {vid: k for k, vid in enumerate(state.ids.tolist())}
+    cav_rows = np.array([index.get(vid, -1) for vid in cav_ids], dtype=np.int64)
+    scales = np.array([features_range[key][1] for key in ("x", "y", "vx", "vy")], dtype=float)
+    matrices, row_ids, row_distances = _observe(
+        np.asarray(state.ids, dtype=np.int64), np.asarray(state.positions, dtype=float).reshape(-1, 2),
+        np.asarray(state.velocities, dtype=float).reshape(-1, 2), np.asarray(state.headings, dtype=float),
+        np.asarray(state.is_cav, dtype=np.bool_), np.asarray(state.priority_road, dtype=np.bool_), cav_rows,
+        np.asarray(cav_arms, dtype=np.int64), rows, len(OBSERVATION_FEATURES), float(perception_range), scales,
+        frame == "approach")
     return Observations(matrices.astype(np.float32), row_ids, row_distances)
 
 
-def _clip(value: float) -> float:
+@njit(cache=True)
+def _observe(ids: np.ndarray, positions: np.ndarray, velocities: np.ndarray, headings: np.ndarray,
+             is_cav: np.ndarray, priority_road: np.ndarray, cav_rows: np.ndarray, cav_arms: np.ndarray, rows: int,
+             features: int, perception_range: float, scales: np.ndarray, rotate: bool,
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`build_observations` on arrays: ``cav_rows`` (n_cav,) each agent's CAV's row (-1: gone)."""
+    n_cav, n = cav_rows.shape[0], positions.shape[0]
+    matrices = np.zeros((n_cav, rows, features))
+    row_ids = np.full((n_cav, rows), -1, dtype=np.int64)
+    row_distances = np.full((n_cav, rows), np.inf)
+    distances = np.empty(n)
+    chosen = np.empty(n_cav + n, dtype=np.int64)
+    for agent in range(n_cav):
+        ego = cav_rows[agent]
+        if ego < 0:
+            continue
+        ego_x, ego_y = positions[ego, 0], positions[ego, 1]
+        for k in range(n):
+            x, y = positions[k, 0], positions[k, 1]
+            distances[k] = math.sqrt((x - ego_x) * (x - ego_x) + (y - ego_y) * (y - ego_y))
+        # rows: the ego, the other CAVs from the next arm on, then the HVs within range, nearest first (ties: by row)
+        for k in range(n_cav):
+            chosen[k] = cav_rows[(agent + k) % n_cav]
+        near = np.array([k for k in range(n) if not is_cav[k] and distances[k] <= perception_range], dtype=np.int64)
+        order = near[np.argsort(distances[near], kind="mergesort")][:rows - n_cav]
+        count = n_cav + order.shape[0]
+        chosen[n_cav:count] = order
+        angle = -math.pi / 2 * cav_arms[agent] if rotate else 0.0
+        c, s = math.cos(angle), math.sin(angle)
+        ego_x = ego_y = ego_vx = ego_vy = 0.0
+        for row in range(count):
+            k = chosen[row]
+            if k < 0:  # a CAV no longer on the road: an empty row
+                continue
+            x, y, vx, vy = positions[k, 0], positions[k, 1], velocities[k, 0], velocities[k, 1]
+            x, y, vx, vy = c * x - s * y, s * x + c * y, c * vx - s * vy, s * vx + c * vy
+            if row == 0:  # the ego row in the (rotated) junction frame, the others relative to it
+                ego_x, ego_y, ego_vx, ego_vy = x, y, vx, vy
+            else:
+                x, y, vx, vy = x - ego_x, y - ego_y, vx - ego_vx, vy - ego_vy
+            heading = headings[k] + angle
+            out = matrices[agent, row]
+            out[0] = 1.0
+            out[1], out[2] = _unit(x / scales[0]), _unit(y / scales[1])
+            out[3], out[4] = _unit(vx / scales[2]), _unit(vy / scales[3])
+            out[5], out[6], out[7] = math.cos(heading), math.sin(heading), 1.0 if priority_road[k] else 0.0
+            row_ids[agent, row] = ids[k]
+            row_distances[agent, row] = distances[k]
+    return matrices, row_ids, row_distances
+
+
+@njit(cache=True)
+def _unit(value: float) -> float:
+    """``value`` clipped to [-1, 1]."""
     return -1.0 if value < -1.0 else 1.0 if value > 1.0 else value

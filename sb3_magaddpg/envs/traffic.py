@@ -116,7 +116,7 @@ class IntersectionRoad(Road):
         self._positions: np.ndarray | None = None
         self._index: dict[int, int] = {}
         self._neighbour_rows: dict[tuple, tuple[int, int, float]] = {}
-        self._chains: dict[tuple, tuple[tuple[int, ...], tuple[float, ...]]] = {}
+        self._chains: dict[tuple, tuple[float, ...]] = {}
 
     # -- per-frame cache of positions ------------------------------------------------------------
     def invalidate(self) -> None:
@@ -140,12 +140,12 @@ class IntersectionRoad(Road):
             self._positions = np.array(positions, dtype=float).reshape(-1, 2)
         return self._positions
 
-    def _chain(self, lane_index: LaneIndex, vehicle: Vehicle) -> tuple[tuple[int, ...], tuple[float, ...]]:
-        """The lanes (rows of the network's lane table) searched for neighbours on ``lane_index``, and their offsets.
+    def _chain(self, lane_index: LaneIndex, vehicle: Vehicle) -> tuple[float, ...]:
+        """The lanes (rows of the network's lane table) searched for neighbours on ``lane_index``, then their offsets.
 
         highway-env's order and offsets: the lane itself; then, with connected lanes, the route's next lane at
-        offset ``+length`` and the route's previous lane at offset ``-(its length)``. Three entries, the
-        missing lanes as row -1.
+        offset ``+length`` and the route's previous lane at offset ``-(its length)``. Three lanes (the missing
+        ones as row -1), then their three offsets.
         """
         route = vehicle.route
         # the vehicle's chains per lane, valid for this road and route; highway-env pops the driven lanes off
@@ -172,7 +172,7 @@ class IntersectionRoad(Road):
                 lanes.append(rows[id(before)])
                 offsets.append(-before.length)
             missing = CHAIN_LENGTH - len(lanes)
-            chain = self._chains[key] = (tuple(lanes) + (-1,) * missing, tuple(offsets) + (0.0,) * missing)
+            chain = self._chains[key] = tuple(lanes) + (-1,) * missing + tuple(offsets) + (0.0,) * missing
         cached[1][lane_index] = chain
         return chain
 
@@ -219,22 +219,16 @@ class IntersectionRoad(Road):
 
     def _search(self, queries: list[tuple[Vehicle, LaneIndex]]) -> tuple[list[int], list[int], list[float]]:
         """The front and rear rows and the front gap of each ``(vehicle, lane index)`` search along its chain."""
-        positions = self._positions_list
-        chains, offsets, own_rows, own_positions = [], [], [], []
-        for vehicle, lane_index in queries:
-            lanes, lane_offsets = self._chain(lane_index, vehicle)
-            chains.append(lanes)
-            offsets.append(lane_offsets)
-            k = self._index.get(id(vehicle), -1)
-            if k < 0 or self.vehicles[k] is not vehicle:
-                own_rows.append(-1)
-                own_positions.append(vehicle.position.tolist())
-            else:
-                own_rows.append(k)
-                own_positions.append(positions[k])
+        vehicles, index, points = self.vehicles, self._index, self._positions_list
+        chains = np.array([self._chain(lane_index, vehicle) for vehicle, lane_index in queries], dtype=float)
+        own_rows = [k if k >= 0 and vehicles[k] is vehicle else -1
+                    for k, vehicle in ((index.get(id(vehicle), -1), vehicle) for vehicle, _ in queries)]
+        own_positions = [points[k] if k >= 0 else query[0].position.tolist()  # (not on the road: its own position)
+                         for k, query in zip(own_rows, queries, strict=True)]
         fronts, rears, gaps = chain_neighbours(
-            lane_table(self.network), self._position_array(), np.array(chains, dtype=np.int64),
-            np.array(offsets, dtype=float), np.array(own_rows, dtype=np.int64), np.array(own_positions, dtype=float))
+            lane_table(self.network), self._position_array(), chains[:, :CHAIN_LENGTH].astype(np.int64),
+            np.ascontiguousarray(chains[:, CHAIN_LENGTH:]), np.array(own_rows, dtype=np.int64),
+            np.array(own_positions, dtype=float).reshape(-1, 2))
         return fronts.tolist(), rears.tolist(), gaps.tolist()
 
     def neighbour_vehicles(

@@ -154,39 +154,56 @@ def closest_lane(frames: np.ndarray, x: float, y: float, heading: float) -> tupl
 
 def rectangle_corners(x: float, y: float, heading: float, length: float, width: float) -> list[tuple[float, float]]:
     """The corners of ``RoadObject.polygon()`` (same order, without the closing repeat) as floats."""
+    return [(px, py) for px, py in corners(x, y, heading, length, width).tolist()]
+
+
+@njit(cache=True)
+def corners(x: float, y: float, heading: float, length: float, width: float) -> np.ndarray:
+    """:func:`rectangle_corners` as a (4, 2) array, compiled."""
     c, s = math.cos(heading), math.sin(heading)
     half_l, half_w = length / 2, width / 2
-    return [(c * lx - s * ly + x, s * lx + c * ly + y)
-            for lx, ly in ((-half_l, -half_w), (-half_l, half_w), (half_l, half_w), (half_l, -half_w))]
-
-
-def _project(polygon: list[tuple[float, float]], nx: float, ny: float) -> tuple[float, float]:
-    values = [px * nx + py * ny for px, py in polygon]
-    return min(values), max(values)
-
-
-def _interval_distance(min_a: float, max_a: float, min_b: float, max_b: float) -> float:
-    return min_b - max_a if min_a < min_b else min_a - max_b
+    out = np.empty((4, 2))
+    for k, (lx, ly) in enumerate(((-half_l, -half_w), (-half_l, half_w), (half_l, half_w), (half_l, -half_w))):
+        out[k, 0], out[k, 1] = c * lx - s * ly + x, s * lx + c * ly + y
+    return out
 
 
 def polygons_intersecting(a: list[tuple[float, float]], b: list[tuple[float, float]],
                           displacement_a: tuple[float, float], displacement_b: tuple[float, float],
                           ) -> tuple[bool, bool, np.ndarray | None]:
-    """``highway_env.utils.are_polygons_intersecting`` (separating axes, with displacement) on float corners."""
+    """``highway_env.utils.are_polygons_intersecting`` (separating axes, with displacement) on float corners.
+
+    :return: whether they intersect now, whether they will within the displacements, and the translation that
+        separates them (``None`` unless they will intersect)
+    """
+    intersecting, will_intersect, tx, ty = separating_axes(
+        np.array(a, dtype=float).reshape(4, 2), np.array(b, dtype=float).reshape(4, 2),
+        float(displacement_a[0]) - float(displacement_b[0]), float(displacement_a[1]) - float(displacement_b[1]))
+    return intersecting, will_intersect, np.array([tx, ty]) if will_intersect else None
+
+
+@njit(cache=True)
+def separating_axes(a: np.ndarray, b: np.ndarray, dvx: float, dvy: float) -> tuple[bool, bool, float, float]:
+    """:func:`polygons_intersecting` on (4, 2) corners and the relative displacement (``a``'s minus ``b``'s), compiled.
+
+    highway-env's loop: the edges' normals of ``a`` then ``b``; the intervals of both projections (``a``'s grown
+    by the displacement); an axis that separates them now or after the displacement clears the flag; a polygon's
+    remaining edges are skipped once both flags are clear; the translation is along the axis of the smallest
+    overlap, pointing from ``b`` to ``a``.
+    """
     intersecting = will_intersect = True
     min_distance = math.inf
     axis_x = axis_y = 0.0
-    dvx, dvy = displacement_a[0] - displacement_b[0], displacement_a[1] - displacement_b[1]
-    centre_dx = sum(p[0] for p in a) / 4 - sum(p[0] for p in b) / 4
-    centre_dy = sum(p[1] for p in a) / 4 - sum(p[1] for p in b) / 4
+    centre_dx = (a[0, 0] + a[1, 0] + a[2, 0] + a[3, 0]) / 4 - (b[0, 0] + b[1, 0] + b[2, 0] + b[3, 0]) / 4
+    centre_dy = (a[0, 1] + a[1, 1] + a[2, 1] + a[3, 1]) / 4 - (b[0, 1] + b[1, 1] + b[2, 1] + b[3, 1]) / 4
     for polygon in (a, b):
         for k in range(4):
-            (x1, y1), (x2, y2) = polygon[k], polygon[(k + 1) % 4]
+            x1, y1, x2, y2 = polygon[k, 0], polygon[k, 1], polygon[(k + 1) % 4, 0], polygon[(k + 1) % 4, 1]
             nx, ny = -y2 + y1, x2 - x1
             norm = math.sqrt(nx * nx + ny * ny)
             nx, ny = nx / norm, ny / norm
-            min_a, max_a = _project(a, nx, ny)
-            min_b, max_b = _project(b, nx, ny)
+            min_a, max_a = _projection(a, nx, ny)
+            min_b, max_b = _projection(b, nx, ny)
             if _interval_distance(min_a, max_a, min_b, max_b) > 0:
                 intersecting = False
             velocity_projection = nx * dvx + ny * dvy
@@ -203,8 +220,25 @@ def polygons_intersecting(a: list[tuple[float, float]], b: list[tuple[float, flo
                 min_distance = abs(distance)
                 sign = 1.0 if centre_dx * nx + centre_dy * ny > 0 else -1.0
                 axis_x, axis_y = sign * nx, sign * ny
-    translation = np.array([min_distance * axis_x, min_distance * axis_y]) if will_intersect else None
-    return intersecting, will_intersect, translation
+    return intersecting, will_intersect, min_distance * axis_x, min_distance * axis_y
+
+
+@njit(cache=True)
+def _projection(polygon: np.ndarray, nx: float, ny: float) -> tuple[float, float]:
+    """The smallest and largest projection of the corners on (nx, ny) (the first of equal ones, as ``min``/``max``)."""
+    low = high = polygon[0, 0] * nx + polygon[0, 1] * ny
+    for k in range(1, 4):
+        value = polygon[k, 0] * nx + polygon[k, 1] * ny
+        if value < low:
+            low = value
+        if value > high:
+            high = value
+    return low, high
+
+
+@njit(cache=True)
+def _interval_distance(min_a: float, max_a: float, min_b: float, max_b: float) -> float:
+    return min_b - max_a if min_a < min_b else min_a - max_b
 
 
 @njit(cache=True)

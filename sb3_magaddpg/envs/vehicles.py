@@ -22,12 +22,12 @@ from numba import njit
 from sb3_magaddpg.envs.config import DRIVER_STYLES
 from sb3_magaddpg.envs.geometry import (
     closest_lane,
+    corners,
     frame_array,
     frame_heading,
     frame_xy,
     local_xy,
-    polygons_intersecting,
-    rectangle_corners,
+    separating_axes,
     wrap_to_pi,
 )
 from sb3_magaddpg.envs.idm import idm_acceleration, idm_desired_gap
@@ -136,11 +136,23 @@ class RouteTrackingMixin:
             other.position[1])
         if math.hypot(ox - sx, oy - sy) > (self.diagonal + other.diagonal) / 2 + self.speed * dt:
             return False, False, np.zeros(2)
-        a = rectangle_corners(sx, sy, self.heading, self.LENGTH, self.WIDTH)
-        b = rectangle_corners(ox, oy, other.heading, other.LENGTH, other.WIDTH)
-        da = (self.speed * math.cos(self.heading) * dt, self.speed * math.sin(self.heading) * dt)
-        db = (other.speed * math.cos(other.heading) * dt, other.speed * math.sin(other.heading) * dt)
-        return polygons_intersecting(a, b, da, db)
+        intersecting, will_intersect, tx, ty = colliding(sx, sy, self.heading, self.LENGTH, self.WIDTH, self.speed, ox,
+                                                         oy, other.heading, other.LENGTH, other.WIDTH, other.speed, dt)
+        return intersecting, will_intersect, np.array([tx, ty]) if will_intersect else None
+
+
+@njit(cache=True)
+def colliding(ax: float, ay: float, a_heading: float, a_length: float, a_width: float, a_speed: float, bx: float,
+              by: float, b_heading: float, b_length: float, b_width: float, b_speed: float, dt: float,
+              ) -> tuple[bool, bool, float, float]:
+    """The separating-axes test of two vehicles' rectangles, each displaced by its velocity over ``dt``.
+
+    :return: whether they intersect now, whether they will after ``dt``, the translation that separates them
+    """
+    da_x, da_y = a_speed * math.cos(a_heading) * dt, a_speed * math.sin(a_heading) * dt
+    db_x, db_y = b_speed * math.cos(b_heading) * dt, b_speed * math.sin(b_heading) * dt
+    return separating_axes(corners(ax, ay, a_heading, a_length, a_width), corners(bx, by, b_heading, b_length,
+                                                                                    b_width), da_x - db_x, da_y - db_y)
 
 
 def _clip(x: float, low: float, high: float) -> float:

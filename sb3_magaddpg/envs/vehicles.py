@@ -13,6 +13,7 @@ import math
 from typing import Any
 
 import numpy as np
+from highway_env.road.lane import AbstractLane
 from highway_env.road.road import LaneIndex, Road
 from highway_env.vehicle.behavior import IDMVehicle
 from highway_env.vehicle.controller import ControlledVehicle
@@ -31,6 +32,8 @@ from sb3_magaddpg.envs.geometry import (
     wrap_to_pi,
 )
 from sb3_magaddpg.envs.idm import idm_acceleration, idm_desired_gap
+
+VEHICLE_LENGTH = float(AbstractLane.VEHICLE_LENGTH)  # [m] follow_road switches lanes half of it before the end
 
 
 class RouteTrackingMixin:
@@ -90,19 +93,40 @@ class RouteTrackingMixin:
 
     def follow_road(self) -> None:
         """At the end of the target lane, switch to the next one (highway-env's ``follow_road``)."""
-        index = self.target_lane_index
-        lane = self.road.network.graph[index[0]][index[1]][index[2]]
-        s = local_xy(lane, float(self.position[0]), float(self.position[1]))[0]
-        if s > lane.length - lane.VEHICLE_LENGTH / 2:
-            self.target_lane_index = self.road.network.next_lane(
-                index, route=self.route, position=self.position, np_random=self.road.np_random)
+        if self._lane_steering(self.target_lane_index)[0]:
+            self._next_target()
+
+    def _next_target(self) -> None:
+        """The target lane's successor on the route (highway-env's ``next_lane``, which pops the driven lanes)."""
+        self.target_lane_index = self.road.network.next_lane(
+            self.target_lane_index, route=self.route, position=self.position, np_random=self.road.np_random)
 
     def steering_control(self, target_lane_index: LaneIndex) -> float:
         """``ControlledVehicle.steering_control`` (paper eqs. 1-2), compiled (:func:`lane_steering`)."""
-        lane = self.road.network.graph[target_lane_index[0]][target_lane_index[1]][target_lane_index[2]]
+        return self._lane_steering(target_lane_index)[1]
+
+    def _lane_steering(self, lane_index: LaneIndex) -> tuple[bool, float]:
+        """Whether the vehicle has passed the end of the lane (``follow_road``'s test), and the steering towards it."""
+        lane = self.road.network.graph[lane_index[0]][lane_index[1]][lane_index[2]]
         x, y = self.position.tolist()
         return lane_steering(frame_array(lane), x, y, self.speed, self.heading, self.TAU_PURSUIT, self.KP_LATERAL,
                              self.KP_HEADING, self.LENGTH, self.MAX_STEERING_ANGLE)
+
+    def _steer(self, plan: bool) -> float:
+        """``follow_road``, then (``plan``: an HV) MOBIL's lane decision, then the steering towards the target lane.
+
+        The test of ``follow_road`` and the steering towards the lane it tested come from one compiled call; the
+        steering is computed again only if the target lane changed.
+        """
+        index = self.target_lane_index
+        passed, steering = self._lane_steering(index)
+        if passed:
+            self._next_target()
+        if plan:
+            self.change_lane_policy()
+        if self.target_lane_index != index:
+            steering = self.steering_control(self.target_lane_index)
+        return steering
 
     def lane_coordinate(self) -> float:
         """The longitudinal coordinate on the current lane, ``local_xy(self.lane, *position)[0]``.
@@ -161,13 +185,15 @@ def _clip(x: float, low: float, high: float) -> float:
 
 @njit(cache=True)
 def lane_steering(frame: np.ndarray, x: float, y: float, speed: float, heading: float, tau_pursuit: float,
-                  kp_lateral: float, kp_heading: float, length: float, max_steering: float) -> float:
+                  kp_lateral: float, kp_heading: float, length: float, max_steering: float) -> tuple[bool, float]:
     """``ControlledVehicle.steering_control`` (paper eqs. 1-2) towards the lane with the frame row ``frame``.
 
     The pure-pursuit heading at ``tau_pursuit`` seconds ahead on the lane, corrected by the lateral offset, turned
-    into a heading rate and a steering angle, clipped to ``[-max_steering, max_steering]``.
+    into a heading rate and a steering angle, clipped to ``[-max_steering, max_steering]``. Also returned, first:
+    whether the point is past the lane's end less half a vehicle length (``follow_road``'s test).
     """
     s, r = frame_xy(int(frame[0]), frame[1], frame[2], frame[3], frame[4], frame[5], x, y)
+    passed = s > frame[6] - VEHICLE_LENGTH / 2  # follow_road's test: past the end of the lane
     future_heading = frame_heading(frame, s + speed * tau_pursuit)
     if not abs(speed) > 1e-2:  # highway_env.utils.not_zero
         speed = 1e-2 if speed >= 0 else -1e-2
@@ -176,7 +202,7 @@ def lane_steering(frame: np.ndarray, x: float, y: float, speed: float, heading: 
     heading_rate = kp_heading * wrap_to_pi(heading_ref - heading)
     slip_angle = math.asin(_bounded(length / 2 / speed * heading_rate, -1.0, 1.0))
     steering = math.atan(2 * math.tan(slip_angle))
-    return _bounded(steering, -max_steering, max_steering)
+    return passed, _bounded(steering, -max_steering, max_steering)
 
 
 @njit(cache=True)
@@ -346,9 +372,7 @@ class CAVehicle(RouteTrackingMixin, ControlledVehicle):
     def act(self, action: Any = None) -> None:
         if action is not None:
             self.acceleration_command = float(action)
-        self.follow_road()
-        self.action = {"steering": self.steering_control(self.target_lane_index),
-                       "acceleration": self.acceleration_command}
+        self.action = {"steering": self._steer(plan=False), "acceleration": self.acceleration_command}
 
 
 class HumanVehicle(RouteTrackingMixin, IDMVehicle):
@@ -408,10 +432,7 @@ class HumanVehicle(RouteTrackingMixin, IDMVehicle):
         """
         if self.crashed:
             return
-        self.follow_road()
-        if self.enable_lane_change:
-            self.change_lane_policy()
-        steering = self.steering_control(self.target_lane_index)  # clipped to the steering limit
+        steering = self._steer(plan=self.enable_lane_change)  # clipped to the steering limit
         road, lane_index, target_lane_index = self.road, self.lane_index, self.target_lane_index
         front, gap = road.front_vehicle(self, lane_index)
         changing = lane_index != target_lane_index

@@ -116,6 +116,8 @@ class IntersectionRoad(Road):
         self._positions: np.ndarray | None = None
         self._index: dict[int, int] = {}
         self._neighbour_rows: dict[tuple, tuple[int, int, float]] = {}
+        self._hvs_searched = False
+        self._hv_queries: tuple | None = None
         self._chains: dict[tuple, tuple[float, ...]] = {}
 
     # -- per-frame cache of positions ------------------------------------------------------------
@@ -124,6 +126,7 @@ class IntersectionRoad(Road):
         self._positions_list = None
         self._positions = None
         self._neighbour_rows = {}
+        self._hvs_searched = False
 
     def _ensure_positions(self) -> list[list[float]]:
         if self._positions_list is None or len(self._positions_list) != len(self.vehicles):
@@ -131,6 +134,7 @@ class IntersectionRoad(Road):
             self._positions = None
             self._index = {id(v): k for k, v in enumerate(self.vehicles)}
             self._neighbour_rows = {}
+            self._hvs_searched = False
         return self._positions_list
 
     def _position_array(self) -> np.ndarray:
@@ -199,23 +203,46 @@ class IntersectionRoad(Road):
         """Rows (into ``vehicles``) of the vehicle's front and rear neighbours on the lane's chain (-1: none), and
         the front's distance along the lane (``inf``: none).
 
-        The first search of a frame also runs the search of every HV on its own lane (the HVs' IDM needs their
+        The first search of a frame runs the search of every HV on its own lane first (the HVs' IDM needs their
         leaders at every frame), all in one compiled pass (:func:`sb3_magaddpg.envs.leaders.chain_neighbours`);
         the results are kept until the vehicles move.
         """
         self._ensure_positions()
+        if not self._hvs_searched:
+            self._search_hvs()
         key = (id(vehicle), lane_index)
         found = self._neighbour_rows.get(key)
         if found is None:
-            queries = [(vehicle, lane_index)]
-            if not self._neighbour_rows:
-                queries += [(other, other.lane_index) for other in self.vehicles
-                            if not getattr(other, "is_cav", False) and other.lane_index
-                            and (id(other), other.lane_index) != key]
-            for query, rows in zip(queries, zip(*self._search(queries), strict=True), strict=True):
-                self._neighbour_rows[(id(query[0]), query[1])] = rows
-            found = self._neighbour_rows[key]
+            fronts, rears, gaps = self._search([(vehicle, lane_index)])
+            found = self._neighbour_rows[key] = (fronts[0], rears[0], gaps[0])
         return found
+
+    def _search_hvs(self) -> None:
+        """Every HV's search on its own lane, in one compiled call, into the kept results.
+
+        The queries' arrays are kept while the vehicles, their rows, lanes and routes and the search setting stay (a
+        route is only ever shortened, by highway-env's ``next_lane``, so its length tells whether it changed).
+        """
+        self._hvs_searched = True
+        state = [self.connected_lanes] + [(k, vehicle, vehicle.lane_index, vehicle.route, len(vehicle.route or ()))
+                 for k, vehicle in enumerate(self.vehicles)
+                 if not getattr(vehicle, "is_cav", False) and vehicle.lane_index]
+        if len(state) == 1:
+            return
+        cached = self._hv_queries
+        if cached is None or cached[0] != state:
+            hvs = state[1:]
+            chains = np.array([self._chain(lane_index, vehicle) for _, vehicle, lane_index, _, _ in hvs], dtype=float)
+            cached = self._hv_queries = (
+                state, [(id(vehicle), lane_index) for _, vehicle, lane_index, _, _ in hvs],
+                chains[:, :CHAIN_LENGTH].astype(np.int64), np.ascontiguousarray(chains[:, CHAIN_LENGTH:]),
+                np.array([k for k, *_ in hvs], dtype=np.int64))
+        _, keys, lanes, offsets, rows = cached
+        positions = self._position_array()
+        fronts, rears, gaps = chain_neighbours(lane_table(self.network), positions, lanes, offsets, rows,
+                                               positions[rows])
+        self._neighbour_rows.update(zip(keys, zip(fronts.tolist(), rears.tolist(), gaps.tolist(), strict=True),
+                                        strict=True))
 
     def _search(self, queries: list[tuple[Vehicle, LaneIndex]]) -> tuple[list[int], list[int], list[float]]:
         """The front and rear rows and the front gap of each ``(vehicle, lane index)`` search along its chain."""

@@ -39,7 +39,7 @@ from sb3_magaddpg.envs.conflicts import (
     room_decides,
     yielding_side,
 )
-from sb3_magaddpg.envs.geometry import lane_table, rotated_rectangles_overlap
+from sb3_magaddpg.envs.geometry import lane_table, rectangles_overlap
 from sb3_magaddpg.envs.leaders import chain_neighbours
 from sb3_magaddpg.envs.routes import (
     RoutePath,
@@ -57,15 +57,28 @@ CHAIN_LENGTH = 3  # a neighbour search chains the lane and at most the route's n
 MIN_LOOK_AHEAD = 15.0  # [m] the shortest route stretch the yielding rule looks at, even at a standstill
 
 
-_PAIRS: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+@njit(cache=True)
+def _overlapping_pairs(positions: np.ndarray, headings: np.ndarray, reach2: float, length: float, width: float,
+                       ) -> np.ndarray:
+    """The pairs (i < j, in order) whose predictions (N, K, 2) and (N, K) overlap at some step (P, 2).
 
-
-def _pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
-    """``np.triu_indices(n, k=1)``, kept per ``n``."""
-    pairs = _PAIRS.get(n)
-    if pairs is None:
-        pairs = _PAIRS[n] = np.triu_indices(n, k=1)
-    return pairs
+    At a step the centres are within ``sqrt(reach2)`` and the ``length`` x ``width`` rectangles overlap
+    (:func:`~sb3_magaddpg.envs.geometry.rectangles_overlap`).
+    """
+    n, count = positions.shape[0], positions.shape[1]
+    pairs = np.empty((max(n * (n - 1) // 2, 0), 2), dtype=np.int64)
+    found = 0
+    for i in range(n - 1):
+        for j in range(i + 1, n):
+            for k in range(count):
+                dx, dy = positions[i, k, 0] - positions[j, k, 0], positions[i, k, 1] - positions[j, k, 1]
+                if dx * dx + dy * dy <= reach2 and rectangles_overlap(
+                        positions[i, k, 0], positions[i, k, 1], headings[i, k], positions[j, k, 0], positions[j, k, 1],
+                        headings[j, k], length, width):
+                    pairs[found, 0], pairs[found, 1] = i, j
+                    found += 1
+                    break
+    return pairs[:found]
 
 
 @njit(cache=True)
@@ -352,15 +365,7 @@ class IntersectionRoad(Road):
         if times.size == 0:
             return []
         positions, headings = self.predict_constant_speed(times, speeds)
-        first, second = _pairs(n)
-        delta = positions[first] - positions[second]  # (P, K, 2) for the pairs i < j
-        pair, step = np.nonzero(delta[..., 0] ** 2 + delta[..., 1] ** 2 <= reach ** 2)
-        if pair.size == 0:
-            return []
-        cand_i, cand_j = first[pair], second[pair]
-        hit = rotated_rectangles_overlap(positions[cand_i, step], headings[cand_i, step], positions[cand_j, step],
-                                         headings[cand_j, step], length, width)
-        return sorted({(int(i), int(j)) for i, j in zip(cand_i[hit], cand_j[hit], strict=True)})
+        return [(i, j) for i, j in _overlapping_pairs(positions, headings, reach ** 2, length, width).tolist()]
 
     @staticmethod
     def lane_priority_yielder(v1: Vehicle, v2: Vehicle) -> Vehicle:

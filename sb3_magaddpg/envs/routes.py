@@ -102,7 +102,6 @@ def route_points(vehicles: list[Vehicle], distances: np.ndarray) -> tuple[np.nda
     junction's); their points are highway-env's ``lane.position(s, 0)`` and ``lane.heading_at(s)``.
     """
     distances = np.asarray(distances, dtype=float).reshape(len(vehicles), -1)
-    n = len(vehicles)
     routes, starts = [], []
     for vehicle in vehicles:
         first, frames = _route_frames(vehicle)
@@ -111,29 +110,28 @@ def route_points(vehicles: list[Vehicle], distances: np.ndarray) -> tuple[np.nda
             starts.append(vehicle.lane_coordinate())  # kept from its last lane choice: the same float
         else:
             starts.append(local_xy(first, float(vehicle.position[0]), float(vehicle.position[1]))[0])
-    depth = max((len(frames) for frames in routes), default=1)
-    table = np.zeros((n, depth, 7))
-    table[:, :, 6] = np.inf  # padding lanes are never reached
-    for k, frames in enumerate(routes):
-        table[k, : len(frames)] = frames
-    return _walk_routes(table, np.asarray(starts, dtype=float), np.ascontiguousarray(distances))
+    firsts = np.cumsum([0] + [len(frames) for frames in routes[:-1]])
+    table = np.concatenate(routes) if routes else np.zeros((0, 7))
+    return _walk_routes(table, firsts, np.asarray(starts, dtype=float), np.ascontiguousarray(distances))
 
 
 @njit(cache=True)
-def _walk_routes(table: np.ndarray, starts: np.ndarray, distances: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`route_points` on the routes' lane frames (N, depth, 7; the last lane infinite) from ``starts`` (N,)."""
+def _walk_routes(table: np.ndarray, firsts: np.ndarray, starts: np.ndarray, distances: np.ndarray,
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`route_points` on the routes' lane frames, one route after the other (M, 7; each route's last lane
+    infinite; route ``r`` from row ``firsts[r]``), from ``starts`` (N,)."""
     n, count = distances.shape
     positions, headings = np.empty((n, count, 2)), np.empty((n, count))
     for r in range(n):
         for q in range(count):
             s = starts[r] + distances[r, q]  # along the route
-            lane, before, end = 0, 0.0, table[r, 0, 6]
+            lane, before, end = firsts[r], 0.0, table[firsts[r], 6]
             while s > end:  # the first lane whose end s does not pass
                 lane += 1
-                before, end = end, end + table[r, lane, 6]
+                before, end = end, end + table[lane, 6]
             local = s - before
-            kind, a, b, c, d, e = table[r, lane, 0], table[r, lane, 1], table[r, lane, 2], table[r, lane, 3], \
-                table[r, lane, 4], table[r, lane, 5]
+            kind, a, b, c, d, e = table[lane, 0], table[lane, 1], table[lane, 2], table[lane, 3], table[lane, 4], \
+                table[lane, 5]
             if kind == CIRCULAR:  # a, b the centre, c the radius, d the direction, e the start phase
                 phi = d * local / c + e
                 positions[r, q, 0], positions[r, q, 1] = a + c * math.cos(phi), b + c * math.sin(phi)

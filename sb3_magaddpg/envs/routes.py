@@ -102,17 +102,19 @@ def route_points(vehicles: list[Vehicle], distances: np.ndarray) -> tuple[np.nda
     junction's); their points are highway-env's ``lane.position(s, 0)`` and ``lane.heading_at(s)``.
     """
     distances = np.asarray(distances, dtype=float).reshape(len(vehicles), -1)
-    routes, starts = [], []
+    routes, firsts, starts, rows = [], [], [], 0
     for vehicle in vehicles:
         first, frames = _route_frames(vehicle)
         routes.append(frames)
+        firsts.append(rows)
+        rows += len(frames)
         if first is vehicle.lane and hasattr(vehicle, "lane_coordinate"):
             starts.append(vehicle.lane_coordinate())  # kept from its last lane choice: the same float
         else:
             starts.append(local_xy(first, float(vehicle.position[0]), float(vehicle.position[1]))[0])
-    firsts = np.cumsum([0] + [len(frames) for frames in routes[:-1]])
     table = np.concatenate(routes) if routes else np.zeros((0, 7))
-    return _walk_routes(table, firsts, np.asarray(starts, dtype=float), np.ascontiguousarray(distances))
+    return _walk_routes(table, np.array(firsts, dtype=np.int64), np.array(starts, dtype=float),
+                        np.ascontiguousarray(distances))
 
 
 @njit(cache=True)

@@ -222,9 +222,12 @@ def advance(vehicles: list[RouteTrackingMixin], dt: float) -> np.ndarray:
 
     :return: the vehicles' new positions (N, 2)
     """
-    rows, frames, road = [], [], None
+    if not vehicles:
+        return np.zeros((0, 2))
+    rows, candidates, frames = [], [], []
     for vehicle in vehicles:
         lanes, lane_frames = vehicle._lane_candidates()
+        candidates.append(lanes)
         frames.append(lane_frames)
         action, impact = vehicle.action, vehicle.impact
         x, y = vehicle.position.tolist()
@@ -237,8 +240,8 @@ def advance(vehicles: list[RouteTrackingMixin], dt: float) -> np.ndarray:
             vehicle.timer += dt
     state = np.array(rows, dtype=float).reshape(-1, len(_STATE))
     out = _advance(state, np.concatenate(frames).reshape(-1, 7), dt)
-    for vehicle, (x, y, heading, speed, travelled, steering, acceleration, k, s) in zip(vehicles, out.tolist(),
-                                                                                        strict=True):
+    for vehicle, lanes, (x, y, heading, speed, travelled, steering, acceleration, k, s) in zip(
+            vehicles, candidates, out.tolist(), strict=True):
         position = vehicle.position
         position[0], position[1] = x, y
         if vehicle.crashed:
@@ -250,7 +253,7 @@ def advance(vehicles: list[RouteTrackingMixin], dt: float) -> np.ndarray:
                 vehicle.crashed = True
         vehicle.impact = None
         if k >= 0:
-            vehicle.lane_index, vehicle.lane = vehicle._candidates[0][int(k)]
+            vehicle.lane_index, vehicle.lane = lanes[int(k)]
         vehicle.lane_position = (vehicle.lane, x, y, s if k >= 0 else None)  # s at (x, y), read by lane_coordinate
         road = vehicle.road
         if road and road.record_history:

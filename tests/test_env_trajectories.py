@@ -2,10 +2,10 @@
 
 ``tests/data/env_trajectories.npz`` was recorded by ``tests/env_trajectories.py`` on ``256b0fb``: nine scenarios
 (heterogeneous traffic on one, two and three lanes, homogeneous with highway-env's yielding rule, CAVs only; with
-and without the safety wrapper; full throttle, seeded random and scripted actions), 15 whole episodes. At every
-step every vehicle's position, heading and speed must be equal to the last bit, its lane, crash flag, style and
-route the same (the HV spawns included), and the digest of the step's observations, rewards, terminations,
-truncations and infos the same.
+and without the safety wrapper; full throttle, seeded random and scripted actions), 19 whole episodes, 793 steps,
+with lane changes, yields, collisions and their impacts. At every step every vehicle's position, heading and speed
+must be equal to the last bit, its lane, crash flag, style and route the same (the HV spawns included), and the
+digest of the step's observations, rewards, terminations, truncations and infos the same.
 """
 
 from __future__ import annotations

@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 from highway_env.road.road import LaneIndex, Road, RoadNetwork
 from highway_env.vehicle.kinematics import Vehicle
+from numba import njit
 
 from sb3_magaddpg.envs.conflicts import (
     FOOTPRINT_MARGIN,
@@ -38,7 +39,7 @@ from sb3_magaddpg.envs.conflicts import (
     room_decides,
     yielding_side,
 )
-from sb3_magaddpg.envs.geometry import lane_table, rotated_rectangles_overlap
+from sb3_magaddpg.envs.geometry import lane_table, rectangles_overlap
 from sb3_magaddpg.envs.leaders import chain_neighbours
 from sb3_magaddpg.envs.routes import (
     RoutePath,
@@ -49,21 +50,51 @@ from sb3_magaddpg.envs.routes import (
     route_priority,
     shares_lane_ahead,
 )
+from sb3_magaddpg.envs.vehicles import advance
 
 YIELD_RULES = ("committed", "lane_priority")
 CHAIN_LENGTH = 3  # a neighbour search chains the lane and at most the route's next and previous lanes
 MIN_LOOK_AHEAD = 15.0  # [m] the shortest route stretch the yielding rule looks at, even at a standstill
 
 
-_PAIRS: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+@njit(cache=True)
+def _overlapping_pairs(positions: np.ndarray, headings: np.ndarray, reach2: float, length: float, width: float,
+                       ) -> np.ndarray:
+    """The pairs (i < j, in order) whose predictions (N, K, 2) and (N, K) overlap at some step (P, 2).
+
+    At a step the centres are within ``sqrt(reach2)`` and the ``length`` x ``width`` rectangles overlap
+    (:func:`~sb3_magaddpg.envs.geometry.rectangles_overlap`).
+    """
+    n, count = positions.shape[0], positions.shape[1]
+    pairs = np.empty((max(n * (n - 1) // 2, 0), 2), dtype=np.int64)
+    found = 0
+    for i in range(n - 1):
+        for j in range(i + 1, n):
+            for k in range(count):
+                dx, dy = positions[i, k, 0] - positions[j, k, 0], positions[i, k, 1] - positions[j, k, 1]
+                if dx * dx + dy * dy <= reach2 and rectangles_overlap(
+                        positions[i, k, 0], positions[i, k, 1], headings[i, k], positions[j, k, 0], positions[j, k, 1],
+                        headings[j, k], length, width):
+                    pairs[found, 0], pairs[found, 1] = i, j
+                    found += 1
+                    break
+    return pairs[:found]
 
 
-def _pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
-    """``np.triu_indices(n, k=1)``, kept per ``n``."""
-    pairs = _PAIRS.get(n)
-    if pairs is None:
-        pairs = _PAIRS[n] = np.triu_indices(n, k=1)
-    return pairs
+@njit(cache=True)
+def _close_pairs(positions: np.ndarray, diagonals: np.ndarray, speeds: np.ndarray, dt: float) -> np.ndarray:
+    """The pairs (i < j, in order) whose centres are at most ``(d_i + d_j) / 2 + |v_i| dt + 1e-9`` apart (P, 2)."""
+    n = positions.shape[0]
+    pairs = np.empty((max(n * (n - 1) // 2, 0), 2), dtype=np.int64)
+    count = 0
+    for i in range(n - 1):
+        reach = diagonals[i] / 2 + abs(speeds[i]) * dt + 1e-9
+        for j in range(i + 1, n):
+            if math.hypot(positions[j, 0] - positions[i, 0], positions[j, 1] - positions[i, 1]) <= reach + \
+                    diagonals[j] / 2:
+                pairs[count, 0], pairs[count, 1] = i, j
+                count += 1
+    return pairs[:count]
 
 
 class IntersectionRoad(Road):
@@ -98,7 +129,9 @@ class IntersectionRoad(Road):
         self._positions: np.ndarray | None = None
         self._index: dict[int, int] = {}
         self._neighbour_rows: dict[tuple, tuple[int, int, float]] = {}
-        self._chains: dict[tuple, tuple[tuple[int, ...], tuple[float, ...]]] = {}
+        self._hvs_searched = False
+        self._hv_queries: tuple | None = None
+        self._chains: dict[tuple, tuple[float, ...]] = {}
 
     # -- per-frame cache of positions ------------------------------------------------------------
     def invalidate(self) -> None:
@@ -106,6 +139,7 @@ class IntersectionRoad(Road):
         self._positions_list = None
         self._positions = None
         self._neighbour_rows = {}
+        self._hvs_searched = False
 
     def _ensure_positions(self) -> list[list[float]]:
         if self._positions_list is None or len(self._positions_list) != len(self.vehicles):
@@ -113,14 +147,22 @@ class IntersectionRoad(Road):
             self._positions = None
             self._index = {id(v): k for k, v in enumerate(self.vehicles)}
             self._neighbour_rows = {}
+            self._hvs_searched = False
         return self._positions_list
 
-    def _chain(self, lane_index: LaneIndex, vehicle: Vehicle) -> tuple[tuple[int, ...], tuple[float, ...]]:
-        """The lanes (rows of the network's lane table) searched for neighbours on ``lane_index``, and their offsets.
+    def _position_array(self) -> np.ndarray:
+        """Every vehicle's position (N, 2), kept with the cached positions."""
+        positions = self._ensure_positions()
+        if self._positions is None:
+            self._positions = np.array(positions, dtype=float).reshape(-1, 2)
+        return self._positions
+
+    def _chain(self, lane_index: LaneIndex, vehicle: Vehicle) -> tuple[float, ...]:
+        """The lanes (rows of the network's lane table) searched for neighbours on ``lane_index``, then their offsets.
 
         highway-env's order and offsets: the lane itself; then, with connected lanes, the route's next lane at
-        offset ``+length`` and the route's previous lane at offset ``-(its length)``. Three entries, the
-        missing lanes as row -1.
+        offset ``+length`` and the route's previous lane at offset ``-(its length)``. Three lanes (the missing
+        ones as row -1), then their three offsets.
         """
         route = vehicle.route
         # the vehicle's chains per lane, valid for this road and route; highway-env pops the driven lanes off
@@ -147,7 +189,7 @@ class IntersectionRoad(Road):
                 lanes.append(rows[id(before)])
                 offsets.append(-before.length)
             missing = CHAIN_LENGTH - len(lanes)
-            chain = self._chains[key] = (tuple(lanes) + (-1,) * missing, tuple(offsets) + (0.0,) * missing)
+            chain = self._chains[key] = tuple(lanes) + (-1,) * missing + tuple(offsets) + (0.0,) * missing
         cached[1][lane_index] = chain
         return chain
 
@@ -174,44 +216,59 @@ class IntersectionRoad(Road):
         """Rows (into ``vehicles``) of the vehicle's front and rear neighbours on the lane's chain (-1: none), and
         the front's distance along the lane (``inf``: none).
 
-        The first search of a frame also runs the search of every HV on its own lane (the HVs' IDM needs their
+        The first search of a frame runs the search of every HV on its own lane first (the HVs' IDM needs their
         leaders at every frame), all in one compiled pass (:func:`sb3_magaddpg.envs.leaders.chain_neighbours`);
         the results are kept until the vehicles move.
         """
         self._ensure_positions()
+        if not self._hvs_searched:
+            self._search_hvs()
         key = (id(vehicle), lane_index)
         found = self._neighbour_rows.get(key)
         if found is None:
-            queries = [(vehicle, lane_index)]
-            if not self._neighbour_rows:
-                queries += [(other, other.lane_index) for other in self.vehicles
-                            if not getattr(other, "is_cav", False) and other.lane_index
-                            and (id(other), other.lane_index) != key]
-            for query, rows in zip(queries, zip(*self._search(queries), strict=True), strict=True):
-                self._neighbour_rows[(id(query[0]), query[1])] = rows
-            found = self._neighbour_rows[key]
+            fronts, rears, gaps = self._search([(vehicle, lane_index)])
+            found = self._neighbour_rows[key] = (fronts[0], rears[0], gaps[0])
         return found
+
+    def _search_hvs(self) -> None:
+        """Every HV's search on its own lane, in one compiled call, into the kept results.
+
+        The queries' arrays are kept while the vehicles, their rows, lanes and routes and the search setting stay (a
+        route is only ever shortened, by highway-env's ``next_lane``, so its length tells whether it changed).
+        """
+        self._hvs_searched = True
+        state = [self.connected_lanes] + [(k, vehicle, vehicle.lane_index, vehicle.route, len(vehicle.route or ()))
+                 for k, vehicle in enumerate(self.vehicles)
+                 if not getattr(vehicle, "is_cav", False) and vehicle.lane_index]
+        if len(state) == 1:
+            return
+        cached = self._hv_queries
+        if cached is None or cached[0] != state:
+            hvs = state[1:]
+            chains = np.array([self._chain(lane_index, vehicle) for _, vehicle, lane_index, _, _ in hvs], dtype=float)
+            cached = self._hv_queries = (
+                state, [(id(vehicle), lane_index) for _, vehicle, lane_index, _, _ in hvs],
+                chains[:, :CHAIN_LENGTH].astype(np.int64), np.ascontiguousarray(chains[:, CHAIN_LENGTH:]),
+                np.array([k for k, *_ in hvs], dtype=np.int64))
+        _, keys, lanes, offsets, rows = cached
+        positions = self._position_array()
+        fronts, rears, gaps = chain_neighbours(lane_table(self.network), positions, lanes, offsets, rows,
+                                               positions[rows])
+        self._neighbour_rows.update(zip(keys, zip(fronts.tolist(), rears.tolist(), gaps.tolist(), strict=True),
+                                        strict=True))
 
     def _search(self, queries: list[tuple[Vehicle, LaneIndex]]) -> tuple[list[int], list[int], list[float]]:
         """The front and rear rows and the front gap of each ``(vehicle, lane index)`` search along its chain."""
-        positions = self._positions_list
-        chains, offsets, own_rows, own_positions = [], [], [], []
-        for vehicle, lane_index in queries:
-            lanes, lane_offsets = self._chain(lane_index, vehicle)
-            chains.append(lanes)
-            offsets.append(lane_offsets)
-            k = self._index.get(id(vehicle), -1)
-            if k < 0 or self.vehicles[k] is not vehicle:
-                own_rows.append(-1)
-                own_positions.append(vehicle.position.tolist())
-            else:
-                own_rows.append(k)
-                own_positions.append(positions[k])
-        if self._positions is None:
-            self._positions = np.array(positions, dtype=float).reshape(-1, 2)
+        vehicles, index, points = self.vehicles, self._index, self._positions_list
+        chains = np.array([self._chain(lane_index, vehicle) for vehicle, lane_index in queries], dtype=float)
+        own_rows = [k if k >= 0 and vehicles[k] is vehicle else -1
+                    for k, vehicle in ((index.get(id(vehicle), -1), vehicle) for vehicle, _ in queries)]
+        own_positions = [points[k] if k >= 0 else query[0].position.tolist()  # (not on the road: its own position)
+                         for k, query in zip(own_rows, queries, strict=True)]
         fronts, rears, gaps = chain_neighbours(
-            lane_table(self.network), self._positions, np.array(chains, dtype=np.int64), np.array(offsets, dtype=float),
-            np.array(own_rows, dtype=np.int64), np.array(own_positions, dtype=float))
+            lane_table(self.network), self._position_array(), chains[:, :CHAIN_LENGTH].astype(np.int64),
+            np.ascontiguousarray(chains[:, CHAIN_LENGTH:]), np.array(own_rows, dtype=np.int64),
+            np.array(own_positions, dtype=float).reshape(-1, 2))
         return fronts.tolist(), rears.tolist(), gaps.tolist()
 
     def neighbour_vehicles(
@@ -250,29 +307,27 @@ class IntersectionRoad(Road):
         self.steps += 1
         if self.regulation_frequency and self.steps % max(1, int(1 / dt / self.regulation_frequency)) == 0:
             self.enforce_road_rules()
-        for vehicle in self.vehicles:
-            vehicle.step(dt)
+        positions = advance(self.vehicles, dt)
         self.invalidate()
+        self._positions_list, self._positions = positions.tolist(), positions
+        self._index = {id(v): k for k, v in enumerate(self.vehicles)}
         self._handle_collisions(dt)
 
     def _handle_collisions(self, dt: float) -> None:
-        """highway-env's pairwise ``handle_collisions`` (i < j), run only on pairs passing its own pre-check.
+        """highway-env's pairwise ``handle_collisions`` (i < j), run only on the pairs passing its own pre-check.
 
-        The pre-check: centres no farther apart than the two half diagonals plus the first vehicle's travel in
-        ``dt`` (1e-9 m of slack, so that no pair highway-env's ``_is_colliding`` would test is left out).
+        The pre-check (:func:`_close_pairs`, compiled): centres no farther apart than the two half diagonals plus
+        the first vehicle's travel in ``dt``, with 1e-9 m of slack, so that no pair highway-env's
+        ``_is_colliding`` would test is left out (a pair it would not test it leaves alone). The collisions move
+        no vehicle, so the pairs are all found first.
         """
         vehicles = self.vehicles
-        n = len(vehicles)
-        if n < 2:
+        if len(vehicles) < 2:
             return
-        points = self._ensure_positions()
-        half_diagonals = [v.diagonal / 2 for v in vehicles]
-        for i in range(n - 1):
-            (x, y), vehicle = points[i], vehicles[i]
-            reach = half_diagonals[i] + abs(vehicle.speed) * dt + 1e-9
-            for j in range(i + 1, n):
-                if math.hypot(points[j][0] - x, points[j][1] - y) <= reach + half_diagonals[j]:
-                    vehicle.handle_collisions(vehicles[j], dt)
+        pairs = _close_pairs(self._position_array(), np.array([v.diagonal for v in vehicles], dtype=float),
+                             np.array([v.speed for v in vehicles], dtype=float), dt)
+        for i, j in pairs.tolist():
+            vehicles[i].handle_collisions(vehicles[j], dt)
 
     # -- yielding ---------------------------------------------------------------------------------
     def predict_constant_speed(self, times: np.ndarray, speeds: dict[int, float] | None = None,
@@ -310,15 +365,7 @@ class IntersectionRoad(Road):
         if times.size == 0:
             return []
         positions, headings = self.predict_constant_speed(times, speeds)
-        first, second = _pairs(n)
-        delta = positions[first] - positions[second]  # (P, K, 2) for the pairs i < j
-        pair, step = np.nonzero(delta[..., 0] ** 2 + delta[..., 1] ** 2 <= reach ** 2)
-        if pair.size == 0:
-            return []
-        cand_i, cand_j = first[pair], second[pair]
-        hit = rotated_rectangles_overlap(positions[cand_i, step], headings[cand_i, step], positions[cand_j, step],
-                                         headings[cand_j, step], length, width)
-        return sorted({(int(i), int(j)) for i, j in zip(cand_i[hit], cand_j[hit], strict=True)})
+        return [(i, j) for i, j in _overlapping_pairs(positions, headings, reach ** 2, length, width).tolist()]
 
     @staticmethod
     def lane_priority_yielder(v1: Vehicle, v2: Vehicle) -> Vehicle:

@@ -27,9 +27,9 @@ the speed-up (total, and the quartiles of the per-turn ratios), and where each v
 ``train_freq`` divided by K: one gradient step per 32 agent transitions still); the baseline keeps one.
 
 ``--learning-seeds N`` checks instead that the learning is unchanged: each algorithm trains ``--transitions`` with
-each version for seeds 0..N-1 (one run at a time, no turns), and the success of every episode is kept
-(``EpisodeStatsCallback``); reported: each run's success rate over its last quarter of episodes, and the curve
-(success rate per fifth of the episodes) averaged over the seeds::
+each version for seeds 0..N-1 (one run at a time, no turns; ``--n-envs`` as above), and the success of every
+episode is kept (``EpisodeStatsCallback``); reported: each run's success rate over its last quarter of episodes,
+and the curve (success rate per fifth of the episodes) averaged over the seeds::
 
     python benchmarks/training_throughput.py c5deb3e --learning-seeds 3 --transitions 30000 \
         --env sb3_magaddpg/Intersection-CAVOnly-v2 --learning-starts 5000
@@ -145,7 +145,8 @@ def check_learning(versions: dict[str, ModuleType], args: argparse.Namespace) ->
     for seed in range(args.learning_seeds):
         for algo in args.algos:
             for version, package in versions.items():
-                model, _ = build(package, algo, args.env, args.learning_starts, seed)
+                model, _ = build(package, algo, args.env, args.learning_starts, seed,
+                                 args.n_envs if version == "current" else 1)
                 stats = EpisodeStatsCallback(n_agents=model.n_agents, window=10**9)
                 start = time.perf_counter()
                 model.learn(args.transitions, callback=stats)
@@ -194,7 +195,8 @@ def main(argv: list[str] | None = None) -> None:
         versions = {args.baseline: old, "current": sb3_magaddpg}
         if args.learning_seeds > 0:
             print(f"checkout {describe_checkout()} against {args.baseline}  env {args.env}  {args.transitions} "
-                  f"transitions per run, learning_starts {args.learning_starts}", flush=True)
+                  f"transitions per run, learning_starts {args.learning_starts}, current with {args.n_envs} env "
+                  "copies", flush=True)
             check_learning(versions, args)
             return
         runs = {(algo, version): build(package, algo, args.env, args.learning_starts, args.seed,

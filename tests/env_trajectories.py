@@ -8,6 +8,12 @@ observations, rewards, terminations, truncations and infos are kept as a SHA-256
 
 ``python tests/env_trajectories.py`` writes :data:`GOLDEN` from the checkout it runs in; the committed file
 was written from ``256b0fb``, the simulator the committed models and results were produced on.
+
+The guarded scenarios (:data:`INSPECTED`) also keep the inspector's decision at every step (:func:`inspections`,
+for ``tests/test_inspections.py``): each CAV's executed action, corrected, rank, committed, CI before and after,
+released, and SHA-256 digests of the whole ``InspectionResult`` (plans and blockers included) and of the whole
+``Scene`` it was decided on. ``python tests/env_trajectories.py --inspections`` writes :data:`INSPECTIONS`; the
+committed file was written from ``0aa8d68``.
 """
 
 from __future__ import annotations
@@ -21,6 +27,7 @@ from typing import Any
 import numpy as np
 
 GOLDEN = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data", "env_trajectories.npz")
+INSPECTIONS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data", "inspections.npz")
 
 # name -> (traffic, lanes, safety, actions, seeds, config overrides)
 SCENARIOS: dict[str, tuple[str, int, bool, str, tuple[int, ...], dict[str, Any]]] = {
@@ -35,6 +42,18 @@ SCENARIOS: dict[str, tuple[str, int, bool, str, tuple[int, ...], dict[str, Any]]
                                    (12,), {"initial_hv_count": 20, "hv_arrival_rate": 2.0}),
     "cav_only2_random": ("cav_only", 2, False, "random", (13,), {}),
 }
+
+
+# the guarded scenarios of SCENARIOS, and a few more for the inspector alone (same fields)
+INSPECTED: dict[str, tuple[str, int, bool, str, tuple[int, ...], dict[str, Any]]] = {
+    **{name: spec for name, spec in SCENARIOS.items() if spec[2]},
+    "het1_safety_random": ("heterogeneous", 1, True, "random", (19, 20, 21), {}),
+    "het3_safety_random": ("heterogeneous", 3, True, "random", (22, 23), {}),
+    "hom2_safety_full": ("homogeneous", 2, True, "full", (24,), {}),
+    "cav_only1_safety_random": ("cav_only", 1, True, "random", (25,), {}),
+}
+# InspectionResult's per-CAV fields kept as numbers (in this order); the others are in the digest
+DECISIONS = ("actions", "corrected", "rank", "committed", "ci_before", "ci_after", "released")
 
 
 def _policy(kind: str, seed: int) -> Callable[[list[str], int], dict[str, np.ndarray]]:
@@ -91,28 +110,53 @@ def _vehicles(env: Any) -> list[tuple]:
     return out
 
 
-def episodes(name: str) -> Iterator[tuple[np.ndarray, list[str], bytes]]:
-    """Per step of every episode of scenario ``name`` (the reset counts as step 0): the vehicles' floats (N, 5:
-    id, x, y, heading, speed), their labels (crashed, lane, kind) and the digest of the step's returns."""
+def _drive(spec: tuple[str, int, bool, str, tuple[int, ...], dict[str, Any]]) -> Iterator[tuple[Any, Any]]:
+    """Per step of every episode of a scenario (the reset counts as step 0): the env and the step's returns."""
     from sb3_magaddpg.make_env import make_parallel_env
 
-    traffic, lanes, safety, kind, seeds, config = SCENARIOS[name]
+    traffic, lanes, safety, kind, seeds, config = spec
     env = make_parallel_env(traffic, lanes=lanes, safety=safety, **config)
     for seed in seeds:
         act = _policy(kind, seed)
         returns: Any = env.reset(seed=seed)
         step = 0
         while True:
-            digest = hashlib.sha256()
-            _feed(digest, list(returns))
-            states = _vehicles(env)
-            floats = np.array([s[:5] for s in states], dtype=float).reshape(-1, 5)
-            yield floats, [f"{int(s[5])}|{s[6]}|{s[7]}" for s in states], digest.digest()
+            yield env, returns
             if not env.agents:
                 break
             returns = env.step(act(list(env.agents), step))
             step += 1
     env.close()
+
+
+def episodes(name: str) -> Iterator[tuple[np.ndarray, list[str], bytes]]:
+    """Per step of every episode of scenario ``name`` (the reset counts as step 0): the vehicles' floats (N, 5:
+    id, x, y, heading, speed), their labels (crashed, lane, kind) and the digest of the step's returns."""
+    for env, returns in _drive(SCENARIOS[name]):
+        digest = hashlib.sha256()
+        _feed(digest, list(returns))
+        states = _vehicles(env)
+        floats = np.array([s[:5] for s in states], dtype=float).reshape(-1, 5)
+        yield floats, [f"{int(s[5])}|{s[6]}|{s[7]}" for s in states], digest.digest()
+
+
+def inspections(name: str) -> Iterator[tuple[np.ndarray, bytes, bytes, bytes]]:
+    """Per inspected step of guarded scenario ``name`` (:data:`INSPECTED`): the inspector's decisions (N_cav, 7:
+    :data:`DECISIONS`), the digests of the whole ``InspectionResult``, of the ``Scene`` it was decided on, and of
+    the vehicles' states after the step."""
+    last = None
+    for env, _ in _drive(INSPECTED[name]):
+        result = env.last_result
+        if result is None or result is last:  # (the reset, or a step with no live CAV)
+            continue
+        last = result
+        decisions = np.stack([np.asarray(getattr(result, field), dtype=float) for field in DECISIONS], axis=1)
+        digests = []
+        for value in (vars(result), vars(env.last_scene), _vehicles(env)):
+            digest = hashlib.sha256()
+            _feed(digest, value)
+            digests.append(digest.digest())
+        yield decisions, *digests
 
 
 def record(names: list[str] | None = None) -> dict[str, np.ndarray]:
@@ -132,7 +176,29 @@ def record(names: list[str] | None = None) -> dict[str, np.ndarray]:
     return arrays
 
 
+def record_inspections(names: list[str] | None = None) -> dict[str, np.ndarray]:
+    """The arrays of the inspections' golden file: per scenario the CAVs per step, the decisions and the digests."""
+    arrays: dict[str, np.ndarray] = {}
+    for name in names or list(INSPECTED):
+        counts, decisions, digests = [], [], []
+        for values, *step_digests in inspections(name):
+            counts.append(len(values))
+            decisions.append(values)
+            digests.append(np.stack([np.frombuffer(d, dtype=np.uint8) for d in step_digests]))
+        arrays[f"{name}/counts"] = np.array(counts, dtype=np.int64)
+        arrays[f"{name}/decisions"] = np.concatenate(decisions)
+        arrays[f"{name}/digests"] = np.stack(digests)  # (steps, 3, 32): result, scene, vehicles
+    return arrays
+
+
 def main() -> None:
+    if "--inspections" in sys.argv[1:]:
+        arrays = record_inspections()
+        np.savez_compressed(INSPECTIONS, **arrays)
+        steps = sum(arrays[f"{name}/counts"].size for name in INSPECTED)
+        print(f"wrote {INSPECTIONS}: {len(INSPECTED)} scenarios, {steps} inspected steps, "
+              f"{os.path.getsize(INSPECTIONS) / 1e3:.0f} kB")
+        return
     arrays = record()
     os.makedirs(os.path.dirname(GOLDEN), exist_ok=True)
     np.savez_compressed(GOLDEN, **arrays)

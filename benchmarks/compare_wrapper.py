@@ -10,6 +10,11 @@ times each wrapper's step without its env step, checks that both decided the sam
 corrections, ranks, CI), and prints the medians and the median of the per-state ratios:
 
     python benchmarks/compare_wrapper.py 3318159 [--steps 3000] [--warmup 3000]
+    python benchmarks/compare_wrapper.py 0aa8d68 --guarded --lanes 2 --actions full
+
+``--guarded``: the wrappers correct the actions (the guarded env of MA-GA-DDPG's training; both take the same
+corrections, so the states stay equal); ``--lanes``: lanes per direction; ``--actions full``: every CAV at full
+throttle instead of seeded random actions (the inspector's busiest case).
 
 The earlier commit must have the same env (its states are checked to be equal) and a ``SafetyWrapper``
 with ``last_result``.
@@ -29,7 +34,7 @@ import numpy as np
 
 import sb3_magaddpg.make_env as current_envs
 
-FIELDS = ("actions", "corrected", "rank", "ci_before", "ci_after")
+FIELDS = ("actions", "corrected", "rank", "committed", "ci_before", "ci_after", "plans", "released")
 
 
 def import_commit(commit: str, into: pathlib.Path) -> object:
@@ -62,11 +67,26 @@ def timed_inner_step(wrapper: object, timings: dict[str, float], key: str) -> No
     wrapper.env.step = inner
 
 
-def compare(commit: str, steps: int, warmup: int, seed: int) -> None:
-    """Step both wrappers on the same states and print their own times per step."""
+def same_decisions(a: object, b: object) -> bool:
+    """Whether two ``InspectionResult`` (or ``None``) are equal to the bit, the blockers included."""
+    if a is None or b is None:
+        return a is b
+    return all(np.array_equal(getattr(a, f), getattr(b, f)) for f in FIELDS) and len(a.blockers) == len(
+        b.blockers) and all(np.array_equal(x, y) for x, y in zip(a.blockers, b.blockers, strict=True))
+
+
+def compare(commit: str, steps: int, warmup: int, seed: int, lanes: int = 1, guarded: bool = False,
+            full: bool = False) -> None:
+    """Step both wrappers on the same states and print their own times per step.
+
+    :param lanes: lanes per direction
+    :param guarded: the wrappers correct the actions (else they monitor)
+    :param full: every CAV proposes full throttle (else seeded uniform random actions)
+    """
     with tempfile.TemporaryDirectory() as tmp:
         old_envs = import_commit(commit, pathlib.Path(tmp))
-        envs = {name: module.make_parallel_env(traffic="heterogeneous", safety=True, safety_inspector=False)
+        envs = {name: module.make_parallel_env(traffic="heterogeneous", lanes=lanes, safety=True,
+                                               safety_inspector=guarded)
                 for name, module in (("current", current_envs), (commit, old_envs))}
         inner: dict[str, float] = {}
         for name, env in envs.items():
@@ -82,23 +102,24 @@ def compare(commit: str, steps: int, warmup: int, seed: int) -> None:
                 episode += 1
                 for env in envs.values():
                     env.reset(seed=episode)
-            actions = {agent: rng.uniform(-1.0, 1.0, 1).astype(np.float32) for agent in first.agents}
+            actions = {agent: np.ones(1, np.float32) if full else rng.uniform(-1.0, 1.0, 1).astype(np.float32)
+                       for agent in first.agents}
             for name in (list(envs) if n % 2 else list(envs)[::-1]):
                 start = time.perf_counter()
                 envs[name].step(actions)
                 if n >= warmup:
                     own[name].append(time.perf_counter() - start - inner[name])
-            results = [env.last_result for env in envs.values()]
-            if (results[0] is None) != (results[1] is None) or (results[0] is not None and not all(
-                    np.array_equal(getattr(results[0], f), getattr(results[1], f)) for f in FIELDS)):
+            if not same_decisions(*(env.last_result for env in envs.values())):
                 raise RuntimeError(f"compare: the two inspectors decided differently at step {n}")
             positions = [[tuple(v.position) for v in env.unwrapped.road.vehicles] for env in envs.values()]
             if positions[0] != positions[1]:
                 raise RuntimeError(f"compare: the two envs left each other's trajectory at step {n}")
     now, then = np.array(own["current"]), np.array(own[commit])
-    print(f"wrapper's own time per step over {steps} states after {warmup} warm-up, the same decisions: "
-          f"{commit} {1e3 * np.median(then):.3f} ms, this checkout {1e3 * np.median(now):.3f} ms; "
-          f"median of the per-state ratios {np.median(now / then):.3f}")
+    print(f"wrapper's own time per step ({'guarded' if guarded else 'monitoring'}, {lanes} lane(s), "
+          f"{'full throttle' if full else 'random actions'}) over {steps} states after {warmup} warm-up, the same "
+          f"decisions: {commit} {1e3 * np.median(then):.3f} ms, this checkout {1e3 * np.median(now):.3f} ms; "
+          f"median of the per-state ratios {np.median(now / then):.3f} (speed-up {np.median(then / now):.2f}x), "
+          f"of the totals {now.sum() / then.sum():.3f} ({then.sum() / now.sum():.2f}x); {episode - seed + 1} episodes")
 
 
 def main() -> None:
@@ -107,8 +128,11 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=3000)
     parser.add_argument("--warmup", type=int, default=3000)
     parser.add_argument("--seed", type=int, default=1000)
+    parser.add_argument("--lanes", type=int, default=1, help="lanes per direction")
+    parser.add_argument("--guarded", action="store_true", help="the wrappers correct the actions")
+    parser.add_argument("--actions", choices=("random", "full"), default="random", help="the CAVs' proposals")
     args = parser.parse_args()
-    compare(args.commit, args.steps, args.warmup, args.seed)
+    compare(args.commit, args.steps, args.warmup, args.seed, args.lanes, args.guarded, args.actions == "full")
 
 
 if __name__ == "__main__":

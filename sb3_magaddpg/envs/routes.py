@@ -185,13 +185,19 @@ def route_priority(vehicle: Vehicle) -> int:
 
     The priorities of highway-env's intersection: the horizontal road above the vertical one, a left turn one
     level below its road. The priority belongs to the route, not to the lane the vehicle is on now, so a
-    vehicle keeps it from its approach to its exit.
+    vehicle keeps it from its approach to its exit. Cached on the vehicle while its route ahead stays.
     """
+    ahead = _route_ahead(vehicle)
+    cached = vehicle.__dict__.get("_route_priority")
+    if cached is not None and cached[0] is ahead:
+        return cached[1]
     network = vehicle.road.network
-    for index in _route_ahead(vehicle):
-        if index[0].startswith("ir"):
-            return int(network.get_lane(index).priority)
-    return int(vehicle.lane.priority)
+    priority = next((int(network.get_lane(index).priority) for index in ahead if index[0].startswith("ir")),
+                    None)
+    if priority is None:
+        priority = int(vehicle.lane.priority)
+    vehicle.__dict__["_route_priority"] = (ahead, priority)
+    return priority
 
 
 def shares_lane_ahead(a: Vehicle, b: Vehicle) -> bool:

@@ -56,10 +56,53 @@ def conflict_entries(a: RoutePath, b: RoutePath, margin: float = FOOTPRINT_MARGI
     return float(a.distances[first_a]), float(b.distances[first_b])
 
 
+def conflict_entries_of_pairs(paths: list[RoutePath], pairs: list[tuple[int, int]],
+                              margin: float = FOOTPRINT_MARGIN) -> np.ndarray:
+    """(M, 2) :func:`conflict_entries` of the pairs ``(paths[a], paths[b])`` of ``pairs``, all in one compiled call.
+
+    :param paths: the routes
+    :param pairs: M pairs ``(a, b)`` of indices into ``paths``
+    :param margin: grown on every side of the footprints [m]
+    """
+    entries = np.full((len(pairs), 2), math.inf)
+    if not pairs:
+        return entries
+    sizes = np.array([path.distances.size for path in paths], dtype=np.int64)
+    starts = np.concatenate([[0], np.cumsum(sizes)])
+    points = np.concatenate([np.asarray(path.points, dtype=float).reshape(-1, 2) for path in paths])
+    headings = np.concatenate([np.asarray(path.headings, dtype=float) for path in paths])
+    distances = np.concatenate([np.asarray(path.distances, dtype=float) for path in paths])
+    index = np.array(pairs, dtype=np.int64).reshape(-1, 2)
+    firsts = _pairs_first_overlaps(points, headings, starts, index, VEHICLE_LENGTH + 2 * margin,
+                                   VEHICLE_WIDTH + 2 * margin)
+    meet = firsts[:, 0] >= 0
+    entries[meet] = distances[starts[index[meet]] + firsts[meet]]
+    return entries
+
+
+@njit(cache=True)
+def _pairs_first_overlaps(points: np.ndarray, headings: np.ndarray, starts: np.ndarray, pairs: np.ndarray,
+                          length: float, width: float) -> np.ndarray:
+    """:func:`_first_overlaps` of each pair of paths (rows ``starts[k]`` to ``starts[k + 1]`` of ``points`` and
+    ``headings`` are path ``k``): (M, 2)."""
+    out = np.empty((pairs.shape[0], 2), dtype=np.int64)
+    for m in range(pairs.shape[0]):
+        a, b = pairs[m, 0], pairs[m, 1]
+        out[m, 0], out[m, 1] = _first_overlaps(points[starts[a] : starts[a + 1]], headings[starts[a] : starts[a + 1]],
+                                               points[starts[b] : starts[b + 1]], headings[starts[b] : starts[b + 1]],
+                                               length, width)
+    return out
+
+
 @njit(cache=True)
 def _first_overlaps(a_xy: np.ndarray, a_heading: np.ndarray, b_xy: np.ndarray, b_heading: np.ndarray,
                     length: float, width: float) -> tuple[int, int]:
-    """The first sample of ``a`` whose footprint overlaps one of ``b``'s, and the same of ``b`` (-1, -1: none)."""
+    """The first sample of ``a`` whose footprint overlaps one of ``b``'s, and the same of ``b`` (-1, -1: none).
+
+    Samples whose centres are farther apart than the footprints' diagonal cannot overlap. The scans along a path
+    jump over the samples that are surely that far (:func:`_far_samples`): the same samples are tested as one by
+    one.
+    """
     reach2 = length * length + width * width  # centres farther apart than the diagonal cannot overlap
     reach = math.sqrt(reach2)
     if a_xy.shape[0] == 0 or b_xy.shape[0] == 0:
@@ -67,27 +110,57 @@ def _first_overlaps(a_xy: np.ndarray, a_heading: np.ndarray, b_xy: np.ndarray, b
     for axis in range(2):  # the paths' bounding boxes are apart
         if a_xy[:, axis].min() > b_xy[:, axis].max() + reach or b_xy[:, axis].min() > a_xy[:, axis].max() + reach:
             return -1, -1
-
-    def overlaps(i: int, j: int) -> bool:
-        dx, dy = a_xy[i, 0] - b_xy[j, 0], a_xy[i, 1] - b_xy[j, 1]
-        return dx * dx + dy * dy <= reach2 and rectangles_overlap(a_xy[i, 0], a_xy[i, 1], a_heading[i], b_xy[j, 0],
-                                                                   b_xy[j, 1], b_heading[j], length, width)
+    step_a, step_b = _longest_step(a_xy), _longest_step(b_xy)
 
     first_a = -1
     for i in range(a_xy.shape[0]):
-        for j in range(b_xy.shape[0]):
-            if overlaps(i, j):
+        j = 0
+        while j < b_xy.shape[0]:
+            dx, dy = a_xy[i, 0] - b_xy[j, 0], a_xy[i, 1] - b_xy[j, 1]
+            d2 = dx * dx + dy * dy
+            if d2 <= reach2 and rectangles_overlap(a_xy[i, 0], a_xy[i, 1], a_heading[i], b_xy[j, 0], b_xy[j, 1],
+                                                   b_heading[j], length, width):
                 first_a = i
                 break
+            j += 1 + _far_samples(d2, reach, step_b, b_xy.shape[0])
         if first_a >= 0:
             break
     if first_a < 0:
         return -1, -1
     for j in range(b_xy.shape[0]):  # no sample of a before first_a overlaps any of b
-        for i in range(first_a, a_xy.shape[0]):
-            if overlaps(i, j):
+        i = first_a
+        while i < a_xy.shape[0]:
+            dx, dy = a_xy[i, 0] - b_xy[j, 0], a_xy[i, 1] - b_xy[j, 1]
+            d2 = dx * dx + dy * dy
+            if d2 <= reach2 and rectangles_overlap(a_xy[i, 0], a_xy[i, 1], a_heading[i], b_xy[j, 0], b_xy[j, 1],
+                                                   b_heading[j], length, width):
                 return first_a, j
+            i += 1 + _far_samples(d2, reach, step_a, a_xy.shape[0])
     return first_a, -1  # not reached: (first_a, some j) overlaps
+
+
+@njit(cache=True)
+def _longest_step(xy: np.ndarray) -> float:
+    """The longest distance between two consecutive samples of a path (0 for fewer than two)."""
+    step = 0.0
+    for i in range(xy.shape[0] - 1):
+        dx, dy = xy[i + 1, 0] - xy[i, 0], xy[i + 1, 1] - xy[i, 1]
+        step = max(step, math.sqrt(dx * dx + dy * dy))
+    return step
+
+
+@njit(cache=True)
+def _far_samples(d2: float, reach: float, step: float, samples: int) -> int:
+    """How many of the next samples of a path are surely farther than ``reach`` from a point.
+
+    ``d2`` is the point's squared distance from the current sample, ``step`` the longest distance between two
+    consecutive samples: the ``k``-th next sample is at least ``sqrt(d2) - k step`` away. 1 um is kept aside for
+    the rounding of these distances (1e-11 m at most), so those samples fail the test ``d2 <= reach^2`` too.
+    """
+    excess = math.sqrt(d2) - reach - 1e-6
+    if excess <= 0.0 or step <= 0.0:
+        return 0
+    return int(min(excess / step, float(samples)))
 
 
 def stopping_distance(speed: float, braking: float, response_time: float = 0.0) -> float:

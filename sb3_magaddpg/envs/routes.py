@@ -171,8 +171,20 @@ def route_paths(vehicles: list[Vehicle], lengths: list[float], spacing: float = 
     """:func:`route_path` of several vehicles at once (one :func:`route_points` call)."""
     if not vehicles:
         return []
-    distances = np.arange(0.0, max(lengths) + spacing / 2, spacing)
+    distances = path_distances(lengths, spacing)
     points, headings = route_points(vehicles, np.broadcast_to(distances, (len(vehicles), distances.size)))
+    return cut_paths(points, headings, distances, lengths, spacing)
+
+
+def path_distances(lengths: list[float], spacing: float = 1.0) -> np.ndarray:
+    """The distances :func:`route_paths` samples the routes at: 0, ``spacing``, ... over the longest of ``lengths``."""
+    return np.arange(0.0, max(lengths) + spacing / 2, spacing)
+
+
+def cut_paths(points: np.ndarray, headings: np.ndarray, distances: np.ndarray, lengths: list[float],
+              spacing: float = 1.0) -> list[RoutePath]:
+    """:func:`route_paths` from the routes' points (R, K, 2) and headings (R, K) at ``path_distances(lengths,
+    spacing)`` (K,): route ``k`` over ``lengths[k]`` metres."""
     out = []
     for k, length in enumerate(lengths):
         count = int(length / spacing + 0.5) + 1  # the samples of np.arange(0, length + spacing / 2, spacing)

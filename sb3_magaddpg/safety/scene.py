@@ -17,7 +17,14 @@ from typing import Any
 import numpy as np
 
 from sb3_magaddpg.envs.conflicts import VEHICLE_LENGTH, VEHICLE_WIDTH, conflict_entries
-from sb3_magaddpg.envs.routes import RoutePath, drives_on_from, route_points, shares_lane_ahead
+from sb3_magaddpg.envs.routes import (
+    RoutePath,
+    cut_paths,
+    drives_on_from,
+    path_distances,
+    route_points,
+    shares_lane_ahead,
+)
 
 POSE_SPEED = 2.0  # [m/s] from this speed on an HV's route is its lane's centre line (posed_route)
 CAV, HV, STATIC = 0, 1, 2  # Scene.kind: a CAV (plans from the inspector), an HV (IDM), a crashed vehicle
@@ -155,7 +162,9 @@ class Scene:
     def route_path(self, row: int, length: float = math.inf) -> RoutePath:
         """Row ``row``'s route over ``length`` metres ahead (default: all of it), as the road's conflict-area
         functions take it."""
-        ahead = (self.distances >= 0.0) & (self.distances <= length + 1e-9)
+        # the samples at distances in [0, length] (they increase)
+        ahead = slice(int(np.searchsorted(self.distances, 0.0, side="left")),
+                      int(np.searchsorted(self.distances, length + 1e-9, side="right")))
         return RoutePath(self.path_xy[row, ahead], self.path_heading[row, ahead], self.distances[ahead])
 
 
@@ -267,9 +276,19 @@ def gather_scene(env: Any, horizon: float, speed_max: float, ds: float = 1.0, hv
     sources = vehicles + changing
     n = len(movers)
     speed = np.array([max(float(v.speed), 0.0) for v in sources])
+    kind = np.array([STATIC if v.crashed else CAV if v.is_cav else HV for v in sources], dtype=int)
     fastest = max([speed_max, *speed.tolist(), *(getattr(v, "target_speed", 0.0) for v in vehicles)])
     distances = np.arange(-BEHIND, fastest * horizon + VEHICLE_LENGTH + ds, ds)
-    path_xy, path_heading = route_points(movers, np.broadcast_to(distances, (n, distances.size)))
+    # the route stretches the road's yielding rule looks at (committed_hv_entries: the CAVs' and the HVs' own
+    # routes), sampled in the same walk along the routes as the scene's samples
+    looked = [k for k in range(len(vehicles)) if kind[k] != STATIC] if hv_commitments else []
+    lengths = [road.look_ahead(vehicles[k]) for k in looked]
+    stretch = path_distances(lengths) if looked else np.zeros(0)
+    samples = np.concatenate([distances, stretch])
+    points, headings = route_points(movers, np.broadcast_to(samples, (n, samples.size)))
+    path_xy, path_heading = points[:, : distances.size].copy(), headings[:, : distances.size].copy()
+    paths = dict(zip((id(vehicles[k]) for k in looked), cut_paths(
+        points[looked, distances.size :], headings[looked, distances.size :], stretch, lengths), strict=True))
     # the HVs where they really are when slow (the rows on a target lane stay on its centre line; crashed
     # vehicles get their own heading below)
     hvs = np.array([k for k, v in enumerate(vehicles) if not v.is_cav and not v.crashed], dtype=int)
@@ -277,7 +296,7 @@ def gather_scene(env: Any, horizon: float, speed_max: float, ds: float = 1.0, hv
         path_xy[hvs], path_heading[hvs] = posed_route(
             path_xy[hvs], path_heading[hvs], distances, np.array([vehicles[k].position for k in hvs], dtype=float),
             np.array([vehicles[k].heading for k in hvs]), np.array([vehicles[k].LENGTH for k in hvs]), speed[hvs])
-    kind = np.array([STATIC if v.crashed else CAV if v.is_cav else HV for v in sources], dtype=int)
+    ahead = int(np.searchsorted(distances, 0.0, side="left"))  # the samples from the vehicle's position on
     idm = np.zeros((n, 5))
     delta, accel_bound = np.full(n, 4.0), np.full(n, 6.0)
     leader, leader_gap, following = np.full(n, -1), np.full(n, math.inf), np.zeros(n, dtype=bool)
@@ -304,12 +323,11 @@ def gather_scene(env: Any, horizon: float, speed_max: float, ds: float = 1.0, hv
             stop_for[k] = j = row_of[id(other)]
             # the road keeps the HV waiting while the other's footprint is on the stretch of route its rule looks
             # at (``look_ahead``), not only near its stop line
-            ahead = (distances >= 0.0) & (distances <= road.look_ahead(vehicle))
-            stretch = RoutePath(path_xy[k, ahead], path_heading[k, ahead], distances[ahead])
-            if stretch.distances.size:
-                other_path = RoutePath(path_xy[j, distances >= 0], path_heading[j, distances >= 0],
-                                       distances[distances >= 0])
-                stop_clear[k] = conflict_exit(other_path, stretch)
+            looks = slice(ahead, int(np.searchsorted(distances, road.look_ahead(vehicle), side="right")))
+            stretch_k = RoutePath(path_xy[k, looks], path_heading[k, looks], distances[looks])
+            if stretch_k.distances.size:
+                other_path = RoutePath(path_xy[j, ahead:], path_heading[j, ahead:], distances[ahead:])
+                stop_clear[k] = conflict_exit(other_path, stretch_k)
     cav_rows = np.flatnonzero(np.array([v.is_cav for v in vehicles], dtype=bool))
     cav_rows = cav_rows[kind[cav_rows] == CAV]  # crashed CAVs are static obstacles, not inspected
     follows = np.array([[a is not b and shares_lane_ahead(vehicles[a], vehicles[b]) for b in cav_rows]
@@ -321,25 +339,30 @@ def gather_scene(env: Any, horizon: float, speed_max: float, ds: float = 1.0, hv
                   cav_entries=np.zeros((len(cav_rows), len(cav_rows))), ids=[v.vehicle_id for v in sources])
     scene.cav_entries = cav_conflict_entries(scene, follows)
     if hv_commitments:
-        scene.hv_entries = committed_hv_entries(road, sources, kind, cav_rows)
+        scene.hv_entries = committed_hv_entries(road, sources, kind, cav_rows, paths)
     return scene
 
 
-def committed_hv_entries(road: Any, sources: list[Any], kind: np.ndarray, cav_rows: np.ndarray) -> np.ndarray:
+def committed_hv_entries(road: Any, sources: list[Any], kind: np.ndarray, cav_rows: np.ndarray,
+                         paths: dict[int, RoutePath] | None = None) -> np.ndarray:
     """``Scene.hv_entries`` by the road's own reading of each (CAV, HV) pair (``road.pair_sides``).
 
     :param road: the env's road (``IntersectionRoad``)
     :param sources: the simulator vehicle of each scene row
     :param kind: (N,) the rows' kinds
     :param cav_rows: (N_cav,) the CAVs' rows
+    :param paths: the road's route stretches (``road.fill_paths``) already sampled, by ``id`` of the vehicle; the
+        missing ones are sampled here
     """
     entries = np.full((len(cav_rows), len(sources)), math.inf)
     hvs = np.flatnonzero(kind == HV)
-    paths: dict = {}
-    road.fill_paths([sources[k] for k in (*cav_rows, *hvs)], paths)  # every route stretch in one pass
-    for i, c in enumerate(cav_rows):
-        for k in hvs:
-            sides = road.pair_sides(sources[c], sources[k], paths)
+    paths = {} if paths is None else paths
+    pairs = [(i, int(k)) for i in range(len(cav_rows)) for k in hvs]
+    # the pairs whose routes meet (one compiled call for all); the others have no conflict area, no commitment
+    meet = np.isfinite(road.pair_entries([(sources[cav_rows[i]], sources[k]) for i, k in pairs], paths)[:, 0])
+    for (i, k), met in zip(pairs, meet.tolist(), strict=True):
+        if met:
+            sides = road.pair_sides(sources[cav_rows[i]], sources[k], paths)
             if sides is not None and sides[1].committed and not sides[0].committed:
                 entries[i, k] = sides[0].entry
     return entries

@@ -35,18 +35,23 @@ def route_positions(scene: Scene, rows: np.ndarray, travel: np.ndarray) -> np.nd
     """World positions (R, ..., 2) of the points ``travel`` (R, ...) metres along the routes of ``rows`` (R,).
 
     Linear between the scene's route samples; before the first and past the last sample the end segments are
-    extended.
+    extended (:func:`_route_point`, compiled).
     """
-    rows = np.asarray(rows, dtype=int)
+    rows = np.asarray(rows, dtype=np.int64).reshape(-1)
     travel = np.asarray(travel, dtype=float)
-    index = (travel - scene.distances[0]) / scene.ds
-    lower = np.minimum(np.maximum(np.floor(index).astype(int), 0), scene.distances.size - 2)
-    frac = (index - lower)[..., None]
-    path = scene.path_xy[rows]  # (R, P, 2)
-    flat = lower.reshape(rows.size, math.prod(lower.shape[1:]))
-    r = np.arange(rows.size)[:, None]
-    start, end = path[r, flat].reshape(*lower.shape, 2), path[r, flat + 1].reshape(*lower.shape, 2)
-    return start + frac * (end - start)
+    flat = np.ascontiguousarray(travel.reshape(rows.size, -1))
+    return _route_positions(scene.path_xy, rows, flat, float(scene.distances[0]), float(scene.ds)).reshape(
+        *travel.shape, 2)
+
+
+@njit(cache=True)
+def _route_positions(path_xy: np.ndarray, rows: np.ndarray, travel: np.ndarray, d0: float, ds: float) -> np.ndarray:
+    """:func:`_route_point` of route ``rows[r]`` at each ``travel[r, q]``: (R, Q, 2)."""
+    out = np.empty((travel.shape[0], travel.shape[1], 2))
+    for r in range(travel.shape[0]):
+        for q in range(travel.shape[1]):
+            out[r, q, 0], out[r, q, 1] = _route_point(path_xy[rows[r]], d0, ds, travel[r, q])
+    return out
 
 
 @njit(cache=True)

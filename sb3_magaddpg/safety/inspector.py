@@ -414,7 +414,7 @@ def inspect(actions: np.ndarray, order: np.ndarray, scene: Scene, config: Inspec
                 executed[i], ci_after[i], final[i] = candidates[best], ci[best], own_travel[best]
         # the release: a waiting CAV goes with the largest safe, admissible candidate, if that is more than a*
         speed = scene.speed[cav_rows[i]]
-        after = speed + float(config.to_acceleration(np.clip(executed[i], -1.0, 1.0))) * config.dt
+        after = speed + float(config.to_acceleration(min(max(executed[i], -1.0), 1.0))) * config.dt
         speeds_up = (candidates > executed[i]) & (config.to_acceleration(candidates) > 0)
         go = np.flatnonzero(reserved & (ci == 0) & speeds_up)
         if speed < config.release_speed and after < config.release_speed and go.size:

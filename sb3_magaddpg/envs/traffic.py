@@ -227,9 +227,22 @@ class IntersectionRoad(Road):
         key = (id(vehicle), lane_index)
         found = self._neighbour_rows.get(key)
         if found is None:
-            fronts, rears, gaps = self._search([(vehicle, lane_index)])
-            found = self._neighbour_rows[key] = (fronts[0], rears[0], gaps[0])
+            self.search_neighbours([(vehicle, lane_index)])
+            found = self._neighbour_rows[key]
         return found
+
+    def search_neighbours(self, queries: list[tuple[Vehicle, LaneIndex]]) -> None:
+        """Run the searches ``(vehicle, lane index)`` not kept yet in one compiled call, into the kept results
+        (:meth:`front_vehicle` and :meth:`neighbour_vehicles` then read them while the vehicles stay)."""
+        self._ensure_positions()
+        if not self._hvs_searched:
+            self._search_hvs()
+        missing = list({(id(vehicle), lane_index): (vehicle, lane_index) for vehicle, lane_index in queries
+                        if (id(vehicle), lane_index) not in self._neighbour_rows}.values())
+        if missing:
+            found = zip(*self._search(missing), strict=True)
+            self._neighbour_rows.update(zip(((id(vehicle), lane_index) for vehicle, lane_index in missing), found,
+                                            strict=True))
 
     def _search_hvs(self) -> None:
         """Every HV's search on its own lane, in one compiled call, into the kept results.

@@ -301,6 +301,10 @@ def gather_scene(env: Any, horizon: float, speed_max: float, ds: float = 1.0, hv
     delta, accel_bound = np.full(n, 4.0), np.full(n, 6.0)
     leader, leader_gap, following = np.full(n, -1), np.full(n, math.inf), np.zeros(n, dtype=bool)
     stop_gap, stop_for, stop_clear = np.full(n, math.inf), np.full(n, -1), np.zeros(n)
+    # every row's leader search in one compiled call (front_vehicle below reads them)
+    road.search_neighbours([(vehicle, mover.lane_index) for vehicle, mover, kind_k in zip(sources, movers, kind,
+                                                                                            strict=True)
+                            if kind_k != STATIC and mover.lane_index])
     for k, (vehicle, mover) in enumerate(zip(sources, movers, strict=True)):
         if kind[k] == STATIC:  # where it stands, along its own heading (an impact may have moved it off the lane)
             direction = np.array([math.cos(vehicle.heading), math.sin(vehicle.heading)])

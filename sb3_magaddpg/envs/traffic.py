@@ -419,16 +419,17 @@ class IntersectionRoad(Road):
         for vehicle, path in zip(missing, route_paths(missing, [self.look_ahead(v) for v in missing]), strict=True):
             paths[id(vehicle)] = path
 
-    def pair_entries(self, pairs: list[tuple[Vehicle, Vehicle]], paths: dict[int, RoutePath]) -> np.ndarray:
-        """(M, 2) the entry distances :meth:`pair_sides` reads for each pair ``(a, b)`` (the ``conflict_entries`` of
-        their route stretches; ``inf``: the routes do not meet within them), all pairs in one compiled call.
+    def pair_entries(self, firsts: list[Vehicle], seconds: list[Vehicle], paths: dict[int, RoutePath]) -> np.ndarray:
+        """(A, B, 2) the entry distances :meth:`pair_sides` reads for each pair ``(firsts[a], seconds[b])`` (the
+        ``conflict_entries`` of their route stretches; ``inf``: the routes do not meet within them), all pairs in
+        one compiled call.
 
         ``paths`` is :meth:`pair_sides`'s cache of the stretches; the missing ones are sampled (:meth:`fill_paths`).
         """
-        self.fill_paths([vehicle for pair in pairs for vehicle in pair], paths)
-        row = {id(vehicle): k for k, vehicle in enumerate({id(v): v for pair in pairs for v in pair}.values())}
-        stretches = [paths[key] for key in row]
-        return conflict_entries_of_pairs(stretches, [(row[id(a)], row[id(b)]) for a, b in pairs])
+        self.fill_paths(firsts + seconds, paths)
+        pairs = [(a, len(firsts) + b) for a in range(len(firsts)) for b in range(len(seconds))]
+        entries = conflict_entries_of_pairs([paths[id(vehicle)] for vehicle in firsts + seconds], pairs)
+        return entries.reshape(len(firsts), len(seconds), 2)
 
     def pair_sides(self, a: Vehicle, b: Vehicle, paths: dict[int, RoutePath] | None = None,
                    ) -> tuple[ConflictSide, ConflictSide] | None:

@@ -361,14 +361,13 @@ def committed_hv_entries(road: Any, sources: list[Any], kind: np.ndarray, cav_ro
     entries = np.full((len(cav_rows), len(sources)), math.inf)
     hvs = np.flatnonzero(kind == HV)
     paths = {} if paths is None else paths
-    pairs = [(i, int(k)) for i in range(len(cav_rows)) for k in hvs]
     # the pairs whose routes meet (one compiled call for all); the others have no conflict area, no commitment
-    meet = np.isfinite(road.pair_entries([(sources[cav_rows[i]], sources[k]) for i, k in pairs], paths)[:, 0])
-    for (i, k), met in zip(pairs, meet.tolist(), strict=True):
-        if met:
-            sides = road.pair_sides(sources[cav_rows[i]], sources[k], paths)
-            if sides is not None and sides[1].committed and not sides[0].committed:
-                entries[i, k] = sides[0].entry
+    meet = np.isfinite(road.pair_entries([sources[c] for c in cav_rows], [sources[k] for k in hvs], paths)[..., 0])
+    for i, h in zip(*np.nonzero(meet), strict=True):
+        c, k = cav_rows[i], hvs[h]
+        sides = road.pair_sides(sources[c], sources[k], paths)
+        if sides is not None and sides[1].committed and not sides[0].committed:
+            entries[i, k] = sides[0].entry
     return entries
 
 

@@ -6,7 +6,8 @@ imports the package of an earlier commit next to the checkout's (``git archive``
 directory, the package renamed ``sb3_magaddpg_<commit>``), builds a monitoring ``SafetyWrapper`` from
 each (``safety_inspector=False``: all the inspector's work, the policy's actions executed) and steps
 both through the same random-policy heterogeneous states, alternating which goes first. Per state it
-times each wrapper's step without its env step, checks that both decided the same (actions,
+times each wrapper's step without its env step (and, of it, the scene's ``gather_scene`` and Algorithm 2's
+``inspect``), checks that both decided the same (actions,
 corrections, ranks, CI), and prints the medians and the median of the per-state ratios:
 
     python benchmarks/compare_wrapper.py 3318159 [--steps 3000] [--warmup 3000]
@@ -24,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import math
 import pathlib
 import subprocess
 import sys
@@ -34,6 +36,7 @@ import numpy as np
 
 import sb3_magaddpg.make_env as current_envs
 
+PARTS = ("gather_scene", "inspect")
 FIELDS = ("actions", "corrected", "rank", "committed", "ci_before", "ci_after", "plans", "released")
 
 
@@ -67,6 +70,22 @@ def timed_inner_step(wrapper: object, timings: dict[str, float], key: str) -> No
     wrapper.env.step = inner
 
 
+def timed_parts(wrapper: object, timings: dict[str, float]) -> None:
+    """Make the module of ``wrapper``'s class record how long its ``gather_scene`` and ``inspect`` take (the
+    scene and Algorithm 2) in ``timings``."""
+    module = sys.modules[type(wrapper).__module__]
+    for part in PARTS:
+        function = getattr(module, part)
+
+        def timed(*args: object, _function: object = function, _part: str = part, **kwargs: object) -> object:
+            start = time.perf_counter()
+            out = _function(*args, **kwargs)
+            timings[_part] = time.perf_counter() - start
+            return out
+
+        setattr(module, part, timed)
+
+
 def same_decisions(a: object, b: object) -> bool:
     """Whether two ``InspectionResult`` (or ``None``) are equal to the bit, the blockers included."""
     if a is None or b is None:
@@ -89,8 +108,11 @@ def compare(commit: str, steps: int, warmup: int, seed: int, lanes: int = 1, gua
                                                safety_inspector=guarded)
                 for name, module in (("current", current_envs), (commit, old_envs))}
         inner: dict[str, float] = {}
+        parts: dict[str, dict[str, float]] = {name: {} for name in envs}
         for name, env in envs.items():
             timed_inner_step(env, inner, name)
+            timed_parts(env, parts[name])
+        part_times: dict[str, dict[str, list[float]]] = {name: {part: [] for part in PARTS} for name in envs}
         episode = seed
         for env in envs.values():
             env.reset(seed=episode)
@@ -109,6 +131,8 @@ def compare(commit: str, steps: int, warmup: int, seed: int, lanes: int = 1, gua
                 envs[name].step(actions)
                 if n >= warmup:
                     own[name].append(time.perf_counter() - start - inner[name])
+                    for part in PARTS:
+                        part_times[name][part].append(parts[name].pop(part, math.nan))
             if not same_decisions(*(env.last_result for env in envs.values())):
                 raise RuntimeError(f"compare: the two inspectors decided differently at step {n}")
             positions = [[tuple(v.position) for v in env.unwrapped.road.vehicles] for env in envs.values()]
@@ -120,6 +144,11 @@ def compare(commit: str, steps: int, warmup: int, seed: int, lanes: int = 1, gua
           f"decisions: {commit} {1e3 * np.median(then):.3f} ms, this checkout {1e3 * np.median(now):.3f} ms; "
           f"median of the per-state ratios {np.median(now / then):.3f} (speed-up {np.median(then / now):.2f}x), "
           f"of the totals {now.sum() / then.sum():.3f} ({then.sum() / now.sum():.2f}x); {episode - seed + 1} episodes")
+    for part in PARTS:  # (nan where a step inspected nothing)
+        now, then = np.array(part_times["current"][part]), np.array(part_times[commit][part])
+        print(f"  {part}: {commit} {1e3 * np.nanmedian(then):.3f} ms, this checkout {1e3 * np.nanmedian(now):.3f} ms;"
+              f" speed-up: median of the per-state ratios {np.nanmedian(then / now):.2f}x, of the totals "
+              f"{np.nansum(then) / np.nansum(now):.2f}x")
 
 
 def main() -> None:

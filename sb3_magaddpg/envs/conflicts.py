@@ -158,7 +158,7 @@ def _far_samples(d2: float, reach: float, step: float, samples: int) -> int:
     the rounding of these distances (1e-11 m at most), so those samples fail the test ``d2 <= reach^2`` too.
     """
     excess = math.sqrt(d2) - reach - 1e-6
-    if excess <= 0.0 or step <= 0.0:
+    if not (excess > 0.0 and step > 0.0):  # (and NaN: none)
         return 0
     return int(min(excess / step, float(samples)))
 

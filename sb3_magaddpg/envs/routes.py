@@ -171,8 +171,20 @@ def route_paths(vehicles: list[Vehicle], lengths: list[float], spacing: float = 
     """:func:`route_path` of several vehicles at once (one :func:`route_points` call)."""
     if not vehicles:
         return []
-    distances = np.arange(0.0, max(lengths) + spacing / 2, spacing)
+    distances = path_distances(lengths, spacing)
     points, headings = route_points(vehicles, np.broadcast_to(distances, (len(vehicles), distances.size)))
+    return cut_paths(points, headings, distances, lengths, spacing)
+
+
+def path_distances(lengths: list[float], spacing: float = 1.0) -> np.ndarray:
+    """The distances :func:`route_paths` samples the routes at: 0, ``spacing``, ... over the longest of ``lengths``."""
+    return np.arange(0.0, max(lengths) + spacing / 2, spacing)
+
+
+def cut_paths(points: np.ndarray, headings: np.ndarray, distances: np.ndarray, lengths: list[float],
+              spacing: float = 1.0) -> list[RoutePath]:
+    """:func:`route_paths` from the routes' points (R, K, 2) and headings (R, K) at ``path_distances(lengths,
+    spacing)`` (K,): route ``k`` over ``lengths[k]`` metres."""
     out = []
     for k, length in enumerate(lengths):
         count = int(length / spacing + 0.5) + 1  # the samples of np.arange(0, length + spacing / 2, spacing)
@@ -185,13 +197,19 @@ def route_priority(vehicle: Vehicle) -> int:
 
     The priorities of highway-env's intersection: the horizontal road above the vertical one, a left turn one
     level below its road. The priority belongs to the route, not to the lane the vehicle is on now, so a
-    vehicle keeps it from its approach to its exit.
+    vehicle keeps it from its approach to its exit. Cached on the vehicle while its route ahead stays.
     """
+    ahead = _route_ahead(vehicle)
+    cached = vehicle.__dict__.get("_route_priority")
+    if cached is not None and cached[0] is ahead:
+        return cached[1]
     network = vehicle.road.network
-    for index in _route_ahead(vehicle):
-        if index[0].startswith("ir"):
-            return int(network.get_lane(index).priority)
-    return int(vehicle.lane.priority)
+    priority = next((int(network.get_lane(index).priority) for index in ahead if index[0].startswith("ir")),
+                    None)
+    if priority is None:
+        priority = int(vehicle.lane.priority)
+    vehicle.__dict__["_route_priority"] = (ahead, priority)
+    return priority
 
 
 def shares_lane_ahead(a: Vehicle, b: Vehicle) -> bool:

@@ -36,6 +36,7 @@ from sb3_magaddpg.envs.conflicts import (
     ROOM_MARGIN,
     ConflictSide,
     conflict_entries,
+    conflict_entries_of_pairs,
     room_decides,
     yielding_side,
 )
@@ -226,9 +227,22 @@ class IntersectionRoad(Road):
         key = (id(vehicle), lane_index)
         found = self._neighbour_rows.get(key)
         if found is None:
-            fronts, rears, gaps = self._search([(vehicle, lane_index)])
-            found = self._neighbour_rows[key] = (fronts[0], rears[0], gaps[0])
+            self.search_neighbours([(vehicle, lane_index)])
+            found = self._neighbour_rows[key]
         return found
+
+    def search_neighbours(self, queries: list[tuple[Vehicle, LaneIndex]]) -> None:
+        """Run the searches ``(vehicle, lane index)`` not kept yet in one compiled call, into the kept results
+        (:meth:`front_vehicle` and :meth:`neighbour_vehicles` then read them while the vehicles stay)."""
+        self._ensure_positions()
+        if not self._hvs_searched:
+            self._search_hvs()
+        missing = list({(id(vehicle), lane_index): (vehicle, lane_index) for vehicle, lane_index in queries
+                        if (id(vehicle), lane_index) not in self._neighbour_rows}.values())
+        if missing:
+            found = zip(*self._search(missing), strict=True)
+            self._neighbour_rows.update(zip(((id(vehicle), lane_index) for vehicle, lane_index in missing), found,
+                                            strict=True))
 
     def _search_hvs(self) -> None:
         """Every HV's search on its own lane, in one compiled call, into the kept results.
@@ -404,6 +418,18 @@ class IntersectionRoad(Road):
         missing = list({id(v): v for v in vehicles if id(v) not in paths}.values())
         for vehicle, path in zip(missing, route_paths(missing, [self.look_ahead(v) for v in missing]), strict=True):
             paths[id(vehicle)] = path
+
+    def pair_entries(self, firsts: list[Vehicle], seconds: list[Vehicle], paths: dict[int, RoutePath]) -> np.ndarray:
+        """(A, B, 2) the entry distances :meth:`pair_sides` reads for each pair ``(firsts[a], seconds[b])`` (the
+        ``conflict_entries`` of their route stretches; ``inf``: the routes do not meet within them), all pairs in
+        one compiled call.
+
+        ``paths`` is :meth:`pair_sides`'s cache of the stretches; the missing ones are sampled (:meth:`fill_paths`).
+        """
+        self.fill_paths(firsts + seconds, paths)
+        pairs = [(a, len(firsts) + b) for a in range(len(firsts)) for b in range(len(seconds))]
+        entries = conflict_entries_of_pairs([paths[id(vehicle)] for vehicle in firsts + seconds], pairs)
+        return entries.reshape(len(firsts), len(seconds), 2)
 
     def pair_sides(self, a: Vehicle, b: Vehicle, paths: dict[int, RoutePath] | None = None,
                    ) -> tuple[ConflictSide, ConflictSide] | None:

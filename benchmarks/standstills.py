@@ -31,7 +31,9 @@ still on the road at its last decision is classified by what its proposal confli
 - ``reservation``: nothing, yet its action was replaced: a CAV in the box, or an HV committed to an area, holds
   an area on its path;
 - ``released``: nothing, and it was waiting: the release rule made it go;
-- ``free``: nothing and not replaced: it drives on (it lost its time earlier);
+- ``free``: nothing and not replaced: it drives on (it lost its time earlier); a CAV that is waiting (slower than the
+  release speed) is classified instead by what full throttle would meet, ``waits: <class>`` (the release found
+  no faster candidate that is safe and admissible);
 - otherwise one entry per blocking vehicle: ``CAV`` / ``HV`` / ``crashed``, ``moving`` / ``standing`` (speed
   above 0.1 m/s or not), and where it is: ``in path`` (at rest where it stands, its footprint and the CAV's
   overlap somewhere along the CAV's next 25 m), ``in margin`` (they do not, but come closer than the
@@ -47,11 +49,13 @@ from __future__ import annotations
 import argparse
 import ast
 import collections
+import contextlib
 import csv
 import dataclasses
 import json
 import os
 import sys
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
@@ -137,15 +141,54 @@ def blocker(scene: Scene, row: int, other: int, margin: float) -> str:
     return text
 
 
-def classify(env: Any) -> list[dict[str, Any]]:
-    """The CAVs of the env's last inspection and what blocks each."""
-    scene, result = env.last_scene, env.last_result
+def full_throttle(scene: Scene, margin: float, i: int, call: tuple[tuple, dict], inspect: Any) -> list[str]:
+    """What CAV ``i`` would meet proposing +1 in the inspection of ``scene`` (``call``: its arguments, the others'
+    proposals kept): its blockers' classes, ``held by a reservation``, or ``free``."""
+    (actions, order, *rest), kwargs = call
+    throttle = np.array(actions, dtype=float)
+    throttle[i] = 1.0
+    full = inspect(throttle, order, *rest, **kwargs)
+    row = int(scene.cav_rows[i])
+    met = [blocker(scene, row, int(m), margin) for m in full.blockers[i]]
+    return met or ["held by a reservation" if full.corrected[i] else "free"]
+
+
+@contextlib.contextmanager
+def recorded_inspections() -> Iterator[tuple[list[tuple[tuple, dict]], Any]]:
+    """Inside, the safety wrapper's inspections record their arguments: (the last call's, in a list, and the
+    inspection itself, to run it again on changed proposals)."""
+    calls: list[tuple[tuple, dict]] = []
+    inspect = wrapper_module.inspect
+
+    def recorded(*args: Any, **kwargs: Any) -> Any:
+        calls[:] = [(args, kwargs)]
+        return inspect(*args, **kwargs)
+
+    wrapper_module.inspect = recorded
+    try:
+        yield calls, inspect
+    finally:
+        wrapper_module.inspect = inspect
+
+
+def classify(env: Any, last: tuple[Scene, Any, tuple[tuple, dict] | None] | None = None,
+             inspect: Any = None) -> list[dict[str, Any]]:
+    """The CAVs of the env's last inspection (or of ``last``: a scene, its result and the inspection's arguments)
+    and what blocks each.
+
+    A CAV whose own proposal meets nothing and was left as it was is ``free``; if it is waiting (slower than the
+    release speed) and the inspection's ``call`` is given, it is classified instead by what full throttle would
+    meet (``waits: ...``): a waiting CAV the release did not move has no faster safe, admissible candidate."""
+    scene, result, call = (env.last_scene, env.last_result, None) if last is None else last
     margin = env.config.margin
     cases = []
     for i, row in enumerate(scene.cav_rows):
         found = [blocker(scene, int(row), int(m), margin) for m in result.blockers[i]]
         if not found:
             found = ["released" if result.released[i] else "reservation" if result.corrected[i] else "free"]
+        waiting = scene.speed[row] < env.config.release_speed and result.actions[i] < 1.0
+        if found == ["free"] and waiting and call is not None:
+            found = [f"waits: {what}" for what in full_throttle(scene, margin, i, call, inspect)]
         cases.append({"cav": int(scene.ids[row]), "box": bool(result.committed[i]),
                       "speed": round(float(scene.speed[row]), 2), "blockers": sorted(set(found))})
     return cases
@@ -181,21 +224,23 @@ def run(scenario: str, policy_name: str, seeds: list[int], model: str | None = N
     """The episodes of ``seeds``; the unsuccessful ones classified. With ``model``, its policy proposes."""
     env, policy, policy_name = setup(scenario, policy_name, model, inspector)
     failures, successes = [], 0
-    for seed in tqdm(seeds, desc=scenario, unit="episode", dynamic_ncols=True):
-        obs = start(env, policy, seed)
-        monitor = FrameMonitor(env.unwrapped.road, cav_pairs_only=True)
-        success, crashed, last = False, False, []
-        while env.agents:
-            obs, _, _, _, infos = env.step(policy(obs, env))
-            success = success or any(info.get("success", False) for info in infos.values())
-            crashed = crashed or any(info.get("crashed", False) for info in infos.values())
-            if env.last_result is not None:
-                last = classify(env)
-        if success:
-            successes += 1
-        else:
-            failures.append({"seed": seed, "collision": crashed, "cavs": last,
-                             "collisions": [c for c in monitor.collisions if c["kind"] != "HV-HV"]})
+    with recorded_inspections() as (calls, inspect):
+        for seed in tqdm(seeds, desc=scenario, unit="episode", dynamic_ncols=True):
+            obs = start(env, policy, seed)
+            monitor = FrameMonitor(env.unwrapped.road, cav_pairs_only=True)
+            success, crashed, last = False, False, []
+            while env.agents:
+                obs, _, _, _, infos = env.step(policy(obs, env))
+                success = success or any(info.get("success", False) for info in infos.values())
+                crashed = crashed or any(info.get("crashed", False) for info in infos.values())
+                if env.last_result is not None:
+                    last = (env.last_scene, env.last_result, calls[0] if calls else None)
+            cases = [] if not last else classify(env, last, inspect)  # the last decision's, classified once
+            if success:
+                successes += 1
+            else:
+                failures.append({"seed": seed, "collision": crashed, "cavs": cases,
+                                 "collisions": [c for c in monitor.collisions if c["kind"] != "HV-HV"]})
     contiguous = seeds == list(range(seeds[0], seeds[0] + len(seeds)))
     return {"commit": CODE, "scenario": scenario, "policy": policy_name, "episodes": len(seeds), "seed": seeds[0],
             **({} if contiguous else {"seeds": seeds}), "successes": successes, "failures": failures}
@@ -226,20 +271,10 @@ def trace(scenario: str, policy_name: str, seed: int, cav: int, model: str | Non
     env, policy, _ = setup(scenario, policy_name, model, inspector)
     obs = start(env, policy, seed)
     lines = []
-    calls: list[tuple[tuple, dict]] = []  # the arguments of the wrapper's last inspection
-    inspect = wrapper_module.inspect
-
-    def recorded(*args: Any, **kwargs: Any) -> Any:
-        calls[:] = [(args, kwargs)]
-        return inspect(*args, **kwargs)
-
-    wrapper_module.inspect = recorded
-    try:
+    with recorded_inspections() as (calls, inspect):
         while env.agents:
             obs, *_ = env.step(policy(obs, env))
             lines += decision_lines(env, cav, calls[0] if calls else None, inspect)
-    finally:
-        wrapper_module.inspect = inspect
     return "\n".join(lines)
 
 
@@ -273,13 +308,7 @@ def decision_lines(env: Any, cav: int, call: tuple[tuple, dict] | None, inspect:
         lines.append(f"        {blocker(scene, row, int(m), env.config.margin)} (vehicle {other}){gap}{rule}")
     waiting = scene.speed[row] < env.config.release_speed and not result.released[i]
     if waiting and call is not None and result.actions[i] < 1.0:
-        (actions, order, *rest), kwargs = call
-        throttle = np.array(actions, dtype=float)
-        throttle[i] = 1.0
-        full = inspect(throttle, order, *rest, **kwargs)
-        met = [blocker(scene, row, int(m), env.config.margin) for m in full.blockers[i]]
-        held = "held by a reservation" if full.corrected[i] and not met else "free" if not met else ""
-        lines.append(f"        full throttle: {held or ', '.join(met)}")
+        lines.append(f"        full throttle: {', '.join(full_throttle(scene, env.config.margin, i, call, inspect))}")
     return lines
 
 

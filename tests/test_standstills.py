@@ -91,3 +91,18 @@ def test_runs_merge_per_scenario_and_never_finished_episodes_are_read(tmp_path: 
     result = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "standstills.py"), "--never", str(done)],
                             capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert result.returncode == 2 and "every episode there finished or crashed" in result.stderr, result.stderr
+
+
+def test_a_waiting_cav_whose_own_proposal_meets_nothing_is_classified_by_full_throttle(tmp_path: Path) -> None:
+    # a committed model's test scenario whose CAV 0 stands to the time limit braking, with nothing in the way of
+    # its braking (results/time_limit: it never finishes): not "free", what full throttle would meet
+    out = tmp_path / "case.json"
+    command = [sys.executable, str(ROOT / "benchmarks" / "standstills.py"), "--model",
+               str(ROOT / "models" / "attention_maddpg_homogeneous_seed0.zip"), "--scenarios", "homogeneous",
+               "--seed", "10000018", "--episodes", "1", "--json", str(out)]
+    result = subprocess.run(command, capture_output=True, text=True, cwd=ROOT, timeout=600)
+    assert result.returncode == 0, result.stderr[-3000:]
+    (failure,) = json.loads(out.read_text())[0]["failures"]
+    (cav,) = [c for c in failure["cavs"] if c["cav"] == 0]
+    assert cav["speed"] < 3.0 and cav["blockers"] and all(b.startswith("waits: ") for b in cav["blockers"])
+    assert "| waits: " in result.stdout

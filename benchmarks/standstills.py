@@ -228,14 +228,14 @@ def run(scenario: str, policy_name: str, seeds: list[int], model: str | None = N
         for seed in tqdm(seeds, desc=scenario, unit="episode", dynamic_ncols=True):
             obs = start(env, policy, seed)
             monitor = FrameMonitor(env.unwrapped.road, cav_pairs_only=True)
-            success, crashed, last = False, False, []
+            success, crashed, last = False, False, None
             while env.agents:
                 obs, _, _, _, infos = env.step(policy(obs, env))
                 success = success or any(info.get("success", False) for info in infos.values())
                 crashed = crashed or any(info.get("crashed", False) for info in infos.values())
                 if env.last_result is not None:
                     last = (env.last_scene, env.last_result, calls[0] if calls else None)
-            cases = [] if not last else classify(env, last, inspect)  # the last decision's, classified once
+            cases = [] if last is None else classify(env, last, inspect)  # the last decision's, classified once
             if success:
                 successes += 1
             else:

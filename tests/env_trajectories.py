@@ -159,6 +159,12 @@ def inspections(name: str) -> Iterator[tuple[np.ndarray, bytes, bytes, bytes]]:
         yield decisions, *digests
 
 
+def load(path: str) -> dict[str, np.ndarray]:
+    """A recorded golden file (:data:`GOLDEN` or :data:`INSPECTIONS`) as its arrays by key."""
+    with np.load(path) as data:
+        return {key: data[key] for key in data.files}
+
+
 def record(names: list[str] | None = None) -> dict[str, np.ndarray]:
     """The arrays of the golden file: per scenario the step offsets, the vehicles' floats, labels and digests."""
     arrays: dict[str, np.ndarray] = {}

@@ -13,13 +13,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.env_trajectories import GOLDEN, SCENARIOS, episodes
+from tests.env_trajectories import GOLDEN, SCENARIOS, episodes, load
 
 
 @pytest.fixture(scope="module")
 def golden() -> dict[str, np.ndarray]:
-    with np.load(GOLDEN) as data:
-        return {key: data[key] for key in data.files}
+    return load(GOLDEN)
 
 
 @pytest.mark.parametrize("name", list(SCENARIOS))

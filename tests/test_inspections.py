@@ -14,13 +14,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tests.env_trajectories import DECISIONS, INSPECTED, INSPECTIONS, inspections
+from tests.env_trajectories import DECISIONS, INSPECTED, INSPECTIONS, inspections, load
 
 
 @pytest.fixture(scope="module")
 def golden() -> dict[str, np.ndarray]:
-    with np.load(INSPECTIONS) as data:
-        return {key: data[key] for key in data.files}
+    return load(INSPECTIONS)
 
 
 @pytest.mark.parametrize("name", list(INSPECTED))

@@ -22,6 +22,7 @@ from numba import njit
 
 from sb3_magaddpg.envs.config import DRIVER_STYLES
 from sb3_magaddpg.envs.geometry import (
+    _max,
     closest_lane,
     corners,
     frame_array,
@@ -179,10 +180,6 @@ def colliding(ax: float, ay: float, a_heading: float, a_length: float, a_width: 
                                                                                     b_width), da_x - db_x, da_y - db_y)
 
 
-def _clip(x: float, low: float, high: float) -> float:
-    return low if x < low else high if x > high else x
-
-
 @njit(cache=True)
 def lane_steering(frame: np.ndarray, x: float, y: float, speed: float, heading: float, tau_pursuit: float,
                   kp_lateral: float, kp_heading: float, length: float, max_steering: float) -> tuple[bool, float]:
@@ -207,7 +204,7 @@ def lane_steering(frame: np.ndarray, x: float, y: float, speed: float, heading: 
 
 @njit(cache=True)
 def _bounded(x: float, low: float, high: float) -> float:
-    """:func:`_clip` in compiled code."""
+    """``x`` clipped to ``[low, high]`` (``x`` itself where it compares with neither, e.g. NaN)."""
     return low if x < low else high if x > high else x
 
 
@@ -286,7 +283,7 @@ def _advance(state: np.ndarray, frames: np.ndarray, dt: float) -> np.ndarray:
             if speed > max_speed:
                 acceleration = _smaller(acceleration, max_speed - speed)
             elif speed < min_speed:
-                acceleration = _greater(acceleration, min_speed - speed)
+                acceleration = _max(acceleration, min_speed - speed)
             if dt != 0.0:
                 if cav:
                     acceleration = _bounded(acceleration, -speed / dt, (cav_max_speed - speed) / dt)
@@ -312,12 +309,6 @@ def _advance(state: np.ndarray, frames: np.ndarray, dt: float) -> np.ndarray:
 def _smaller(a: float, b: float) -> float:
     """Python's ``min(a, b)`` (``b`` only when it is smaller) in compiled code."""
     return b if b < a else a
-
-
-@njit(cache=True)
-def _greater(a: float, b: float) -> float:
-    """Python's ``max(a, b)`` (``b`` only when it is greater) in compiled code."""
-    return b if b > a else a
 
 
 @njit(cache=True)
@@ -473,7 +464,7 @@ class HumanVehicle(RouteTrackingMixin, IDMVehicle):
         target_speed = getattr(vehicle, "target_speed", 0)
         lane = vehicle.lane
         if lane and lane.speed_limit is not None:
-            target_speed = _clip(target_speed, 0, lane.speed_limit)
+            target_speed = min(max(target_speed, 0), lane.speed_limit)
         return target_speed
 
     @staticmethod

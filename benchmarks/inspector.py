@@ -32,6 +32,8 @@ of the wall time of a step (scene, prior and Algorithm 2 against the whole wrapp
 from __future__ import annotations
 
 import argparse
+import ast
+import dataclasses
 import json
 import os
 import subprocess
@@ -50,6 +52,7 @@ from env_speed import commit
 from hv_collisions import FrameMonitor, StopInTurn
 
 from sb3_magaddpg.make_env import make_parallel_env
+from sb3_magaddpg.safety.inspector import InspectorConfig
 
 SEED = 30_000_000
 
@@ -145,13 +148,35 @@ def summarise(episodes: list[dict[str, Any]], clock: dict[str, float]) -> dict[s
     }
 
 
-def cell_path(preset: str, scenario: str, policy: str) -> Path:
-    return ROOT / "inspector" / preset / scenario / f"{policy}.json"
+def inspector_overrides(items: list[str]) -> dict[str, Any]:
+    """``KEY=VALUE`` items as ``InspectorConfig`` fields to override (the values Python literals)."""
+    overrides = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or key not in {f.name for f in dataclasses.fields(InspectorConfig)}:
+            raise ValueError(f"--inspector {item!r}: expected KEY=VALUE with KEY an InspectorConfig field")
+        try:
+            overrides[key] = ast.literal_eval(value)
+        except (ValueError, SyntaxError):
+            raise ValueError(f"--inspector {item!r}: {value!r} is not a Python literal (a number, True, False, ...)"
+                             ) from None
+    return overrides
 
 
-def run_cell(preset: str, scenario: str, policy_name: str, episodes: int, seed: int) -> dict[str, Any]:
+def setting_name(preset: str, overrides: dict[str, Any]) -> str:
+    """The folder of a preset with overrides: ``default+go_plans=True``."""
+    return "+".join([preset, *(f"{key}={value}" for key, value in overrides.items())])
+
+
+def cell_path(setting: str, scenario: str, policy: str) -> Path:
+    return ROOT / "inspector" / setting / scenario / f"{policy}.json"
+
+
+def run_cell(preset: str, scenario: str, policy_name: str, episodes: int, seed: int,
+             overrides: dict[str, Any] | None = None) -> dict[str, Any]:
     traffic, lanes = SCENARIOS[scenario]
-    env = make_parallel_env(traffic=traffic, lanes=lanes, safety=True, safety_prior="stand_in", safety_preset=preset)
+    env = make_parallel_env(traffic=traffic, lanes=lanes, safety=True, safety_prior="stand_in", safety_preset=preset,
+                            safety_inspector_config=overrides or None)
     clock = {"step": 0.0, "inspect": 0.0}
     inner = env._inspect
 
@@ -166,7 +191,8 @@ def run_cell(preset: str, scenario: str, policy_name: str, episodes: int, seed: 
     runs = [run_episode(env, policy, seed + k, clock)
             for k in tqdm(range(episodes), desc=f"{preset} / {scenario} / {policy_name}", unit="episode")]
     env.close()
-    return {"commit": CODE, "preset": preset, "scenario": scenario, "policy": policy_name, "seed": seed,
+    return {"commit": CODE, "preset": setting_name(preset, overrides or {}), "scenario": scenario,
+            "policy": policy_name, "seed": seed,
             "summary": summarise(runs, clock),
             "collisions": [{"seed": e["seed"], **c} for e in runs for c in e["collisions"]]}
 
@@ -184,15 +210,18 @@ def table() -> str:
     """The markdown table of every finished cell (commit per row)."""
     lines = ["| preset | scenario | policy | " + " | ".join(c[1] for c in COLUMNS) + " | commit |",
              "|---|---|---|" + "---:|" * len(COLUMNS) + "---|"]
-    for preset in PRESETS:
+    settings = sorted((p.name for p in (ROOT / "inspector").iterdir() if p.is_dir()),
+                      key=lambda name: (name.split("+")[0] not in PRESETS, PRESETS.index(name.split("+")[0])
+                                        if name.split("+")[0] in PRESETS else 0, name))
+    for setting in settings:
         for scenario in SCENARIOS:
             for policy in POLICIES:
-                path = cell_path(preset, scenario, policy)
+                path = cell_path(setting, scenario, policy)
                 if path.exists():
                     data = json.loads(path.read_text())
                     summary = data["summary"]  # (a column added after a cell ran shows as "-")
                     values = " | ".join(f.format(summary[k]) if k in summary else "-" for k, _, f in COLUMNS)
-                    lines.append(f"| {preset} | {scenario} | {policy} | {values} | `{data['commit']}` |")
+                    lines.append(f"| {setting} | {scenario} | {policy} | {values} | `{data['commit']}` |")
     return "\n".join(lines)
 
 
@@ -205,21 +234,28 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--policies", nargs="+", default=list(POLICIES), choices=POLICIES)
     parser.add_argument("--table", action="store_true", help="write benchmarks/results/inspector.md and print it")
     parser.add_argument("--force", action="store_true", help="rerun finished cells")
+    parser.add_argument("--inspector", nargs="+", metavar="KEY=VALUE", default=[],
+                        help="InspectorConfig fields to override on top of each preset, e.g. go_plans=True (the "
+                             "cells go to <preset>+KEY=VALUE)")
     args = parser.parse_args(argv)
     if args.episodes <= 0:
         parser.error(f"--episodes must be positive, got {args.episodes}")
+    try:
+        overrides = inspector_overrides(args.inspector)
+    except ValueError as error:
+        parser.error(str(error))
     if not args.table:
         for preset in args.presets:
             for scenario in args.scenarios:
                 for policy in args.policies:
-                    path = cell_path(preset, scenario, policy)
+                    path = cell_path(setting_name(preset, overrides), scenario, policy)
                     running = path.with_suffix(".running")  # another process of this script has the cell
                     if (path.exists() or running.exists()) and not args.force:
                         continue
                     path.parent.mkdir(parents=True, exist_ok=True)
                     running.write_text(str(os.getpid()))
                     try:
-                        data = run_cell(preset, scenario, policy, args.episodes, args.seed)
+                        data = run_cell(preset, scenario, policy, args.episodes, args.seed, overrides)
                         tmp = path.with_suffix(".tmp")
                         tmp.write_text(json.dumps(data, indent=1))
                         os.replace(tmp, path)

@@ -47,11 +47,9 @@ CAV) or ``out``. The table counts the CAVs of each (box, blocker) kind; ``--json
 from __future__ import annotations
 
 import argparse
-import ast
 import collections
 import contextlib
 import csv
-import dataclasses
 import json
 import os
 import sys
@@ -65,14 +63,13 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 from hv_collisions import FrameMonitor
-from inspector import CODE, SCENARIOS, SEED, Proposals
+from inspector import CODE, SCENARIOS, SEED, Proposals, inspector_overrides
 
 import sb3_magaddpg.safety.wrapper as wrapper_module
 from sb3_magaddpg.envs.geometry import polygons_intersecting, rectangle_corners
 from sb3_magaddpg.evaluation.cli import policy_source
 from sb3_magaddpg.make_env import make_parallel_env
 from sb3_magaddpg.safety.conflict import circle_radius, separations
-from sb3_magaddpg.safety.inspector import InspectorConfig
 from sb3_magaddpg.safety.scene import CAV, HV, Scene, posed_route
 from sb3_magaddpg.safety.wrapper import attach_attention_source
 
@@ -384,15 +381,10 @@ def main(argv: list[str] | None = None) -> None:
         return
     if args.model is not None and not os.path.isfile(args.model):
         parser.error(f"--model {args.model}: no such file")
-    inspector = {}
-    for item in args.inspector:
-        key, sep, value = item.partition("=")
-        if not sep or key not in {f.name for f in dataclasses.fields(InspectorConfig)}:
-            parser.error(f"--inspector {item!r}: expected KEY=VALUE with KEY an InspectorConfig field")
-        try:
-            inspector[key] = ast.literal_eval(value)
-        except (ValueError, SyntaxError):
-            parser.error(f"--inspector {item!r}: {value!r} is not a Python literal (a number, True, False, ...)")
+    try:
+        inspector = inspector_overrides(args.inspector)
+    except ValueError as error:
+        parser.error(str(error))
     if args.trace is not None:
         seed, _, cav = args.trace.partition(":")
         if not (seed.isdigit() and cav.isdigit()):

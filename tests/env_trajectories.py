@@ -54,6 +54,10 @@ INSPECTED: dict[str, tuple[str, int, bool, str, tuple[int, ...], dict[str, Any]]
 }
 # InspectionResult's per-CAV fields kept as numbers (in this order); the others are in the digest
 DECISIONS = ("actions", "corrected", "rank", "committed", "ci_before", "ci_after", "released")
+# fields added to InspectionResult and Scene after the recording, left out of the digests: the recorded
+# inspector has no go plans (``InspectionResult.going`` must be all False, :func:`inspections` checks it), and
+# ``Scene.box_exit`` only shapes the go plans (tests/test_scene.py checks it)
+LATER_FIELDS = ("going", "box_exit")
 
 
 def _policy(kind: str, seed: int) -> Callable[[list[str], int], dict[str, np.ndarray]]:
@@ -152,7 +156,11 @@ def inspections(name: str) -> Iterator[tuple[np.ndarray, bytes, bytes, bytes]]:
         last = result
         decisions = np.stack([np.asarray(getattr(result, field), dtype=float) for field in DECISIONS], axis=1)
         digests = []
-        for value in (vars(result), vars(env.last_scene), _vehicles(env)):
+        if result.going.any():
+            raise AssertionError(f"{name}: a go plan executed by an inspector without go plans")
+        later = [{key: value for key, value in vars(obj).items() if key not in LATER_FIELDS}
+                 for obj in (result, env.last_scene)]
+        for value in (*later, _vehicles(env)):
             digest = hashlib.sha256()
             _feed(digest, value)
             digests.append(digest.digest())

@@ -486,3 +486,80 @@ def test_a_waiting_cav_is_not_released_into_what_others_hold():
                         {"start": (5, -12), "heading": NORTH, "speed": 9.0, "kind": HV})
     result = inspect(np.array([-1.0]), np.array([0]), crossing)
     assert not result.released[0] and result.actions[0] == -1.0
+
+
+GO = InspectorConfig(go_plans=True)
+
+
+def go_plan_travel(scene: Scene, action: float, config: InspectorConfig = GO) -> np.ndarray:
+    """(frames,) the travel of the single CAV's go plan under ``action`` (full throttle out of the box, braking)."""
+    return plan_travel(scene.speed[:1], config.to_acceleration(np.array([action]))[:, None], config.braking,
+                       config.speed_max, config.frame, config.frames, config.frames_per_step, True,
+                       scene.box_exit[:1], config.throttle)[0, 0]
+
+
+def test_go_plans_brake_once_out_of_the_box():
+    scene = scene_of({"start": (-6, 0), "heading": EAST, "speed": 4.0}, box_exit=[16.0])
+    travel = go_plan_travel(scene, 1.0)
+    speed = np.diff(np.concatenate([[0.0], travel])) / GO.frame
+    out = int(np.argmax(travel >= 16.0))  # the first frame past the box's exit
+    assert np.all(np.diff(speed[: out + 1]) > 0)  # full throttle until then
+    assert np.all(np.diff(speed[out + 1 :]) <= 0) and speed[-1] == 0.0  # then full braking to a standstill
+    # a braking plan is a go plan whose exit is behind the CAV (0, the default)
+    braking = plan_travel(scene.speed[:1], np.array([[3.0]]), 3.0, 12.0, 0.1, GO.frames, 5)[0, 0]
+    zero = plan_travel(scene.speed[:1], np.array([[3.0]]), 3.0, 12.0, 0.1, GO.frames, 5, True, np.zeros(1), 3.0)
+    assert zero[0, 0].tobytes() == braking.tobytes()
+    with pytest.raises(ValueError, match="go_plans=True needs fallback=True"):
+        InspectorConfig(go_plans=True, fallback=False, reservation=False, hv_commitment=False)
+
+
+def test_a_cav_too_close_to_stop_clear_of_an_hvs_path_goes_through_on_a_go_plan():
+    # 6 m before the HV's lane at 4 m/s: braking stops it with its nose in the HV's path as the HV comes (9 m/s,
+    # 30 m away); full throttle clears the path long before
+    scene = scene_of({"start": (-6, 0), "heading": EAST, "speed": 4.0},
+                     {"start": (0, -30), "heading": NORTH, "speed": 9.0, "kind": HV}, box_exit=[16.0])
+    braking_only = inspect(np.array([1.0]), np.array([0]), scene)
+    assert braking_only.ci_after[0] > 0 and braking_only.actions[0] == -1.0  # no way out: full braking
+    going = inspect(np.array([1.0]), np.array([0]), scene, GO)
+    assert not going.corrected[0] and going.going[0] and going.ci_after[0] == 0
+    travel = go_plan_travel(scene, 1.0)
+    hv = predict_traffic(scene, travel[None], GO.frame, GO.frames)[1]
+    cav_x, hv_y = -6.0 + travel, -30.0 + hv
+    # (circle centres a quarter length from each car's centre; radius sum plus margin 3.7 m)
+    gap = np.hypot(np.maximum(cav_x - 1.25, 0.0), np.minimum(hv_y + 1.25, 0.0))
+    assert gap.min() > 3.7
+    assert np.allclose(going.plans[0, :, 0], -6.0 + travel[GO.frames_per_step - 1 :: GO.frames_per_step])
+
+
+def test_a_cav_that_can_brake_safely_keeps_braking_as_its_way_out():
+    # far from the HV's lane: the braking plan of a is safe, so the go plans are not its way out
+    scene = scene_of({"start": (-40, 0), "heading": EAST, "speed": 8.0},
+                     {"start": (0, -30), "heading": NORTH, "speed": 9.0, "kind": HV}, box_exit=[50.0])
+    result = inspect(np.array([0.0]), np.array([0]), scene, GO)
+    assert not result.corrected[0] and not result.going[0]
+    assert result.actions.tobytes() == inspect(np.array([0.0]), np.array([0]), scene).actions.tobytes()
+
+
+def test_going_cavs_are_inspected_first_and_seen_on_their_go_plan():
+    # cav 1 has just crossed into cav 0's path; cav 0, 25 m before it at 10 m/s, wants full throttle
+    scene = scene_of({"start": (-25, 0), "heading": EAST, "speed": 10.0},
+                     {"start": (0, -3), "heading": NORTH, "speed": 4.0}, box_exit=[35.0, 13.0])
+    # without going flags: cav 1 (inside, committed) first; cav 0 brakes for cav 1's braking plan inside the area
+    result = inspect(np.array([1.0, 1.0]), np.array([0, 1]), scene, GO)
+    assert result.rank.tolist() == [1, 0] and result.corrected[0]
+    # both going: cav 0 first by the prior, seeing cav 1 on its go plan, out of its way in time
+    both = inspect(np.array([1.0, 1.0]), np.array([0, 1]), scene, GO, going=np.array([True, True]))
+    assert both.rank.tolist() == [0, 1] and not both.corrected.any() and both.going.all()
+    # the flags do nothing without go plans
+    plain = inspect(np.array([1.0, 1.0]), np.array([0, 1]), scene, going=np.array([True, True]))
+    assert plain.rank.tolist() == [1, 0] and not plain.going.any()
+
+
+def test_a_going_cav_that_proposes_to_brake_where_it_cannot_is_kept_going():
+    # 7 m before the HV's lane at 6 m/s, the HV 18 m from the CAV's lane at 9 m/s: a full step of braking leaves
+    # no time to get out of its way after
+    scene = scene_of({"start": (-7, 0), "heading": EAST, "speed": 6.0},
+                     {"start": (0, -18), "heading": NORTH, "speed": 9.0, "kind": HV}, box_exit=[17.0])
+    result = inspect(np.array([-1.0]), np.array([0]), scene, GO, going=np.array([True]))
+    assert result.corrected[0] and result.going[0] and result.ci_after[0] == 0 and result.actions[0] > -1.0
+    assert result.ci_before[0] > 0  # (its braking plan stops in the HV's path)

@@ -308,3 +308,29 @@ def test_magaddpg_trains_by_the_pilots_defaults_and_algorithm_3_is_a_setting():
     with pytest.raises(ValueError, match="correction_penalty must be a finite number >= 0 or None"):
         MAGADDPG("MlpPolicy", venv, buffer_size=2_000, correction_penalty=float("nan"))
     venv.close()
+
+
+def test_go_plans_carry_the_going_cavs_to_the_next_decision_and_cross_without_a_crash():
+    """With go plans, a CAV whose executed way out was a go plan is inspected first at the next decision (with
+    the committed ones); an unguarded episode keeps no going CAVs; a reset forgets them."""
+    env = make_parallel_env(traffic="heterogeneous", safety=True, safety_prior="stand_in",
+                            safety_inspector_config={"go_plans": True})
+    went = 0
+    for seed in (3, 4):
+        env.reset(seed=seed)
+        assert env._going == {}
+        previous: set[int] = set()
+        while env.agents:
+            _, _, _, _, infos = env.step({a: np.ones(1, np.float32) for a in env.agents})
+            result, scene = env.last_result, env.last_scene
+            ids = [int(scene.ids[row]) for row in scene.cav_rows]
+            first = result.committed | np.isin(ids, list(previous))  # the group inspected before the others
+            assert (result.rank[first] < first.sum()).all()
+            previous = {vid for vid, going in zip(ids, result.going, strict=True) if going}
+            went += len(previous)
+            assert not any(info.get("crashed", False) for info in infos.values())
+    assert went > 0
+    env.guard_probability = 0.0
+    env.reset(seed=5)
+    env.step({a: np.ones(1, np.float32) for a in env.agents})
+    assert not env.correcting and env._going == {}

@@ -212,6 +212,27 @@ def route_priority(vehicle: Vehicle) -> int:
     return priority
 
 
+def box_exit(vehicle: Vehicle) -> float:
+    """How far [m] the vehicle's centre is, along its route, from the end of the junction box (the start of its
+    exit lane ``il{d} -> o{d}``); negative once on the exit lane, ``inf`` for a route that never leaves a box.
+
+    The vehicle's coordinate on its lane is the one :func:`route_points` walks from.
+    """
+    ahead = _route_ahead(vehicle)
+    network = vehicle.road.network
+    lane = network.get_lane(ahead[0])
+    if lane is vehicle.lane and hasattr(vehicle, "lane_coordinate"):
+        along = vehicle.lane_coordinate()
+    else:
+        along = local_xy(lane, float(vehicle.position[0]), float(vehicle.position[1]))[0]
+    distance = -along
+    for index in ahead:
+        if index[0].startswith("il"):
+            return distance
+        distance += network.get_lane(index).length
+    return math.inf
+
+
 def shares_lane_ahead(a: Vehicle, b: Vehicle) -> bool:
     """Whether one vehicle drives on a lane the other one will drive: one follows the other (car following)."""
     return b.lane_index in _route_ahead(a) or a.lane_index in _route_ahead(b)

@@ -108,6 +108,12 @@ class InspectorConfig:
     :param wait_outside: with ``reservation``, a CAV outside the box whose path has an area with a CAV in it
         waits before its first area (:func:`reserved_limit`). Off: tried on the standstill benchmark and not
         adopted (docs/safety.md, "What is left in the box")
+    :param go_plans: a CAV's way out may also be a *go plan*: the candidate for one step, then full throttle
+        until it has left the junction box (``Scene.box_exit``), then full braking. It never stands in a conflict
+        area, so the reservations and the HVs' commitments do not limit it; a CAV that executes one is *going*,
+        and at the next decision it is inspected first and seen by the others on its go plan (``inspect``'s
+        ``going``). Go plans are checked against the HVs driving on whether they yield now or not, and every CAV
+        counts every vehicle on the road (``inspect``'s ``visible`` is not used). Needs ``fallback``
     """
 
     horizon: float = 8.0
@@ -126,6 +132,7 @@ class InspectorConfig:
     hv_commitment: bool = True
     release_speed: float = RELEASE_SPEED
     wait_outside: bool = False
+    go_plans: bool = False
 
     def __post_init__(self) -> None:
         if not (self.frame > 0 and self.dt >= self.frame and self.horizon >= self.dt):
@@ -138,7 +145,7 @@ class InspectorConfig:
                              "use 'yield', 'proposed' or 'ignore'")
         if not self.candidates or max(abs(c) for c in self.candidates) > 1.0:
             raise ValueError(f"InspectorConfig.candidates must be actions in [-1, 1], got {self.candidates}")
-        for rule in ("reservation", "hv_commitment"):
+        for rule in ("reservation", "hv_commitment", "go_plans"):
             if getattr(self, rule) and not self.fallback:
                 raise ValueError(f"InspectorConfig: {rule}=True needs fallback=True (the rule is about where a "
                                  "plan's way out stops; a held candidate never stops)")
@@ -164,20 +171,26 @@ class InspectorConfig:
         if name == "paper":
             base = replace(base, horizon=PAPER_STEPS * base.dt, fallback=False, committed_first=False,
                            hv_braking=False, reservation=False, hv_commitment=False, release_speed=0.0,
-                           standing_margin=base.margin)
+                           standing_margin=base.margin, go_plans=False)
         else:
             base = replace(base, horizon=default_horizon(base.speed_max, base.braking, base.dt))
         return replace(base, **values) if "horizon" in values else base
 
     @cached_property
     def action_set(self) -> np.ndarray:
-        """A_i: the candidates and full braking, sorted, each once."""
-        return np.unique(np.append(np.asarray(self.candidates, dtype=float), -1.0))
+        """A_i: the candidates and full braking (and full throttle, with go plans: the going CAVs' way out), sorted,
+        each once."""
+        return np.unique(np.append(np.asarray(self.candidates, dtype=float), [-1.0, 1.0] if self.go_plans else -1.0))
 
     @property
     def braking(self) -> float:
         """Full braking [m/s^2] (> 0), the action -1."""
         return -self.acc_range[0]
+
+    @property
+    def throttle(self) -> float:
+        """Full throttle [m/s^2] (> 0), the action +1: the go plans' acceleration."""
+        return self.acc_range[1]
 
     @property
     def frames_per_step(self) -> int:
@@ -209,6 +222,8 @@ class InspectionResult:
     :param blockers: per CAV, the scene rows of the vehicles its policy's action has conflict points with
         (empty where none, or where the CAV was not inspected: ``until``, ``received``)
     :param released: (N_cav,) True where the release rule made a waiting CAV go (default: none)
+    :param going: (N_cav,) True where the executed action's way out is a go plan (``go_plans``; default: none):
+        the ``going`` of the next decision, if a* is executed
     """
 
     actions: np.ndarray
@@ -220,6 +235,7 @@ class InspectionResult:
     plans: np.ndarray
     blockers: list[np.ndarray] = field(default_factory=list)
     released: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    going: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
 
 
 def committed_cavs(scene: Scene, braking: float) -> np.ndarray:
@@ -303,7 +319,7 @@ def conflict_distance(fallback_separation: np.ndarray, radius_sum: np.ndarray,
 
 def inspect(actions: np.ndarray, order: np.ndarray, scene: Scene, config: InspectorConfig | None = None,
             visible: np.ndarray | None = None, until: int | None = None,
-            received: dict[int, np.ndarray] | None = None) -> InspectionResult:
+            received: dict[int, np.ndarray] | None = None, going: np.ndarray | None = None) -> InspectionResult:
     """Correct the CAVs' actions in priority order (paper Algorithm 2; the module docstring maps the lines).
 
     :param actions: (N_cav,) the policy's normalised actions a, in the order of ``scene.cav_rows``
@@ -316,6 +332,9 @@ def inspect(actions: np.ndarray, order: np.ndarray, scene: Scene, config: Inspec
         once CAV ``until`` is decided; the CAVs after it keep their actions
     :param received: the final plans of CAVs inspected before ``until``, as their V2V messages give them (CAV
         index -> (frames,) travel of the executed action's plan): taken as they are instead of inspected
+    :param going: (N_cav,) the CAVs whose executed way out at the last decision was a go plan
+        (``InspectionResult.going``; default none; ``go_plans`` only): inspected first with the committed CAVs,
+        and seen by the others on their go plan until inspected
     """
     config = InspectorConfig() if config is None else config
     actions = np.asarray(actions, dtype=float).reshape(-1)
@@ -329,14 +348,21 @@ def inspect(actions: np.ndarray, order: np.ndarray, scene: Scene, config: Inspec
     k, fps = config.frames, config.frames_per_step
     cav_rows = scene.cav_rows
     committed = committed_cavs(scene, config.braking)
+    going_in = np.zeros(n_cav, dtype=bool)
+    if config.go_plans and going is not None:
+        going_in = np.asarray(going, dtype=bool).reshape(n_cav)
     if config.committed_first:
-        order = inspection_order(order, committed)
+        order = inspection_order(order, committed | going_in)
+    go_until = scene.box_exit if config.go_plans else np.zeros(n_cav)  # where the go plans brake
+    go_possible = go_until > 0.0  # (a go plan of a CAV out of the box is its braking plan)
 
-    def plans(i: int | slice, normalised: np.ndarray) -> np.ndarray:
-        """Travel (R, C, K) of CAVs ``i`` under plans of ``normalised`` (R, C)."""
+    def plans(i: int | slice | np.ndarray, normalised: np.ndarray, go: bool | np.ndarray = False) -> np.ndarray:
+        """Travel (R, C, K) of CAVs ``i`` under plans of ``normalised`` (R, C): braking plans, or go plans
+        where ``go``."""
         rows = cav_rows[i].reshape(-1)
         return plan_travel(scene.speed[rows], config.to_acceleration(normalised).reshape(rows.size, -1),
-                           config.braking, config.speed_max, config.frame, k, fps, config.fallback)
+                           config.braking, config.speed_max, config.frame, k, fps, config.fallback,
+                           np.where(go, go_until[i], 0.0), config.throttle)
 
     # lines 3-4 for the policy's actions (clipped for the prediction only), and every CAV's full braking
     proposed = np.clip(actions, -1.0, 1.0)
@@ -344,22 +370,39 @@ def inspect(actions: np.ndarray, order: np.ndarray, scene: Scene, config: Inspec
     # lines 8-9: the HVs (behind the CAVs' proposals) and crashed vehicles; an HV anywhere between that
     # prediction and its hardest braking from now on (hv_braking)
     rows = np.flatnonzero((scene.kind == HV) | (scene.kind == STATIC))
-    upper = predict_traffic(scene, travel[:, 0], config.frame, k)  # (N, K), every row
-    lower = upper.copy()
-    if config.hv_braking:
-        hvs = rows[scene.kind[rows] == HV]
-        lower[hvs] = np.minimum(braking_travel(scene.speed[hvs], scene.accel_bound[hvs], config.frame, k), upper[hvs])
+    hvs = rows[scene.kind[rows] == HV]
+
+    def bounds(yielding: bool) -> tuple[np.ndarray, np.ndarray]:
+        """(N, K) each row's travel in the slowest and the fastest case (the HVs yielding or not)."""
+        upper = predict_traffic(scene, travel[:, 0], config.frame, k, yielding)  # every row
+        lower = upper.copy()
+        if config.hv_braking:
+            lower[hvs] = np.minimum(braking_travel(scene.speed[hvs], scene.accel_bound[hvs], config.frame, k),
+                                    upper[hvs])
+        return lower, upper
+
+    lower, upper = bounds(True)
+    # the go plans pass in front of the HVs: an HV yielding now may stop yielding as the road's rule reads the pair
+    # again, so they are checked against the HVs driving on as if no one had the right of way over them
+    go_bounds = bounds(False) if config.go_plans else (lower, upper)
     radius, reach = circle_radius(scene.length, scene.width), scene.length / 4.0
-    seen = np.ones((n_cav, rows.size), dtype=bool) if visible is None else np.asarray(visible, bool)[:, rows]
+    # a go plan commits a CAV to crossing in front of traffic it can no longer stop for: it is checked against
+    # every vehicle on the road (the junction seen whole, as by a roadside unit), not only the ones it perceives
+    everyone = visible is None or config.go_plans
+    seen = np.ones((n_cav, rows.size), dtype=bool) if everyone else np.asarray(visible, bool)[:, rows]
     seen |= scene.kind[rows] == STATIC
     # a vehicle at rest over the whole horizon, in both bounds, has no motion to mispredict (standing_margin);
     # a CAV, when its plan as i sees it stands
     standing = upper[rows].max(axis=1, initial=0.0) <= 0.0
+    go_standing = go_bounds[1][rows].max(axis=1, initial=0.0) <= 0.0
 
     executed = actions.copy()
     final = travel[:, 1].copy()  # each CAV's plan as the others see it: full braking until it is inspected
     if config.lower_ranked == "proposed":
         final = travel[:, 0].copy()
+    if going_in.any():  # a going CAV's way out is its go plan, full throttle on: its continuation
+        final[going_in] = plans(np.flatnonzero(going_in), np.ones((int(going_in.sum()), 1)), True)[:, 0]
+    going_out = np.zeros(n_cav, dtype=bool)
     decided = np.zeros(n_cav, dtype=bool)
     ci_before, ci_after = np.zeros(n_cav, dtype=int), np.zeros(n_cav, dtype=int)
     blockers = [np.zeros(0, dtype=int) for _ in range(n_cav)]
@@ -375,23 +418,37 @@ def inspect(actions: np.ndarray, order: np.ndarray, scene: Scene, config: Inspec
         counted = (seen[i] | ahead) & ~scene.queued_behind(cav_rows[i])[rows]
         cavs = [j for j in range(n_cav) if j != i and (decided[j] or config.lower_ranked != "ignore")]
         other_rows = np.concatenate([rows[counted], cav_rows[cavs]])
-        low = np.concatenate([lower[rows[counted]], final[cavs]])
-        high = np.concatenate([upper[rows[counted]], final[cavs]])
         radius_sum = radius[cav_rows[i]] + radius[other_rows]
-        at_rest = np.concatenate([standing[counted], final[cavs].max(axis=1, initial=0.0) <= 0.0])
-        margin = np.where(at_rest, config.standing_margin, config.margin)
-        others = (np.ascontiguousarray(scene.path_xy[other_rows]), low, high, reach[other_rows],
-                  radius_sum + margin, scene.distances[0], scene.ds, fps)
+        cav_at_rest = final[cavs].max(axis=1, initial=0.0) <= 0.0
+        others, margins = [], []  # for the braking plans, and for the go plans (the HVs not yielding)
+        for low_hv, high_hv, at_rest_hv in ((lower, upper, standing), (*go_bounds, go_standing)):
+            margins.append(np.where(np.concatenate([at_rest_hv[counted], cav_at_rest]), config.standing_margin,
+                                    config.margin))
+            others.append((np.ascontiguousarray(scene.path_xy[other_rows]),
+                           np.concatenate([low_hv[rows[counted]], final[cavs]]),
+                           np.concatenate([high_hv[rows[counted]], final[cavs]]), reach[other_rows],
+                           radius_sum + margins[-1], scene.distances[0], scene.ds, fps))
         # line 10 for a and, in the same pass, for every candidate a' (row 0: a; row 1: full braking, the
-        # smallest of A_i)
+        # smallest of A_i). With go plans (go_plans, a CAV not out of the box yet) the same candidates again, with
+        # full throttle out of the box as the way out (rows C..); they never stand in an area, so no reservation
+        # limits them
         candidates = np.concatenate([[proposed[i]], config.action_set])
-        own_travel = plans(np.array([i]), candidates)[0]
-        separation = separations(np.ascontiguousarray(scene.path_xy[cav_rows[i]]), own_travel, reach[cav_rows[i]],
-                                 *others)  # (C, M, T)
-        threshold = conflict_distance(separation[1], radius_sum, margin)
-        points = conflict_points(separation, threshold)  # (C, M, T)
-        ci = points.sum(axis=(1, 2))
-        blockers[i] = other_rows[points[0].any(axis=1)]
+        n_c = candidates.size
+        kinds = (False, True) if go_possible[i] else (False,)
+        own_path, own_reach = np.ascontiguousarray(scene.path_xy[cav_rows[i]]), reach[cav_rows[i]]
+        travels = [plans(np.array([i]), candidates, go)[0] for go in kinds]
+        separation = [separations(own_path, travel_k, own_reach, *others[go]) for travel_k, go in zip(travels, kinds,
+                                                                                                      strict=True)]
+        # the way out, the plan the others checked theirs against (full braking, or full throttle out of the box
+        # for a going CAV): the margin is relaxed to what it keeps (conflict_distance)
+        way_out = 2 * n_c - 1 if going_in[i] and go_possible[i] else 1
+        threshold = [conflict_distance(separation[way_out // n_c][way_out % n_c], radius_sum, margins[go])
+                     for go in kinds]
+        points = [conflict_points(sep, thr) for sep, thr in zip(separation, threshold, strict=True)]  # (C, M, T)
+        blockers[i] = other_rows[points[0][0].any(axis=1)]
+        ci = np.concatenate([pts.sum(axis=(1, 2)) for pts in points])
+        own_travel, is_go = np.concatenate(travels), np.repeat(kinds, n_c)
+        candidates = np.tile(candidates, len(kinds))
         ci_before[i] = ci_after[i] = ci[0]
         final[i] = own_travel[0]
         limit = math.inf  # the reservations: where the way out must stop, before the areas others hold
@@ -400,18 +457,20 @@ def inspect(actions: np.ndarray, order: np.ndarray, scene: Scene, config: Inspec
                                    config.wait_outside)
         if config.hv_commitment:
             limit = min(limit, stop_limit(scene.hv_entries[i, rows[counted]], own_travel[1, -1], scene.ds))
-        reserved = own_travel[:, -1] <= limit
+        reserved = (own_travel[:, -1] <= limit) | is_go
         reserved[1] = True  # full braking, whatever the sampling slack
         # a reservation never costs safety: where no admissible candidate is safe, every candidate is admissible
         admissible = reserved if (reserved & (ci == 0)).any() else np.ones(candidates.size, dtype=bool)
-        if ci[0] > 0 or not admissible[0]:  # lines 11-13: a* = argmax SED among the admissible candidates
-            if (ci[admissible] == 0).any():  # the safe candidate closest to a
+        passing = [r for r in (0, n_c)[: len(kinds)] if ci[r] == 0 and admissible[r]]
+        best = passing[0] if passing else None  # a passes (on its braking plan where that is safe)
+        if best is None:  # lines 11-13: a* = argmax SED among the admissible candidates
+            if (ci[admissible] == 0).any():  # the safe candidate closest to a (a braking plan before a go plan)
                 sed = np.where(admissible, safety_enhancement_degree(ci[0], ci), -np.inf)
                 best = best_candidate(candidates, sed, candidates[0])
-            else:  # none is safe (a prediction error broke the way out): the proper response, full braking
-                best = 1 + int(np.argmin(candidates[1:]))
-            if best != 0:
-                executed[i], ci_after[i], final[i] = candidates[best], ci[best], own_travel[best]
+            else:  # none is safe (a prediction error broke the way out): the proper response, the way out
+                best = way_out
+            executed[i] = candidates[best]
+        ci_after[i], final[i], going_out[i] = ci[best], own_travel[best], is_go[best]
         # the release: a waiting CAV goes with the largest safe, admissible candidate, if that is more than a*
         speed = scene.speed[cav_rows[i]]
         after = speed + float(config.to_acceleration(min(max(executed[i], -1.0), 1.0))) * config.dt
@@ -420,6 +479,7 @@ def inspect(actions: np.ndarray, order: np.ndarray, scene: Scene, config: Inspec
         if speed < config.release_speed and after < config.release_speed and go.size:
             best = int(go[np.argmax(candidates[go])])
             executed[i], ci_after[i], final[i], released[i] = candidates[best], ci[best], own_travel[best], True
+            going_out[i] = is_go[best]
         decided[i] = True
         if i == until:
             break
@@ -427,10 +487,10 @@ def inspect(actions: np.ndarray, order: np.ndarray, scene: Scene, config: Inspec
     corrected = executed != actions
     rank = np.empty(n_cav, dtype=int)
     rank[order] = np.arange(n_cav)
-    ends = plan_travel(scene.speed[cav_rows], config.to_acceleration(np.clip(executed, -1, 1))[:, None],
-                       config.braking, config.speed_max, config.frame, k, fps, config.fallback)[:, 0, fps - 1 :: fps]
+    ends = plans(slice(None), np.clip(executed, -1, 1)[:, None], going_out)[:, 0, fps - 1 :: fps]
     plans_xy = route_positions(scene, cav_rows, ends)  # (N_cav, T, 2) at the end of each decision step
-    return InspectionResult(executed, corrected, rank, committed, ci_before, ci_after, plans_xy, blockers, released)
+    return InspectionResult(executed, corrected, rank, committed, ci_before, ci_after, plans_xy, blockers, released,
+                            going_out)
 
 
 __all__ = ["CLEARING_TIME", "PAPER_STEPS", "PRESETS", "RELEASE_SPEED", "STANDING_MARGIN", "InspectionResult",

@@ -7,7 +7,9 @@ so that the speed stays in ``[0, v_max]``.
 
 - A CAV drives a *plan*: a candidate acceleration for the first decision step, then (``fallback``) its full
   braking until it stands still: the way out it keeps if nothing better is found later. Without fallback the
-  candidate is held over the whole horizon (the paper's reading).
+  candidate is held over the whole horizon (the paper's reading). A *go plan* (``go_until``) drives at full
+  throttle after the first step until it has travelled ``go_until`` metres (out of the junction box), and
+  only then brakes: the way out of a CAV that can no longer stop where it is safe to stand.
 - An HV drives as the simulator moves it: IDM with its driver style's parameters (the one formula,
   :func:`sb3_magaddpg.envs.idm.idm_acceleration`), behind its leader along the route, behind the virtual
   stopped car at a conflict area's entry while it yields (until the vehicle it yields to has cleared the area),
@@ -28,14 +30,17 @@ from sb3_magaddpg.safety.scene import HV, STATIC, Scene
 
 @njit(cache=True)
 def _plans(speed: np.ndarray, acceleration: np.ndarray, braking: float, speed_max: float, frame: float,
-           frames: int, first_frames: int, fallback: bool) -> np.ndarray:
+           frames: int, first_frames: int, fallback: bool, go_until: np.ndarray, throttle: float) -> np.ndarray:
     rows, count = acceleration.shape
     out = np.empty((rows, count, frames))
     for r in range(rows):
         for c in range(count):
             s, v = 0.0, speed[r]
             for k in range(frames):
-                a = acceleration[r, c] if k < first_frames or not fallback else -braking
+                if k < first_frames or not fallback:
+                    a = acceleration[r, c]
+                else:  # the way out: full throttle until go_until (a go plan; 0 for none), then full braking
+                    a = throttle if s < go_until[r] else -braking
                 s += v * frame
                 v = min(max(v + a * frame, 0.0), speed_max)
                 out[r, c, k] = s
@@ -43,7 +48,8 @@ def _plans(speed: np.ndarray, acceleration: np.ndarray, braking: float, speed_ma
 
 
 def plan_travel(speed: np.ndarray, acceleration: np.ndarray, braking: float, speed_max: float, frame: float,
-                frames: int, first_frames: int, fallback: bool = True) -> np.ndarray:
+                frames: int, first_frames: int, fallback: bool = True, go_until: np.ndarray | None = None,
+                throttle: float = 0.0) -> np.ndarray:
     """Distance travelled [m] at each frame 1..``frames`` under plans (the candidate, then full braking).
 
     :param speed: (R,) current speeds [m/s]
@@ -54,12 +60,16 @@ def plan_travel(speed: np.ndarray, acceleration: np.ndarray, braking: float, spe
     :param frames: predicted frames
     :param first_frames: frames of the first decision step (the candidate's)
     :param fallback: brake after the first decision step (else hold the candidate)
+    :param go_until: (R,) go plans: after the first step, full throttle (``throttle``) until this travel [m], then
+        full braking (default 0: brake at once, the braking plans)
+    :param throttle: full throttle [m/s^2] of the go plans
     :return: (R, C, frames)
     """
     speed = np.ascontiguousarray(speed, dtype=float).reshape(-1)
     acceleration = np.ascontiguousarray(acceleration, dtype=float).reshape(speed.size, np.shape(acceleration)[-1])
+    go_until = np.zeros(speed.size) if go_until is None else np.ascontiguousarray(go_until, dtype=float).reshape(-1)
     return _plans(speed, acceleration, float(braking), float(speed_max), float(frame), int(frames),
-                  int(first_frames), bool(fallback))
+                  int(first_frames), bool(fallback), go_until, float(throttle))
 
 
 def braking_travel(speed: np.ndarray, braking: np.ndarray, frame: float, frames: int) -> np.ndarray:
@@ -107,7 +117,8 @@ def _traffic(kind: np.ndarray, speed: np.ndarray, idm: np.ndarray, delta: np.nda
     return out
 
 
-def predict_traffic(scene: Scene, cav_travel: np.ndarray, frame: float, frames: int) -> np.ndarray:
+def predict_traffic(scene: Scene, cav_travel: np.ndarray, frame: float, frames: int,
+                    yielding: bool = True) -> np.ndarray:
     """(N, frames) distance travelled by every vehicle: CAVs as given, HVs as the simulator moves them, crashed 0.
 
     :param scene: the scene
@@ -115,10 +126,12 @@ def predict_traffic(scene: Scene, cav_travel: np.ndarray, frame: float, frames: 
         a CAV follow it)
     :param frame: simulation frame [s]
     :param frames: predicted frames
+    :param yielding: the HVs yielding now keep yielding (``False``: no HV yields, each drives behind its leader)
     """
     travel = np.ascontiguousarray(cav_travel, dtype=float).reshape(scene.n_cav, frames)
+    stop_gap = scene.stop_gap if yielding else np.full(scene.n_vehicles, np.inf)
     return _traffic(scene.kind.astype(np.int64), scene.speed, np.ascontiguousarray(scene.idm, dtype=float),
-                    scene.delta, scene.accel_bound, scene.leader.astype(np.int64), scene.leader_gap, scene.stop_gap,
+                    scene.delta, scene.accel_bound, scene.leader.astype(np.int64), scene.leader_gap, stop_gap,
                     scene.stop_for.astype(np.int64), scene.stop_clear, scene.cav_rows.astype(np.int64), travel,
                     float(frame), int(frames))
 

@@ -19,6 +19,7 @@ import numpy as np
 from sb3_magaddpg.envs.conflicts import VEHICLE_LENGTH, VEHICLE_WIDTH, conflict_entries
 from sb3_magaddpg.envs.routes import (
     RoutePath,
+    box_exit,
     cut_paths,
     drives_on_from,
     path_distances,
@@ -67,6 +68,8 @@ class Scene:
         to that area by the road's rule (it can no longer stop before it, or is inside) and CAV i is not [m]
         (``inf`` elsewhere; default ``inf``): the HV has the right of way there, and the CAV must not stand in it
     :param ids: (N,) vehicle identities (default ``arange(N)``)
+    :param box_exit: (N_cav,) how far each CAV drives along its route until its footprint (grown by
+        :data:`ENTRY_MARGIN`) has left the junction box [m] (<= 0: out; default 0): where a go plan may brake
     """
 
     distances: np.ndarray
@@ -89,6 +92,7 @@ class Scene:
     cav_entries: np.ndarray | None = None
     hv_entries: np.ndarray | None = None
     ids: np.ndarray | None = None
+    box_exit: np.ndarray | None = None
     ds: float = field(init=False)
     origin: int = field(init=False)
 
@@ -128,6 +132,8 @@ class Scene:
             self.cav_entries = cav_conflict_entries(self, np.zeros((self.n_cav, self.n_cav), dtype=bool))
         self.hv_entries = np.full((self.n_cav, n), math.inf) if self.hv_entries is None else \
             np.asarray(self.hv_entries, dtype=float)
+        self.box_exit = np.zeros(self.n_cav) if self.box_exit is None else \
+            np.asarray(self.box_exit, dtype=float).reshape(self.n_cav)
         if self.hv_entries.shape != (self.n_cav, n):
             raise ValueError(f"Scene.hv_entries must be (N_cav={self.n_cav}, N={n}), got {self.hv_entries.shape}")
 
@@ -340,7 +346,8 @@ def gather_scene(env: Any, horizon: float, speed_max: float, ds: float = 1.0, hv
                   length=[v.LENGTH for v in sources], width=[v.WIDTH for v in sources], idm=idm, delta=delta,
                   accel_bound=accel_bound, leader=leader, leader_gap=leader_gap, following=following,
                   stop_gap=stop_gap, stop_for=stop_for, stop_clear=stop_clear, cav_rows=cav_rows,
-                  cav_entries=np.zeros((len(cav_rows), len(cav_rows))), ids=[v.vehicle_id for v in sources])
+                  cav_entries=np.zeros((len(cav_rows), len(cav_rows))), ids=[v.vehicle_id for v in sources],
+                  box_exit=[box_exit(vehicles[k]) + vehicles[k].LENGTH / 2.0 + ENTRY_MARGIN for k in cav_rows])
     scene.cav_entries = cav_conflict_entries(scene, follows)
     if hv_commitments:
         scene.hv_entries = committed_hv_entries(road, sources, kind, cav_rows, paths)

@@ -95,6 +95,7 @@ class SafetyWrapper(BaseParallelWrapper):
         self._attention_fn: AttentionFn | None = None
         self.last_result: InspectionResult | None = None
         self.last_scene: Scene | None = None  # the scene of last_result
+        self._going: dict[int, bool] = {}  # by CAV id: its executed way out is a go plan (InspectionResult.going)
         self._reset_counters()
 
     @property
@@ -125,6 +126,7 @@ class SafetyWrapper(BaseParallelWrapper):
     def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
         self._reset_counters()
         self.last_result, self.last_scene = None, None
+        self._going = {}
         if seed is not None:
             self._guard_rng = np.random.default_rng(seed)
         p = self.guard_probability
@@ -153,6 +155,10 @@ class SafetyWrapper(BaseParallelWrapper):
             result, used, agents = self._inspect(live, proposed)
             self.last_result = result
             corrected = result.corrected & self.correcting
+            # the CAVs whose executed way out is a go plan (go_plans): inspected first at the next decision
+            scene = self.last_scene
+            self._going = {int(scene.ids[row]): bool(result.going[k]) for k, row in enumerate(scene.cav_rows)
+                           if self.correcting and result.going.size}
             for k, agent in enumerate(agents):
                 if corrected[k]:
                     executed[agent] = np.array([result.actions[k]], dtype=np.float32)
@@ -220,7 +226,8 @@ class SafetyWrapper(BaseParallelWrapper):
             used = "attention"
         else:
             order, used = cav_order(stand_in), "stand_in"
-        return inspect(actions, order, scene, self.config, visible=visible), used, agents
+        going = np.array([self._going.get(int(scene.ids[row]), False) for row in scene.cav_rows], dtype=bool)
+        return inspect(actions, order, scene, self.config, visible=visible, going=going), used, agents
 
 
 def safety_wrappers(env: Any) -> list[SafetyWrapper]:

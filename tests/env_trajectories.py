@@ -52,6 +52,8 @@ INSPECTED: dict[str, tuple[str, int, bool, str, tuple[int, ...], dict[str, Any]]
     "hom2_safety_full": ("homogeneous", 2, True, "full", (24,), {}),
     "cav_only1_safety_random": ("cav_only", 1, True, "random", (25,), {}),
 }
+# the inspector settings the guarded scenarios were recorded with: the inspector before its go plans
+RECORDED_INSPECTOR = {"go_plans": False}
 # InspectionResult's per-CAV fields kept as numbers (in this order); the others are in the digest
 DECISIONS = ("actions", "corrected", "rank", "committed", "ci_before", "ci_after", "released")
 # fields added to InspectionResult and Scene after the recording, left out of the digests: the recorded
@@ -119,6 +121,8 @@ def _drive(spec: tuple[str, int, bool, str, tuple[int, ...], dict[str, Any]]) ->
     from sb3_magaddpg.make_env import make_parallel_env
 
     traffic, lanes, safety, kind, seeds, config = spec
+    if safety:  # the inspector the files were recorded with
+        config = {"safety_inspector_config": dict(RECORDED_INSPECTOR), **config}
     env = make_parallel_env(traffic, lanes=lanes, safety=safety, **config)
     for seed in seeds:
         act = _policy(kind, seed)

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from sb3_magaddpg.deploy.cli import deploy, deployment_env_config, export_model, parse_faults
-from sb3_magaddpg.deploy.decision import inspection_sequence, own_decision, priority_order
+from sb3_magaddpg.deploy.decision import DEPLOYED_INSPECTOR, inspection_sequence, own_decision, priority_order
 from sb3_magaddpg.deploy.perception import perceived_rows, scene_arrays, scene_from_arrays, sub_scene
 from sb3_magaddpg.deploy.transport import pack, unpack
 from sb3_magaddpg.evaluation.models import load_model
@@ -76,7 +76,7 @@ def test_one_cavs_part_on_its_perceived_scene_equals_the_whole_inspection() -> N
         env = make_parallel_env(traffic="heterogeneous", lanes=lanes, seed=seed)
         env.reset(seed=seed)
         joint = env.unwrapped
-        config = inspector_config_from_env(joint.config)
+        config = inspector_config_from_env(joint.config, **DEPLOYED_INSPECTOR)
         for _ in range(25):
             if not env.agents:
                 break
@@ -140,7 +140,8 @@ def test_a_deployed_episode_equals_the_in_process_one(model_zip: Path, deployed:
     model = load_model(model_zip)
     with EvaluationWriter(tmp_path) as writer:
         run_evaluation(model_policy(model), ENV, episodes=1, seed=SEED, safety=True, progress=False,
-                       attention_source=model.attention_weights, on_episode=writer.add, duration=SHORT)
+                       attention_source=model.attention_weights, on_episode=writer.add, duration=SHORT,
+                       safety_inspector_config=dict(DEPLOYED_INSPECTOR))
     ours = [r for r in read_csv(deployed / "trajectories.csv") if r["episode"] == "0"]
     theirs = read_csv(tmp_path / "trajectories.csv")
     assert len(ours) == len(theirs) > 0
@@ -247,3 +248,14 @@ def test_bad_input_is_a_one_line_error(tmp_path: Path) -> None:
                             text=True, cwd=ROOT)
     assert result.returncode == 1 and result.stderr.strip().count("\n") == 0 and "no such file" in result.stderr
     assert deployment_env_config(ENV, 20, None)["simulation_frequency"] == 20
+
+
+def test_the_deployment_refuses_go_plans_with_a_clear_error() -> None:
+    """A deployed CAV perceives only its own vehicles: the inspector's go plans are not run there."""
+    from sb3_magaddpg.deploy.decision import check_deployable
+    from sb3_magaddpg.safety.inspector import InspectorConfig
+
+    braking = InspectorConfig(**DEPLOYED_INSPECTOR)
+    assert check_deployable(braking) == braking and not braking.go_plans
+    with pytest.raises(ValueError, match="without go plans"):
+        check_deployable(InspectorConfig())  # (go plans are the default)

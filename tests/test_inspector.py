@@ -488,7 +488,7 @@ def test_a_waiting_cav_is_not_released_into_what_others_hold():
     assert not result.released[0] and result.actions[0] == -1.0
 
 
-GO = InspectorConfig(go_plans=True)
+GO, BRAKING = InspectorConfig(go_plans=True), InspectorConfig(go_plans=False)  # (go plans are the default)
 
 
 def go_plan_travel(scene: Scene, action: float, config: InspectorConfig = GO) -> np.ndarray:
@@ -499,6 +499,7 @@ def go_plan_travel(scene: Scene, action: float, config: InspectorConfig = GO) ->
 
 
 def test_go_plans_brake_once_out_of_the_box():
+    assert InspectorConfig().go_plans and not InspectorConfig.preset("paper").go_plans
     scene = scene_of({"start": (-6, 0), "heading": EAST, "speed": 4.0}, box_exit=[16.0])
     travel = go_plan_travel(scene, 1.0)
     speed = np.diff(np.concatenate([[0.0], travel])) / GO.frame
@@ -518,7 +519,7 @@ def test_a_cav_too_close_to_stop_clear_of_an_hvs_path_goes_through_on_a_go_plan(
     # 30 m away); full throttle clears the path long before
     scene = scene_of({"start": (-6, 0), "heading": EAST, "speed": 4.0},
                      {"start": (0, -30), "heading": NORTH, "speed": 9.0, "kind": HV}, box_exit=[16.0])
-    braking_only = inspect(np.array([1.0]), np.array([0]), scene)
+    braking_only = inspect(np.array([1.0]), np.array([0]), scene, BRAKING)
     assert braking_only.ci_after[0] > 0 and braking_only.actions[0] == -1.0  # no way out: full braking
     going = inspect(np.array([1.0]), np.array([0]), scene, GO)
     assert not going.corrected[0] and going.going[0] and going.ci_after[0] == 0
@@ -537,7 +538,7 @@ def test_a_cav_that_can_brake_safely_keeps_braking_as_its_way_out():
                      {"start": (0, -30), "heading": NORTH, "speed": 9.0, "kind": HV}, box_exit=[50.0])
     result = inspect(np.array([0.0]), np.array([0]), scene, GO)
     assert not result.corrected[0] and not result.going[0]
-    assert result.actions.tobytes() == inspect(np.array([0.0]), np.array([0]), scene).actions.tobytes()
+    assert result.actions.tobytes() == inspect(np.array([0.0]), np.array([0]), scene, BRAKING).actions.tobytes()
 
 
 def test_going_cavs_are_inspected_first_and_seen_on_their_go_plan():
@@ -551,7 +552,7 @@ def test_going_cavs_are_inspected_first_and_seen_on_their_go_plan():
     both = inspect(np.array([1.0, 1.0]), np.array([0, 1]), scene, GO, going=np.array([True, True]))
     assert both.rank.tolist() == [0, 1] and not both.corrected.any() and both.going.all()
     # the flags do nothing without go plans
-    plain = inspect(np.array([1.0, 1.0]), np.array([0, 1]), scene, going=np.array([True, True]))
+    plain = inspect(np.array([1.0, 1.0]), np.array([0, 1]), scene, BRAKING, going=np.array([True, True]))
     assert plain.rank.tolist() == [1, 0] and not plain.going.any()
 
 

@@ -52,7 +52,9 @@ def test_without_inspector_the_course_crashes():
 @pytest.mark.parametrize("preset", ["default", "paper"])
 @pytest.mark.parametrize("prior", ["stand_in", "attention"])
 def test_lower_ranked_cav_is_corrected_and_nobody_crashes(prior, preset):
-    env = collision_course(safety=True, safety_prior=prior, safety_preset=preset)
+    # braking as the only way out (with go plans the lower-ranked CAV may take the crossing first: below)
+    env = collision_course(safety=True, safety_prior=prior, safety_preset=preset,
+                           safety_inspector_config={"go_plans": False})
     first = None
     for _ in range(40):
         if not env.agents:
@@ -255,22 +257,23 @@ def test_magaddpg_fades_the_inspector_out_over_training_and_logs_the_schedule(tm
 
 @pytest.mark.parametrize("seed", [30_000_003, 30_000_007, 30_000_009])
 def test_full_throttle_cav_only_traffic_does_not_gridlock_with_reservations(seed):
-    # every CAV proposes full throttle: with the way out alone, the left-turners stop inside each other's paths
-    # until the time limit; with the reservation rule all four arrive, and none crashes
+    # every CAV proposes full throttle: with braking as the way out alone, the left-turners stop inside each
+    # other's paths until the time limit; with the reservation rule all four arrive, and none crashes; with go
+    # plans (the default) too
     outcomes = {}
-    for reservation in (False, True):
+    for reservation, go_plans in ((False, False), (True, False), (True, True)):
         env = make_parallel_env(traffic="cav_only", safety=True, safety_prior="stand_in",
-                                safety_inspector_config={"reservation": reservation})
+                                safety_inspector_config={"reservation": reservation, "go_plans": go_plans})
         obs, _ = env.reset(seed=seed)
         arrived, crashed = set(), False
         while env.agents:
             obs, _, _, _, infos = env.step({agent: np.ones(1, np.float32) for agent in obs})
             arrived |= {agent for agent, info in infos.items() if info.get("arrived")}
             crashed |= any(v.crashed for v in env.unwrapped.road.vehicles)
-        outcomes[reservation] = (len(arrived), crashed)
+        outcomes[reservation, go_plans] = (len(arrived), crashed)
         env.close()
-    assert outcomes[False][0] < 4 and not outcomes[False][1]
-    assert outcomes[True] == (4, False)
+    assert outcomes[False, False][0] < 4 and not outcomes[False, False][1]
+    assert outcomes[True, False] == (4, False) and outcomes[True, True] == (4, False)
 
 
 def test_a_policy_that_always_brakes_is_released_in_rank_order_and_crosses():

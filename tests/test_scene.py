@@ -160,3 +160,30 @@ def test_an_hv_stopped_turned_off_its_lane_is_covered_where_it_really_is():
     np.testing.assert_allclose(half[0], (points + lane) / 2)
     moving = posed_route(lane, np.zeros_like(distances), distances, position, turn, length, POSE_SPEED)
     np.testing.assert_allclose(moving[0], lane)
+
+
+def test_box_exit_is_where_the_cavs_footprint_has_left_the_junction_box():
+    from sb3_magaddpg.envs.routes import box_exit
+    from sb3_magaddpg.safety.scene import ENTRY_MARGIN
+
+    seen_inside = seen_out = 0
+    for lanes in (1, 2):
+        for env in states(60, seed=4 + lanes, action=1.0, lanes=lanes):
+            u = env.unwrapped
+            scene = gather_scene(u, HORIZON, SPEED_MAX)
+            for k, row in enumerate(scene.cav_rows):
+                vehicle = u.road.vehicles[row]
+                centre = scene.box_exit[k] - vehicle.LENGTH / 2.0 - ENTRY_MARGIN
+                assert math.isclose(centre, box_exit(vehicle), abs_tol=1e-9)
+                exit_lane = next(index for index in [vehicle.lane_index, *vehicle.route] if index[0].startswith("il"))
+                start = u.road.network.get_lane((exit_lane[0], exit_lane[1], exit_lane[2] or 0)).position(0.0, 0.0)
+                if centre > 0:  # the route point that far ahead is the exit lane's start
+                    seen_inside += vehicle.lane_index[0].startswith("ir")
+                    point, _ = route_points([vehicle], np.array([[centre]]))
+                    assert np.allclose(point[0, 0], start, atol=1e-6)
+                else:  # on the exit lane, |centre| behind... past its start
+                    seen_out += 1
+                    assert vehicle.lane_index[0].startswith("il")
+                    assert math.isclose(-centre, u.road.network.get_lane(vehicle.lane_index)
+                                        .local_coordinates(vehicle.position)[0], abs_tol=1e-6)
+    assert seen_inside and seen_out

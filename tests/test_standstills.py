@@ -95,11 +95,11 @@ def test_runs_merge_per_scenario_and_never_finished_episodes_are_read(tmp_path: 
 
 def test_a_waiting_cav_whose_own_proposal_meets_nothing_is_classified_by_full_throttle(tmp_path: Path) -> None:
     # a committed model's test scenario whose CAV 0 stands to the time limit braking, with nothing in the way of
-    # its braking (results/time_limit: it never finishes): not "free", what full throttle would meet
+    # its braking (results/time_limit, before go plans: it never finishes): not "free", what full throttle would meet
     out = tmp_path / "case.json"
     command = [sys.executable, str(ROOT / "benchmarks" / "standstills.py"), "--model",
                str(ROOT / "models" / "attention_maddpg_homogeneous_seed0.zip"), "--scenarios", "homogeneous",
-               "--seed", "10000018", "--episodes", "1", "--json", str(out)]
+               "--seed", "10000018", "--episodes", "1", "--json", str(out), "--inspector", "go_plans=False"]
     result = subprocess.run(command, capture_output=True, text=True, cwd=ROOT, timeout=600)
     assert result.returncode == 0, result.stderr[-3000:]
     (failure,) = json.loads(out.read_text())[0]["failures"]

@@ -131,7 +131,7 @@ def actor_folder(model: str, out: Path, env_id: str) -> tuple[Path, dict[str, An
 
 def deploy(argv: list[str]) -> dict[str, Any]:
     """The ``deploy`` subcommand (module docstring)."""
-    from sb3_magaddpg.deploy.decision import PRIOR_DEFAULTS
+    from sb3_magaddpg.deploy.decision import DEPLOYED_INSPECTOR, PRIOR_DEFAULTS, check_deployable
     from sb3_magaddpg.deploy.report import timing_report
     from sb3_magaddpg.deploy.simulator import (
         DECISION_COLUMNS,
@@ -177,15 +177,17 @@ def deploy(argv: list[str]) -> dict[str, Any]:
     actor_dir, actor_meta = actor_folder(args.model, out, args.env)
     env = DecisionInfo(make_parallel_env(**config))
     env_config = env.unwrapped.config
-    inspector = inspector_config_from_env(env_config, args.preset)
+    inspector = check_deployable(inspector_config_from_env(env_config, args.preset, **DEPLOYED_INSPECTOR))
     cycle = inspector.dt * args.time_scale
     guard = cycle / 10 if args.guard_ms is None else args.guard_ms / 1000.0
     if not 0 <= 2 * guard < cycle:
         raise ValueError(f"--guard-ms must be in [0, {500 * cycle:g}) (half the cycle), got {1000 * guard:g}")
     settings = {"env_config": {key: env_config[key] for key in INSPECTOR_KEYS}, "preset": args.preset,
-                "prior": dict(PRIOR_DEFAULTS), "guard": guard, "faults": faults}
+                "inspector_config": dict(DEPLOYED_INSPECTOR), "prior": dict(PRIOR_DEFAULTS), "guard": guard,
+                "faults": faults}
     extra = {"env_id": args.env, "env_config": env_config, "model": actor_meta.get("model", str(args.model)),
              "algorithm": actor_meta.get("algorithm"), "safety": True, "prior": "attention", "inspector": True,
+             "inspector_config": dict(DEPLOYED_INSPECTOR),
              "trajectory_frequency_hz": env_config["simulation_frequency"], "first_seed": args.seed,
              "commit": current_commit(), "decision_rate_hz": env_config["policy_frequency"],
              "time_scale": args.time_scale, "guard_ms": 1000 * guard, "faults": faults, "middleware": "cyclonedds",

@@ -41,6 +41,23 @@ class Decision(NamedTuple):
     ci_after: int
 
 
+DEPLOYED_INSPECTOR = {"go_plans": False}  # the InspectorConfig overrides a deployment runs (check_deployable)
+
+
+def check_deployable(config: InspectorConfig) -> InspectorConfig:
+    """``config`` if a deployed CAV can run it; a clear error for go plans, which it cannot (yet).
+
+    A go plan is checked against every vehicle on the road and a going CAV is seen on it by the others at the
+    next decision: a deployed CAV perceives only its own N_i (:mod:`~sb3_magaddpg.deploy.perception`) and its
+    messages do not carry whether it is going.
+    """
+    if config.go_plans:
+        raise ValueError("the deployment runs the inspector without go plans (InspectorConfig.go_plans=True is "
+                         "not supported: a deployed CAV perceives only its own vehicles and does not send whether "
+                         "it is going); set go_plans=False")
+    return config
+
+
 def priority_order(scene: Scene, attention: np.ndarray, row_ids: np.ndarray, distances: np.ndarray,
                    dis_0: float = PRIOR_DEFAULTS["dis_0"], delta_0: float = PRIOR_DEFAULTS["delta_0"],
                    q_max: int = PRIOR_DEFAULTS["q_max"]) -> np.ndarray:
@@ -90,5 +107,5 @@ def braking_decision(scene: Scene, cav: int, config: InspectorConfig) -> Decisio
     return Decision(-1.0, plan_of(scene, cav, -1.0, config), -1, committed, True, -1, -1)
 
 
-__all__ = ["PRIOR_DEFAULTS", "Decision", "braking_decision", "inspection_sequence", "own_decision", "plan_of",
-           "priority_order"]
+__all__ = ["DEPLOYED_INSPECTOR", "PRIOR_DEFAULTS", "Decision", "braking_decision", "check_deployable",
+           "inspection_sequence", "own_decision", "plan_of", "priority_order"]

@@ -36,6 +36,7 @@ import numpy as np
 from sb3_magaddpg.deploy.decision import (
     Decision,
     braking_decision,
+    check_deployable,
     inspection_sequence,
     own_decision,
     priority_order,
@@ -99,8 +100,8 @@ class Vehicle:
 
     def __init__(self, agent: int, bus: Bus, actor: OnnxActor, settings: dict[str, Any]) -> None:
         self.agent, self.bus, self.actor = agent, bus, actor
-        self.config = inspector_config_from_env(settings["env_config"], settings["preset"],
-                                                **settings.get("inspector_config", {}))
+        self.config = check_deployable(inspector_config_from_env(settings["env_config"], settings["preset"],
+                                                                 **settings.get("inspector_config", {})))
         self.prior = settings["prior"]
         self.guard = float(settings["guard"])
         self.faults = Faults(settings.get("faults", []), agent)

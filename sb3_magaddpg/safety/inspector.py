@@ -111,9 +111,10 @@ class InspectorConfig:
     :param go_plans: a CAV's way out may also be a *go plan*: the candidate for one step, then full throttle
         until it has left the junction box (``Scene.box_exit``), then full braking. It never stands in a conflict
         area, so the reservations and the HVs' commitments do not limit it; a CAV that executes one is *going*,
-        and at the next decision it is inspected first and seen by the others on its go plan (``inspect``'s
-        ``going``). Go plans are checked against the HVs driving on whether they yield now or not, and every CAV
-        counts every vehicle on the road (``inspect``'s ``visible`` is not used). Needs ``fallback``
+        and at the next decision it is inspected first, seen by the others on its go plan (``inspect``'s
+        ``going``), and drives it on (a* is full throttle while that is safe) until it is out of the box. Go
+        plans are checked against the HVs driving on whether they yield now or not, and every CAV counts every
+        vehicle on the road (``inspect``'s ``visible`` is not used). Needs ``fallback``
     """
 
     horizon: float = 8.0
@@ -132,7 +133,7 @@ class InspectorConfig:
     hv_commitment: bool = True
     release_speed: float = RELEASE_SPEED
     wait_outside: bool = False
-    go_plans: bool = False
+    go_plans: bool = True
 
     def __post_init__(self) -> None:
         if not (self.frame > 0 and self.dt >= self.frame and self.horizon >= self.dt):
@@ -386,8 +387,8 @@ def inspect(actions: np.ndarray, order: np.ndarray, scene: Scene, config: Inspec
     # again, so they are checked against the HVs driving on as if no one had the right of way over them
     go_bounds = bounds(False) if config.go_plans else (lower, upper)
     radius, reach = circle_radius(scene.length, scene.width), scene.length / 4.0
-    # a go plan commits a CAV to crossing in front of traffic it can no longer stop for: it is checked against
-    # every vehicle on the road (the junction seen whole, as by a roadside unit), not only the ones it perceives
+    # a go plan commits a CAV to crossing in front of traffic it can no longer stop for: with go plans every CAV
+    # counts every vehicle on the road (the junction seen whole, as by a roadside unit), not only its own N_i
     everyone = visible is None or config.go_plans
     seen = np.ones((n_cav, rows.size), dtype=bool) if everyone else np.asarray(visible, bool)[:, rows]
     seen |= scene.kind[rows] == STATIC
@@ -463,6 +464,9 @@ def inspect(actions: np.ndarray, order: np.ndarray, scene: Scene, config: Inspec
         admissible = reserved if (reserved & (ci == 0)).any() else np.ones(candidates.size, dtype=bool)
         passing = [r for r in (0, n_c)[: len(kinds)] if ci[r] == 0 and admissible[r]]
         best = passing[0] if passing else None  # a passes (on its braking plan where that is safe)
+        if way_out >= n_c and ci[way_out] == 0:  # a going CAV drives its go plan on until it is out of the box
+            best = way_out  # (it entered without the reservations: it must not come to stand in an area)
+            executed[i] = candidates[best]
         if best is None:  # lines 11-13: a* = argmax SED among the admissible candidates
             if (ci[admissible] == 0).any():  # the safe candidate closest to a (a braking plan before a go plan)
                 sed = np.where(admissible, safety_enhancement_degree(ci[0], ci), -np.inf)

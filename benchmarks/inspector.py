@@ -24,9 +24,12 @@ Collisions are found and classified at every simulation frame by ``benchmarks/hv
 (the simulator's fault rules: lane change, rear-end, crossing). Columns, shares of episodes: ``CAV-CAV`` (a
 collision between two CAVs), ``CAV rear-end`` (a CAV at fault in a rear-end, into any vehicle), ``HV lane
 change into CAV`` (an HV that changed lanes into a CAV, the HV at fault), ``CAV-HV crossing`` by fault
-(``CAV fault``, ``HV fault``, ``unknown``), ``success``; ``corrected`` is the share of inspected CAV-steps whose
-action was replaced; ``no way out`` the share where no candidate was safe; ``inspector`` the inspector's share
-of the wall time of a step (scene, prior and Algorithm 2 against the whole wrapped step).
+(``CAV fault``, ``HV fault``, ``unknown``), ``crashed, no partner`` (a vehicle crashed with no other crashed
+vehicle near it, any kind: highway-env crashes a pair that would overlap after one frame at their velocities, so
+two vehicles passing fast can crash farther apart than the monitor pairs them), ``success``; ``corrected`` is
+the share of inspected CAV-steps whose action was replaced; ``no way out`` the share where no candidate was
+safe; ``inspector`` the inspector's share of the wall time of a step (scene, prior and Algorithm 2 against the
+whole wrapped step).
 """
 
 from __future__ import annotations
@@ -201,9 +204,17 @@ COLUMNS = [("episodes", "episodes", "{:d}"), ("cav_cav", "CAV-CAV", "{:.3f}"),
            ("cav_rear_end", "CAV rear-end", "{:.3f}"), ("hv_lane_change", "HV lane change into CAV", "{:.3f}"),
            ("crossing_cav_fault", "crossing, CAV fault", "{:.3f}"),
            ("crossing_hv_fault", "crossing, HV fault", "{:.3f}"), ("crossing_unknown", "crossing, unknown", "{:.3f}"),
-           ("success", "success", "{:.3f}"),
+           ("unpaired", "crashed, no partner", "{:.3f}"), ("success", "success", "{:.3f}"),
            ("corrected", "corrected", "{:.3f}"), ("no_way_out", "no way out", "{:.4f}"),
            ("inspector", "inspector", "{:.2f}")]
+
+
+def unpaired_share(cell: dict[str, Any]) -> float:
+    """The share of a cell's episodes with a vehicle crashed with no other crashed vehicle near it: highway-env
+    crashes a pair whose rectangles would overlap after one frame at their velocities (the impact), and two
+    vehicles passing each other fast can be crashed farther apart than the monitor pairs them."""
+    seeds = {c["seed"] for c in cell["collisions"] if c["kind"] == "single"}
+    return len(seeds) / max(cell["summary"]["episodes"], 1)
 
 
 def table() -> str:
@@ -219,7 +230,8 @@ def table() -> str:
                 path = cell_path(setting, scenario, policy)
                 if path.exists():
                     data = json.loads(path.read_text())
-                    summary = data["summary"]  # (a column added after a cell ran shows as "-")
+                    summary = dict(data["summary"])  # (a column added after a cell ran shows as "-")
+                    summary["unpaired"] = unpaired_share(data)
                     values = " | ".join(f.format(summary[k]) if k in summary else "-" for k, _, f in COLUMNS)
                     lines.append(f"| {setting} | {scenario} | {policy} | {values} | `{data['commit']}` |")
     return "\n".join(lines)

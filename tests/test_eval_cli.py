@@ -182,3 +182,19 @@ def test_an_interrupt_keeps_the_finished_episodes(tmp_path: Path, signum: int, s
     with (out / "trajectories.csv").open() as handle:
         episodes_in_trajectories = {int(row["episode"]) for row in csv.DictReader(handle)}
     assert episodes_in_trajectories == set(range(len(rows)))
+
+
+def test_an_interrupt_raised_inside_a_compiled_call_is_still_an_interrupt() -> None:
+    """A signal that lands in a numba function comes out of the call as a SystemError caused by the interrupt."""
+    from sb3_magaddpg.evaluation.cli import Interrupted, interrupt_of
+
+    term = Interrupted(143)
+    try:
+        try:
+            raise term
+        except Interrupted as cause:
+            raise SystemError("<numba function> returned a result with an exception set") from cause
+    except SystemError as error:
+        assert interrupt_of(error) is term and interrupt_of(error).exit_code == 143
+    assert isinstance(interrupt_of(KeyboardInterrupt()), KeyboardInterrupt)
+    assert interrupt_of(SystemError("something else")) is None and interrupt_of(ValueError("x")) is None

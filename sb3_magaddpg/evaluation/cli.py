@@ -152,6 +152,22 @@ class Interrupted(KeyboardInterrupt):
         self.exit_code = exit_code
 
 
+def interrupt_of(error: BaseException) -> KeyboardInterrupt | None:
+    """The ``KeyboardInterrupt`` (or :class:`Interrupted`) behind ``error``, if a signal caused it, else ``None``.
+
+    A signal that arrives while a compiled (numba) function runs is raised as the function returns, and the call
+    then fails with a ``SystemError`` whose cause is the interrupt.
+    """
+    seen: set[int] = set()
+    current: BaseException | None = error
+    while current is not None and id(current) not in seen:
+        if isinstance(current, KeyboardInterrupt):
+            return current
+        seen.add(id(current))
+        current = current.__cause__ or current.__context__
+    return None
+
+
 @contextmanager
 def interruptible() -> Iterator[None]:
     """Inside, Ctrl-C raises ``KeyboardInterrupt`` (also when started with SIGINT ignored, as a background job
@@ -201,11 +217,14 @@ def evaluate(argv: list[str]) -> dict[str, Any]:
                            safety=source.setup.safety, progress=not args.no_progress,
                            attention_source=source.attention if source.setup.prior == "attention" else None,
                            on_episode=writer.add, **overrides)
-        except KeyboardInterrupt as error:
+        except (KeyboardInterrupt, SystemError) as error:
+            interrupt = interrupt_of(error)
+            if interrupt is None:
+                raise
             writer.write_summary({**extra, "episodes_requested": args.episodes}, interrupted=True)
             print(f"interrupted: {len(writer.records)} of {args.episodes} episodes written to {args.out}",
                   file=sys.stderr)
-            raise SystemExit(getattr(error, "exit_code", 130)) from None
+            raise SystemExit(getattr(interrupt, "exit_code", 130)) from None
         summary = writer.write_summary(extra)
     print(json.dumps({k: summary[k] for k in ("episodes", "success_rate", "collision_rate", "pet_mean_s",
                                               "mean_speed", "travel_time_mean_s")}, indent=2))

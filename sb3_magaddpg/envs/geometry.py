@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from highway_env.road.lane import AbstractLane, CircularLane, StraightLane
-from highway_env.road.road import RoadNetwork
+from highway_env.road.road import LaneIndex, RoadNetwork
 from numba import njit
 
 STRAIGHT, CIRCULAR, OTHER = 0, 1, 2  # the kinds of lane_frame
@@ -150,6 +150,41 @@ def closest_lane(frames: np.ndarray, x: float, y: float, heading: float) -> tupl
         if distance < best_distance:
             best, best_distance, best_s = k, distance, s
     return best, best_s
+
+
+class JunctionNetwork(RoadNetwork):
+    """A road network on the lanes of another, whose closest-lane search over all its lanes is compiled.
+
+    highway-env's ``get_closest_lane_index`` (every vehicle created on a road asks for it) computes
+    ``distance_with_heading`` lane by lane in numpy, about 7 us a lane: 0.1 to 0.3 ms for each vehicle placed on
+    the junction. Here :func:`closest_lane` (the same criterion) runs over every lane's :func:`frame_array` row in
+    one call, in the network's lane order, the first of equal distances winning as with highway-env's ``argmin``.
+    Without a heading it is highway-env's own search (``distance``, which has no compiled form here).
+
+    :param network: the network whose graph (and every other attribute) this one shares; its lanes must be straight
+        or circular and, as for :func:`lane_table`, not change afterwards
+    """
+
+    def __init__(self, network: RoadNetwork) -> None:
+        super().__init__()
+        vars(self).update(vars(network))  # the same graph and lanes, shared rather than copied
+
+    def get_closest_lane_index(self, position: np.ndarray, heading: float | None = None) -> LaneIndex:
+        if heading is None:
+            return super().get_closest_lane_index(position, heading)
+        indexes, frames = self._lane_frames()
+        k, _ = closest_lane(frames, float(position[0]), float(position[1]), float(heading))
+        return indexes[max(k, 0)]  # none below inf (a NaN pose): the first lane, as argmin's
+
+    def _lane_frames(self) -> tuple[list[LaneIndex], np.ndarray]:
+        """Every lane's index and :func:`frame_array` row (L, 7), in the order of highway-env's search; cached."""
+        cached = self.__dict__.get("_lane_frames_cache")
+        if cached is None:
+            lanes = [((_from, _to, _id), lane) for _from, to_dict in self.graph.items()
+                     for _to, parallel in to_dict.items() for _id, lane in enumerate(parallel)]
+            cached = self._lane_frames_cache = ([index for index, _ in lanes],
+                                                np.array([frame_array(lane) for _, lane in lanes]).reshape(-1, 7))
+        return cached
 
 
 def rectangle_corners(x: float, y: float, heading: float, length: float, width: float) -> list[tuple[float, float]]:

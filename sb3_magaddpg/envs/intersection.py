@@ -19,6 +19,7 @@ from highway_env.envs.common.action import ActionType
 from highway_env.envs.common.observation import ObservationType
 
 from sb3_magaddpg.envs.config import DRIVER_STYLES, OBSERVATION_FEATURES, default_config, make_config, merge_config
+from sb3_magaddpg.envs.geometry import JunctionNetwork
 from sb3_magaddpg.envs.observation import Observations, VehicleArrays, build_observations
 from sb3_magaddpg.envs.road import (
     ACCESS_LENGTH,
@@ -104,7 +105,7 @@ class CAVIntersectionEnv(AbstractEnv):
     # -- scenario ---------------------------------------------------------------------------------
     def _reset(self) -> None:
         cfg = self.config
-        self.road = IntersectionRoad(make_intersection_network(cfg["lanes"]), self.np_random,
+        self.road = IntersectionRoad(self._network(cfg["lanes"]), self.np_random,
                                      record_history=cfg["show_trajectories"], yield_horizon=cfg["yield_horizon"],
                                      connected_lanes=cfg["neighbour_vehicles_connected_lanes"],
                                      yield_rule=cfg["hv_yield_rule"])
@@ -129,6 +130,17 @@ class CAVIntersectionEnv(AbstractEnv):
             for _ in range(cfg["initial_hv_count"]):
                 self._spawn_hv(initial=True)
         self._observations: Observations | None = None
+
+    def _network(self, lanes: int) -> JunctionNetwork:
+        """The junction's network with ``lanes`` lanes, built once per env and kept over the episodes.
+
+        Its lanes never change; its tables (the lanes' frames, :func:`~sb3_magaddpg.envs.geometry.lane_table`) are
+        then built once as well.
+        """
+        networks = self.__dict__.setdefault("_networks", {})
+        if lanes not in networks:
+            networks[lanes] = JunctionNetwork(make_intersection_network(lanes))
+        return networks[lanes]
 
     def _register(self, vehicle: Any) -> None:
         vehicle.vehicle_id = self._next_id

@@ -102,8 +102,8 @@ class IntersectionRoad(Road):
     """The junction's road: cached neighbour search across connected lanes, collision pre-check, yielding rule.
 
     :param network: the road network (the road's ``network`` is a
-        :class:`~sb3_magaddpg.envs.geometry.JunctionNetwork` on its lanes: the vehicles placed on it find their lane
-        in one compiled call)
+        :class:`~sb3_magaddpg.envs.geometry.JunctionNetwork`, this one or one on its lanes: the vehicles placed on
+        it find their lane in one compiled call)
     :param np_random: the env's random generator
     :param record_history: keep past states for rendering trajectories
     :param yield_horizon: T_h, how far ahead [s] HVs predict the others at constant speed
@@ -119,8 +119,9 @@ class IntersectionRoad(Road):
     def __init__(self, network: RoadNetwork, np_random: np.random.Generator, record_history: bool = False,
                  yield_horizon: float = 3.0, regulation_frequency: int = 2, connected_lanes: bool = True,
                  yield_rule: str = "committed") -> None:
-        super().__init__(network=JunctionNetwork(network), vehicles=[], np_random=np_random,
-                         record_history=record_history, neighbour_vehicles_connected_lanes=connected_lanes)
+        super().__init__(network=network if isinstance(network, JunctionNetwork) else JunctionNetwork(network),
+                         vehicles=[], np_random=np_random, record_history=record_history,
+                         neighbour_vehicles_connected_lanes=connected_lanes)
         if yield_rule not in YIELD_RULES:
             raise ValueError(f"yield_rule must be one of {YIELD_RULES}, got {yield_rule!r}")
         self.yield_horizon = yield_horizon

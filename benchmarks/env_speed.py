@@ -18,7 +18,8 @@ Usage::
 package imported beside the checkout's, ``compare_wrapper.import_commit``): both envs are driven through the same
 episodes (same seeds, the same random actions), every step timed in each, the order of the two flipping every
 step; their vehicles must stay equal to the bit. Printed: the median step time of each, the median of the
-per-step ratios and the ratio of the total times (after ``--warmup`` untimed steps: the compiled kernels).
+per-step ratios and the ratio of the total times (after ``--warmup`` untimed steps: the compiled kernels); the
+same for the resets at the episodes' ends, timed apart (in the same alternating order).
 """
 
 from __future__ import annotations
@@ -144,6 +145,7 @@ def against_commit(commit: str, steps: int, warmup: int, seed: int, **config: An
         for env in envs:
             env.reset(seed=episode)
         times: list[list[float]] = [[], []]
+        reset_times: list[list[float]] = [[], []]
         for n in range(warmup + steps):
             action = rng.uniform(-1.0, 1.0, size=(4, 1))
             done = []
@@ -160,12 +162,19 @@ def against_commit(commit: str, steps: int, warmup: int, seed: int, **config: An
                 raise RuntimeError(f"env_speed: the two envs left each other's trajectory at step {n}")
             if done[0]:
                 episode += 1
-                for env in envs:
-                    env.reset(seed=episode)
+                for k in ((0, 1) if episode % 2 else (1, 0)):
+                    start = time.perf_counter()
+                    envs[k].reset(seed=episode)
+                    if n >= warmup:
+                        reset_times[k].append(time.perf_counter() - start)
     then, now = np.array(times[0]), np.array(times[1])
+    reset_then, reset_now = np.array(reset_times[0]), np.array(reset_times[1])
     return {"then_ms": 1e3 * float(np.median(then)), "now_ms": 1e3 * float(np.median(now)),
             "median_ratio": float(np.median(then / now)), "total_ratio": float(then.sum() / now.sum()),
-            "episodes": episode - seed + 1}
+            "episodes": episode - seed + 1, "resets": len(reset_now),
+            "reset_then_ms": 1e3 * float(np.median(reset_then)), "reset_now_ms": 1e3 * float(np.median(reset_now)),
+            "reset_median_ratio": float(np.median(reset_then / reset_now)),
+            "reset_total_ratio": float(reset_then.sum() / reset_now.sum())}
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -189,6 +198,11 @@ def main(argv: list[str] | None = None) -> None:
               f" states), {config}: {args.baseline} {r['then_ms']:.3f} ms/step, this checkout {r['now_ms']:.3f}"
               f" ms/step (medians); speed-up: median of the per-step ratios {r['median_ratio']:.2f}x, of the totals"
               f" {r['total_ratio']:.2f}x")
+        if r["resets"]:
+            print(f"resets ({r['resets']}): {args.baseline} {r['reset_then_ms']:.3f} ms, this checkout"
+                  f" {r['reset_now_ms']:.3f} ms (medians); speed-up: median of the ratios"
+                  f" {r['reset_median_ratio']:.2f}x,"
+                  f" of the totals {r['reset_total_ratio']:.2f}x")
         return
     rounds = args.rounds or (3 if args.quick else 5)
     budget = args.budget or (2.0 if args.quick else 6.0)

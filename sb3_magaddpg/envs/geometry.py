@@ -6,6 +6,7 @@ on floats, with each lane's geometry cached on it. ``frame_xy`` (a lane's coordi
 choice ``closest_lane`` and ``rectangles_overlap`` (the footprint test) are compiled: Python calls them through
 ``local_xy``, ``closest_lane`` and ``rotated_rectangles_overlap`` (many pairs at once), the compiled searches
 (``leaders.py``, the conflict areas of ``conflicts.py``, the steering of ``vehicles.py``) directly.
+``JunctionNetwork`` is a road network whose ``get_closest_lane_index`` is ``closest_lane`` over all its lanes.
 """
 
 from __future__ import annotations

@@ -36,13 +36,13 @@ def _held(table_kinds: np.ndarray, table_frames: np.ndarray, half_widths: np.nda
 @njit(cache=True)
 def _chain_neighbours(kinds: np.ndarray, frames: np.ndarray, half_widths: np.ndarray, lengths: np.ndarray,
                       positions: np.ndarray, chains: np.ndarray, offsets: np.ndarray, own_rows: np.ndarray,
-                      own_positions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                      own_positions: np.ndarray, fronts: np.ndarray, rears: np.ndarray, gaps: np.ndarray) -> None:
     n = positions.shape[0]
-    fronts = np.full(chains.shape[0], -1, dtype=np.int64)
-    rears = np.full(chains.shape[0], -1, dtype=np.int64)
-    gaps = np.full(chains.shape[0], np.inf)
     for q in range(chains.shape[0]):
-        own = _held(kinds, frames, half_widths, lengths, chains[q, 0], own_positions[q, 0], own_positions[q, 1])[1]
+        fronts[q], rears[q], gaps[q] = -1, -1, np.inf
+        own_x, own_y = (positions[own_rows[q], 0], positions[own_rows[q], 1]) if own_rows[q] >= 0 else (
+            own_positions[q, 0], own_positions[q, 1])
+        own = _held(kinds, frames, half_widths, lengths, chains[q, 0], own_x, own_y)[1]
         front_value, rear_value = np.inf, -np.inf
         for c in range(chains.shape[1]):
             lane = chains[q, c]
@@ -77,23 +77,28 @@ def _chain_neighbours(kinds: np.ndarray, frames: np.ndarray, half_widths: np.nda
             front = fronts[q]
             gaps[q] = _held(kinds, frames, half_widths, lengths, chains[q, 0], positions[front, 0],
                             positions[front, 1])[1] - own
-    return fronts, rears, gaps
 
 
 def chain_neighbours(table: LaneTable, positions: np.ndarray, chains: np.ndarray, offsets: np.ndarray,
-                     own_rows: np.ndarray, own_positions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                     own_rows: np.ndarray, own_positions: np.ndarray, fronts: np.ndarray, rears: np.ndarray,
+                     gaps: np.ndarray) -> None:
     """Rows of each searching vehicle's front and rear neighbours along its chain (-1: none), and the front gaps.
 
     The gap is the front's coordinate on the chain's first lane minus the searching vehicle's (``inf`` with no
-    front): highway-env's ``lane_distance_to`` along that lane, the IDM's gap centre to centre.
+    front): highway-env's ``lane_distance_to`` along that lane, the IDM's gap centre to centre. The results go
+    into the caller's arrays (a compiled function's new arrays cost more to hand back than these to pass in, and
+    the road passes the same ones every frame).
 
     :param table: the road network's lanes
     :param positions: (N, 2) every vehicle's position
     :param chains: (Q, C) each search's lanes (rows of ``table``) in order, -1 past the chain's end
     :param offsets: (Q, C) each chain lane's offset into the frame of the chain's first lane
-    :param own_rows: (Q,) the searching vehicle's own row, never its own neighbour (-1: not among the N)
-    :param own_positions: (Q, 2) its position
-    :return: the front rows (Q,), the rear rows (Q,), the gaps to the fronts (Q,)
+    :param own_rows: (Q,) the searching vehicle's own row, never its own neighbour and its position (-1: not among
+        the N)
+    :param own_positions: (Q, 2) the position of a searching vehicle not among the N (read where ``own_rows`` is -1)
+    :param fronts: (Q,) int, filled with the front rows
+    :param rears: (Q,) int, filled with the rear rows
+    :param gaps: (Q,) float, filled with the gaps to the fronts
     """
-    return _chain_neighbours(table.kinds, table.frames, table.half_widths, table.lengths, positions, chains,
-                             offsets, own_rows, own_positions)
+    _chain_neighbours(table.kinds, table.frames, table.half_widths, table.lengths, positions, chains, offsets,
+                      own_rows, own_positions, fronts, rears, gaps)

@@ -263,29 +263,31 @@ class IntersectionRoad(Road):
         if cached is None or cached[0] != state:
             hvs = state[1:]
             chains = np.array([self._chain(lane_index, vehicle) for _, vehicle, lane_index, _, _ in hvs], dtype=float)
+            count = len(hvs)
             cached = self._hv_queries = (
                 state, [(id(vehicle), lane_index) for _, vehicle, lane_index, _, _ in hvs],
                 chains[:, :CHAIN_LENGTH].astype(np.int64), np.ascontiguousarray(chains[:, CHAIN_LENGTH:]),
-                np.array([k for k, *_ in hvs], dtype=np.int64))
-        _, keys, lanes, offsets, rows = cached
-        positions = self._position_array()
-        fronts, rears, gaps = chain_neighbours(lane_table(self.network), positions, lanes, offsets, rows,
-                                               positions[rows])
+                np.array([k for k, *_ in hvs], dtype=np.int64), np.zeros((count, 2)),  # (every HV on the road)
+                np.empty(count, dtype=np.int64), np.empty(count, dtype=np.int64), np.empty(count))  # the results
+        _, keys, lanes, offsets, rows, own_positions, fronts, rears, gaps = cached
+        chain_neighbours(lane_table(self.network), self._position_array(), lanes, offsets, rows, own_positions,
+                         fronts, rears, gaps)
         self._neighbour_rows.update(zip(keys, zip(fronts.tolist(), rears.tolist(), gaps.tolist(), strict=True),
                                         strict=True))
 
     def _search(self, queries: list[tuple[Vehicle, LaneIndex]]) -> tuple[list[int], list[int], list[float]]:
         """The front and rear rows and the front gap of each ``(vehicle, lane index)`` search along its chain."""
-        vehicles, index, points = self.vehicles, self._index, self._positions_list
+        vehicles, index = self.vehicles, self._index
         chains = np.array([self._chain(lane_index, vehicle) for vehicle, lane_index in queries], dtype=float)
         own_rows = [k if k >= 0 and vehicles[k] is vehicle else -1
                     for k, vehicle in ((index.get(id(vehicle), -1), vehicle) for vehicle, _ in queries)]
-        own_positions = [points[k] if k >= 0 else query[0].position.tolist()  # (not on the road: its own position)
+        own_positions = [query[0].position.tolist() if k < 0 else (0.0, 0.0)  # (on the road: its row's)
                          for k, query in zip(own_rows, queries, strict=True)]
-        fronts, rears, gaps = chain_neighbours(
-            lane_table(self.network), self._position_array(), chains[:, :CHAIN_LENGTH].astype(np.int64),
-            np.ascontiguousarray(chains[:, CHAIN_LENGTH:]), np.array(own_rows, dtype=np.int64),
-            np.array(own_positions, dtype=float).reshape(-1, 2))
+        count = len(queries)
+        fronts, rears, gaps = np.empty(count, dtype=np.int64), np.empty(count, dtype=np.int64), np.empty(count)
+        chain_neighbours(lane_table(self.network), self._position_array(), chains[:, :CHAIN_LENGTH].astype(np.int64),
+                         np.ascontiguousarray(chains[:, CHAIN_LENGTH:]), np.array(own_rows, dtype=np.int64),
+                         np.array(own_positions, dtype=float).reshape(-1, 2), fronts, rears, gaps)
         return fronts.tolist(), rears.tolist(), gaps.tolist()
 
     def neighbour_vehicles(

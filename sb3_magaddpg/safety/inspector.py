@@ -28,6 +28,11 @@ Algorithm 2, line by line, as :func:`inspect` runs it (docs/safety.md gives the 
   (``hv_commitment``): a CAV's way out stops before its conflict area with an HV that is committed to it by the
   road's rule (``Scene.hv_entries``). Without it, a CAV's creep put its nose into the area of an HV that could no
   longer stop, and the road's rule 1 then held both inside, each with a metre of room (docs/safety.md);
+- beyond the paper, *go plans* (``go_plans``): each candidate also with a second way out, full throttle until
+  the CAV is out of the junction box, then braking; it passes with either (braking first). A CAV that executes
+  one is *going*: at the next decision it is inspected first, seen on it by the others, and drives it on until
+  out of the box. Without them a CAV enters an HV's path only where its braking would stand clear of it, and
+  waits at its line for a gap as long as the horizon;
 - beyond the paper, *release* (``release_speed``, the tie-break): a CAV that is waiting (slower than
   ``release_speed`` now and at the end of the step under a*) goes, with the largest candidate that is safe and
   admissible, if there is one that speeds it up and is larger than a*. Rank order breaks the tie: the CAVs
@@ -421,8 +426,10 @@ def inspect(actions: np.ndarray, order: np.ndarray, scene: Scene, config: Inspec
         other_rows = np.concatenate([rows[counted], cav_rows[cavs]])
         radius_sum = radius[cav_rows[i]] + radius[other_rows]
         cav_at_rest = final[cavs].max(axis=1, initial=0.0) <= 0.0
-        others, margins = [], []  # for the braking plans, and for the go plans (the HVs not yielding)
-        for low_hv, high_hv, at_rest_hv in ((lower, upper, standing), (*go_bounds, go_standing)):
+        kinds = (False, True) if go_possible[i] else (False,)  # braking plans, and go plans before the box exit
+        others, margins = [], []  # per kind: the go plans' with the HVs not yielding
+        for go in kinds:
+            low_hv, high_hv, at_rest_hv = (*go_bounds, go_standing) if go else (lower, upper, standing)
             margins.append(np.where(np.concatenate([at_rest_hv[counted], cav_at_rest]), config.standing_margin,
                                     config.margin))
             others.append((np.ascontiguousarray(scene.path_xy[other_rows]),
@@ -435,7 +442,6 @@ def inspect(actions: np.ndarray, order: np.ndarray, scene: Scene, config: Inspec
         # limits them
         candidates = np.concatenate([[proposed[i]], config.action_set])
         n_c = candidates.size
-        kinds = (False, True) if go_possible[i] else (False,)
         own_path, own_reach = np.ascontiguousarray(scene.path_xy[cav_rows[i]]), reach[cav_rows[i]]
         travels = [plans(np.array([i]), candidates, go)[0] for go in kinds]
         separation = [separations(own_path, travel_k, own_reach, *others[go]) for travel_k, go in zip(travels, kinds,
